@@ -1,0 +1,13 @@
+//! The mid layer pi_M: grouping of agents by goal, formation slots, and the nominal controller
+//! that turns each agent's slot into an acceleration command.
+//!
+//! Rank 3: uses `math`, `world` and `dynamics`. The CBF-QP safety filter sits after the nominal
+//! command (its own files, `qp.rs` the only clarabel user).
+
+mod config;
+mod formation;
+mod nominal;
+
+pub use config::ControlConfig;
+pub use formation::{FormationPlan, Group, Planner, ideal_shape};
+pub use nominal::nominal_command;

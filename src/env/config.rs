@@ -1,0 +1,82 @@
+//! Parameters of the environment: episode timing and the reward.
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::ControlConfig;
+use crate::dynamics::DynamicsConfig;
+use crate::math::Real;
+use crate::world::WorldConfig;
+
+/// The `[episode]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Steps per episode. Default 1000.
+    pub steps: usize,
+    /// Steps between high-level decisions. Default 50 (20 decisions per episode).
+    pub decision_interval: usize,
+    /// Step length, in s. Default 0.1.
+    pub dt: Real,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self { steps: 1000, decision_interval: 50, dt: 0.1 }
+    }
+}
+
+/// Weights of the reward components: R = -f F - n N + c C - e E - k K (all components >= 0).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardWeights {
+    /// Formation weight omega_f. Default 15.
+    pub formation: Real,
+    /// Navigation weight omega_n. Default 4.
+    pub navigation: Real,
+    /// Completion weight omega_tc. Default 10.
+    pub completion: Real,
+    /// Enemy-interference weight omega_e. Default 100.
+    pub enemy: Real,
+    /// Collision weight omega_c. Default 100.
+    pub collision: Real,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        Self { formation: 15.0, navigation: 4.0, completion: 10.0, enemy: 100.0, collision: 100.0 }
+    }
+}
+
+/// The `[reward]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Component weights (the paper's table).
+    pub weights: RewardWeights,
+    /// E counts agents closer than this to the pursuer, in m; also the "under threat" radius. Default 2.0.
+    pub enemy_radius: Real,
+    /// Urgency used in N for an agent whose goal is not an active target. Default 1.0
+    /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
+    pub inactive_goal_urgency: Real,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { weights: RewardWeights::default(), enemy_radius: 2.0, inactive_goal_urgency: 1.0 }
+    }
+}
+
+/// Everything [`crate::env::SwarmEnv`] needs.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EnvConfig {
+    /// The world.
+    pub world: WorldConfig,
+    /// Episode timing.
+    pub episode: EpisodeConfig,
+    /// The mid layer.
+    pub control: ControlConfig,
+    /// The low layer.
+    pub dynamics: DynamicsConfig,
+    /// The reward.
+    pub reward: RewardConfig,
+}

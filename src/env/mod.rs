@@ -1,0 +1,20 @@
+//! The environment: [`SwarmEnv`] with observations o_i, the global state s, the reward
+//! components, episode statistics, roles, and the pursuer seam.
+//!
+//! Rank 4: uses `world`, `dynamics` and `control`.
+
+mod config;
+mod observation;
+mod pursuer;
+mod reward;
+mod role;
+mod swarm_env;
+
+pub use config::{EnvConfig, EpisodeConfig, RewardConfig, RewardWeights};
+pub use observation::{EpisodeInfo, Observation, PursuerSighting};
+pub use pursuer::{GreedyPursuer, IdlePursuer, PursuerPolicy, PursuerView};
+pub use reward::{
+    RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, navigation_term,
+};
+pub use role::Role;
+pub use swarm_env::{StepOutcome, SwarmEnv};

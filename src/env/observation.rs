@@ -1,0 +1,57 @@
+//! What an agent observes (o_i), the global state s, and the episode statistics.
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::{Real, Vec2};
+use crate::world::{GoalId, Target};
+
+/// The pursuer as an agent sees it (only within the observation radius).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PursuerSighting {
+    /// Position, in m.
+    pub position: Vec2,
+    /// Velocity, in m/s.
+    pub velocity: Vec2,
+}
+
+/// The local observation o_i of one UAV.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observation {
+    /// Agent index.
+    pub agent: usize,
+    /// Own position, in m.
+    pub position: Vec2,
+    /// Own velocity, in m/s.
+    pub velocity: Vec2,
+    /// The pursuer, when within the observation radius; `None` means unseen.
+    pub pursuer: Option<PursuerSighting>,
+    /// All active targets with their urgency (known to every agent, as in the paper).
+    pub targets: Vec<Target>,
+    /// Range readings for obstacles and walls, in m, counter-clockwise from +x.
+    pub rays: Vec<Real>,
+    /// The goal the agent currently flies to.
+    pub goal: GoalId,
+    /// Its direct neighbours (within the communication radius), by index.
+    pub neighbours: Vec<usize>,
+}
+
+/// Per-episode statistics accumulated by the environment.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeInfo {
+    /// Steps taken.
+    pub steps: usize,
+    /// Targets whose urgency reached 0.
+    pub targets_completed: usize,
+    /// Target-steps during which at least one formation covered an active target.
+    pub coverage_steps: usize,
+    /// Contacts started between a UAV and an obstacle, a wall or another UAV (rapier events).
+    pub collisions: usize,
+    /// Contacts started between a UAV and the pursuer (captures).
+    pub pursuer_contacts: usize,
+    /// Smallest UAV-UAV centre distance seen, in m (capped at the communication radius).
+    pub min_separation: Real,
+    /// Smallest free distance from a UAV to an obstacle or wall, in m.
+    pub min_clearance: Real,
+    /// Agent-seconds spent within the pursuer's enemy radius, in s.
+    pub threat_time: Real,
+}

@@ -1,0 +1,416 @@
+//! [`SwarmEnv`]: the DS-CEFC environment. `reset(seed)`, `set_goals(..)` at each high-level
+//! decision, `step(pursuer)` every simulation step; observations o_i, global state s, reward
+//! components and episode statistics.
+//!
+//! One step: nominal mid-layer commands from the current formation plan, the point-mass update of
+//! every body, a rapier step (contacts), then neighbours, the new formation plan, coverage and
+//! reward on the post-step state.
+
+use crate::control::{FormationPlan, Planner, ideal_shape, nominal_command};
+use crate::dynamics::PointMass;
+use crate::math::{Real, Vec2, centroid, hausdorff};
+use crate::world::{BodyKind, GoalId, PursuerKind, World};
+
+use super::config::EnvConfig;
+use super::observation::{EpisodeInfo, Observation, PursuerSighting};
+use super::pursuer::{PursuerPolicy, PursuerView};
+use super::reward::{RewardTerms, collision_term, completion_term, enemy_term, navigation_term};
+
+/// What one step returns.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepOutcome {
+    /// This step's reward components.
+    pub terms: RewardTerms,
+    /// This step's weighted reward R.
+    pub reward: Real,
+    /// Targets completed during this step.
+    pub completed: usize,
+    /// True once the episode has reached its step limit.
+    pub done: bool,
+}
+
+/// The swarm environment of one episode at a time.
+pub struct SwarmEnv {
+    cfg: EnvConfig,
+    world: World,
+    planner: Planner,
+    uav_model: PointMass,
+    pursuer_model: PointMass,
+    seed: u64,
+    goals: Vec<GoalId>,
+    neighbours: Vec<Vec<usize>>,
+    info: EpisodeInfo,
+    // Scratch, kept between steps.
+    commands: Vec<Vec2>,
+    clearances: Vec<Real>,
+    goal_points: Vec<Vec2>,
+    urgency: Vec<Real>,
+    covering: Vec<usize>,
+    covers: Vec<(Real, usize)>,
+    rel: Vec<Vec2>,
+    ideal: Vec<Vec2>,
+}
+
+impl SwarmEnv {
+    /// A new environment, reset to episode `seed`.
+    pub fn new(cfg: EnvConfig, seed: u64) -> Self {
+        let world = World::new(&cfg.world, cfg.episode.dt, seed);
+        let u = &cfg.world.uav;
+        let p = &cfg.world.pursuer;
+        let damping = cfg.dynamics.point_mass.damping;
+        let mut env = Self {
+            planner: Planner::new(cfg.control.clone()),
+            uav_model: PointMass::new(damping, u.max_speed, u.max_accel),
+            pursuer_model: PointMass::new(damping, p.max_speed, p.max_accel),
+            world,
+            cfg,
+            seed,
+            goals: Vec::new(),
+            neighbours: Vec::new(),
+            info: EpisodeInfo::default(),
+            commands: Vec::new(),
+            clearances: Vec::new(),
+            goal_points: Vec::new(),
+            urgency: Vec::new(),
+            covering: Vec::new(),
+            covers: Vec::new(),
+            rel: Vec::new(),
+            ideal: Vec::new(),
+        };
+        env.reset(seed);
+        env
+    }
+
+    /// Starts episode `seed`: a new scene, every agent's goal the grid point nearest to it, zeroed
+    /// statistics. The same seed always gives the same scene.
+    pub fn reset(&mut self, seed: u64) {
+        self.seed = seed;
+        self.world = World::new(&self.cfg.world, self.cfg.episode.dt, seed);
+        if self.cfg.world.pursuer.kind == PursuerKind::None {
+            self.world.park_pursuer();
+        }
+        let n = self.world.num_uavs();
+        let grid = self.world.targets().grid();
+        self.goals = self
+            .world
+            .positions()
+            .iter()
+            .map(|p| {
+                (0..grid.len())
+                    .min_by(|&a, &b| (grid[a] - p).norm_squared().total_cmp(&(grid[b] - p).norm_squared()))
+                    .unwrap_or(0)
+            })
+            .collect();
+        self.neighbours = vec![Vec::new(); n];
+        self.info = EpisodeInfo {
+            min_separation: self.cfg.world.comm.radius,
+            min_clearance: Real::INFINITY,
+            ..EpisodeInfo::default()
+        };
+        self.refresh_neighbours();
+        self.replan();
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The seed of the current episode.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The physical world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Number of UAVs.
+    pub fn num_agents(&self) -> usize {
+        self.world.num_uavs()
+    }
+
+    /// The candidate goals G.
+    pub fn goal_points(&self) -> &[Vec2] {
+        self.world.targets().grid()
+    }
+
+    /// Steps taken in this episode.
+    pub fn step_index(&self) -> usize {
+        self.world.time_step()
+    }
+
+    /// True once the step limit is reached.
+    pub fn done(&self) -> bool {
+        self.step_index() >= self.cfg.episode.steps
+    }
+
+    /// True when a high-level decision is due before the next step.
+    pub fn decision_due(&self) -> bool {
+        let k = self.cfg.episode.decision_interval.max(1);
+        !self.done() && self.step_index().is_multiple_of(k)
+    }
+
+    /// Current goals, one per agent.
+    pub fn goals(&self) -> &[GoalId] {
+        &self.goals
+    }
+
+    /// Sets the agents' goals (the high-level action). Entries beyond the agent count are ignored;
+    /// a goal outside G keeps the agent's previous goal.
+    pub fn set_goals(&mut self, goals: &[GoalId]) {
+        let g = self.goal_points().len();
+        for (cur, &new) in self.goals.iter_mut().zip(goals) {
+            if new < g {
+                *cur = new;
+            }
+        }
+        self.replan();
+    }
+
+    /// Direct neighbour lists (centres closer than the communication radius), by agent.
+    pub fn neighbours(&self) -> &[Vec<usize>] {
+        &self.neighbours
+    }
+
+    /// The agents whose messages reach agent `i` within `hops` neighbour hops (excluding `i`),
+    /// in increasing index order.
+    pub fn reachable(&self, i: usize, hops: usize) -> Vec<usize> {
+        let n = self.num_agents();
+        let mut depth = vec![usize::MAX; n];
+        if i >= n {
+            return Vec::new();
+        }
+        depth[i] = 0;
+        let mut frontier = vec![i];
+        for d in 1..=hops {
+            let mut next = Vec::new();
+            for &a in &frontier {
+                for &b in &self.neighbours[a] {
+                    if depth[b] == usize::MAX {
+                        depth[b] = d;
+                        next.push(b);
+                    }
+                }
+            }
+            frontier = next;
+        }
+        (0..n).filter(|&j| j != i && depth[j] != usize::MAX).collect()
+    }
+
+    /// The current formation plan (groups and slots).
+    pub fn plan(&self) -> &FormationPlan {
+        self.planner.current()
+    }
+
+    /// Statistics of the episode so far.
+    pub fn info(&self) -> &EpisodeInfo {
+        &self.info
+    }
+
+    /// Whether agent `i` currently sees the pursuer (strictly within the observation radius).
+    pub fn sees_pursuer(&self, i: usize) -> bool {
+        let r = self.cfg.world.sensors.obs_radius;
+        self.world.positions().get(i).is_some_and(|p| (p - self.world.pursuer_position()).norm() < r)
+    }
+
+    /// Fills `out` with agent `i`'s observation o_i.
+    pub fn observe_into(&self, i: usize, out: &mut Observation) {
+        let s = &self.cfg.world.sensors;
+        out.agent = i;
+        out.position = self.world.positions()[i];
+        out.velocity = self.world.velocities()[i];
+        out.pursuer = self.sees_pursuer(i).then(|| PursuerSighting {
+            position: self.world.pursuer_position(),
+            velocity: self.world.pursuer_velocity(),
+        });
+        out.targets.clear();
+        out.targets.extend_from_slice(self.world.targets().active());
+        out.rays.resize(s.rays, 0.0);
+        self.world.ray_scan(out.position, s.ray_range, &mut out.rays);
+        out.goal = self.goals[i];
+        out.neighbours.clear();
+        out.neighbours.extend_from_slice(&self.neighbours[i]);
+    }
+
+    /// Every agent's observation.
+    pub fn observations(&self) -> Vec<Observation> {
+        (0..self.num_agents())
+            .map(|i| {
+                let mut o = Observation::default();
+                self.observe_into(i, &mut o);
+                o
+            })
+            .collect()
+    }
+
+    /// Length of [`Self::state_vector`]: 4 n + 4 + 3 K.
+    pub fn state_dim(&self) -> usize {
+        4 * self.num_agents() + 4 + 3 * self.cfg.world.targets.active
+    }
+
+    /// The global state s as a fixed-size vector: each UAV's (x, y, vx, vy), the pursuer's
+    /// (x, y, vx, vy), each active target's (x, y, urgency); positions divided by the arena half width.
+    pub fn state_vector(&self, out: &mut Vec<f32>) {
+        let h = self.cfg.world.arena.half_width;
+        out.clear();
+        let mut push = |p: Vec2, v: Vec2| out.extend([(p.x / h) as f32, (p.y / h) as f32, v.x as f32, v.y as f32]);
+        for (p, v) in self.world.positions().iter().zip(self.world.velocities()) {
+            push(*p, *v);
+        }
+        push(self.world.pursuer_position(), self.world.pursuer_velocity());
+        let k = self.cfg.world.targets.active;
+        let active = self.world.targets().active();
+        for slot in 0..k {
+            match active.get(slot) {
+                Some(t) => out.extend([(t.position.x / h) as f32, (t.position.y / h) as f32, t.urgency as f32]),
+                None => out.extend([0.0, 0.0, 0.0]),
+            }
+        }
+    }
+
+    /// What the pursuer sees.
+    pub fn pursuer_view(&self) -> PursuerView<'_> {
+        PursuerView {
+            position: self.world.pursuer_position(),
+            velocity: self.world.pursuer_velocity(),
+            uav_positions: self.world.positions(),
+            uav_velocities: self.world.velocities(),
+            obstacles: self.world.obstacles(),
+            half_width: self.cfg.world.arena.half_width,
+            config: &self.cfg.world.pursuer,
+        }
+    }
+
+    /// The nominal mid-layer commands of the last step, in m/s^2.
+    pub fn commands(&self) -> &[Vec2] {
+        &self.commands
+    }
+
+    /// Advances one step with `pursuer` driving the adversary.
+    pub fn step(&mut self, pursuer: &mut dyn PursuerPolicy) -> StepOutcome {
+        let dt = self.cfg.episode.dt;
+        let n = self.num_agents();
+        self.commands.clear();
+        for i in 0..n {
+            let slot = self.planner.current().slot[i];
+            let u = nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], self.sees_pursuer(i));
+            self.commands.push(u);
+        }
+        for i in 0..n {
+            let v = self.uav_model.next_velocity(self.world.velocities()[i], self.commands[i], dt);
+            self.world.set_uav_velocity(i, v);
+        }
+        if self.cfg.world.pursuer.kind != PursuerKind::None {
+            let a = pursuer.act(&self.pursuer_view());
+            let v = self.pursuer_model.next_velocity(self.world.pursuer_velocity(), a, dt);
+            self.world.set_pursuer_velocity(v);
+        }
+        self.world.step();
+        self.refresh_neighbours();
+        self.replan();
+        let (terms, completed) = self.score();
+        self.info.steps += 1;
+        StepOutcome {
+            terms,
+            reward: terms.total(&self.cfg.reward.weights),
+            completed,
+            done: self.done(),
+        }
+    }
+
+    fn refresh_neighbours(&mut self) {
+        let r = self.cfg.world.comm.radius;
+        for i in 0..self.num_agents() {
+            self.world.neighbours(i, r, &mut self.neighbours[i]);
+        }
+    }
+
+    fn replan(&mut self) {
+        self.planner.plan(self.world.positions(), &self.goals, self.world.targets().grid(), &self.neighbours);
+    }
+
+    /// Reward terms, coverage and statistics of the post-step state.
+    fn score(&mut self) -> (RewardTerms, usize) {
+        let wc = &self.cfg.world;
+        let tc = &wc.targets;
+        let positions = self.world.positions();
+        let r = wc.uav.radius;
+        let mut terms = RewardTerms::default();
+
+        // Formations: groups of at least min_members; F and coverage.
+        let active = self.world.targets().active();
+        self.covering.clear();
+        self.covering.resize(active.len(), 0);
+        self.covers.clear();
+        for g in &self.planner.current().groups {
+            if g.members.len() < tc.min_members {
+                continue;
+            }
+            let c = centroid(g.members.iter().map(|&a| positions[a])).unwrap_or(g.center);
+            self.rel.clear();
+            self.rel.extend(g.members.iter().map(|&a| positions[a] - c));
+            self.ideal.clear();
+            self.ideal.extend(ideal_shape(g.members.len(), g.radius));
+            let err = hausdorff(&self.rel, &self.ideal);
+            terms.formation += err;
+            if err >= tc.max_formation_error {
+                continue;
+            }
+            for (k, t) in active.iter().enumerate() {
+                if g.members.iter().all(|&a| (positions[a] - t.position).norm() <= tc.cover_radius) {
+                    self.covering[k] += 1;
+                    self.covers.push((t.urgency, g.members.len()));
+                }
+            }
+        }
+        terms.completion = completion_term(&self.covers);
+
+        // Navigation, with each agent's goal urgency (inactive goals use the configured value).
+        let grid = self.world.targets().grid();
+        self.goal_points.clear();
+        self.goal_points.extend(self.goals.iter().map(|&g| grid[g]));
+        self.urgency.clear();
+        let inactive = self.cfg.reward.inactive_goal_urgency;
+        self.urgency.extend(self.goals.iter().map(|&g| self.world.targets().urgency_of(g).unwrap_or(inactive)));
+        terms.navigation = navigation_term(positions, &self.goal_points, &self.urgency, wc.arena.half_width);
+
+        // Enemy interference and threat time.
+        let pe = self.world.pursuer_position();
+        let er = self.cfg.reward.enemy_radius;
+        terms.enemy = enemy_term(positions, pe, er);
+        let threatened = positions.iter().filter(|p| (*p - pe).norm() < er).count();
+        self.info.threat_time += threatened as Real * self.cfg.episode.dt;
+
+        // Collision penalty on the closest obstacle, wall or agent, surface to surface.
+        self.clearances.clear();
+        for i in 0..positions.len() {
+            let stat = self.world.static_clearance(i);
+            let mut d = stat;
+            for &j in &self.neighbours[i] {
+                let centre = (positions[i] - positions[j]).norm();
+                self.info.min_separation = self.info.min_separation.min(centre);
+                d = d.min((centre - 2.0 * r).max(0.0));
+            }
+            self.info.min_clearance = self.info.min_clearance.min(stat);
+            self.clearances.push(d);
+        }
+        terms.collision = collision_term(&self.clearances);
+
+        for c in self.world.contacts() {
+            match (c.a, c.b) {
+                (BodyKind::Uav(_), BodyKind::Pursuer) | (BodyKind::Pursuer, BodyKind::Uav(_)) => {
+                    self.info.pursuer_contacts += 1
+                }
+                (BodyKind::Uav(_), _) | (_, BodyKind::Uav(_)) => self.info.collisions += 1,
+                _ => {}
+            }
+        }
+
+        self.info.coverage_steps += self.covering.iter().filter(|&&c| c > 0).count();
+        let completed = self.world.targets_mut().apply_coverage(&self.covering);
+        self.info.targets_completed += completed;
+        (terms, completed)
+    }
+}

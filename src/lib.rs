@@ -1,0 +1,16 @@
+//! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
+//!
+//! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
+//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy` -> `runner` -> `cli`,
+//! with `config` gathering every `XxxConfig`.
+
+pub mod math;
+pub mod rng;
+pub mod world;
+pub mod dynamics;
+pub mod control;
+pub mod env;
+pub mod llm;
+pub mod policy;
+pub mod runner;
+pub mod config;

@@ -1,0 +1,85 @@
+//! High-level policies pi_H behind one trait, [`HighLevelPolicy`]: every `decision_interval`
+//! steps each agent picks a goal in G (and, for role policies, a role) from what it may see.
+//!
+//! Rank 6: uses `env` and `llm`. Built in: `rules` (no LLM, the offline default).
+
+mod config;
+mod rules;
+
+pub use config::{PolicyConfig, PolicyKind};
+pub use rules::RulesPolicy;
+
+use serde::Serialize;
+
+use crate::env::{Observation, Role};
+use crate::math::Vec2;
+use crate::world::GoalId;
+
+/// Everything a decision round may use. Policies must give agent `i` only `observations[i]` and
+/// the messages of `reach[i]` (its neighbours within `comm.hops`); only a centralised baseline may
+/// read `state`.
+#[derive(Clone, Copy, Debug)]
+pub struct DecisionContext<'a> {
+    /// Simulation step of this decision.
+    pub step: usize,
+    /// o_i for every agent.
+    pub observations: &'a [Observation],
+    /// For each agent, the agents whose messages reach it (excluding itself).
+    pub reach: &'a [Vec<usize>],
+    /// The candidate goals G.
+    pub goal_points: &'a [Vec2],
+    /// Largest formation size (C_max), for the prompts.
+    pub max_formation: usize,
+    /// Smallest formation size (C_min).
+    pub min_formation: usize,
+    /// Arena half width, in m.
+    pub half_width: f64,
+    /// The global state vector s (centralised baselines only).
+    pub state: &'a [f32],
+}
+
+/// How an agent's final goal came about when its consensus answer was not usable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// Kept its initial intent (a Commander's rule, or no leader in reach).
+    OwnIntent,
+    /// Took a Commander's goal.
+    Commander,
+    /// Took a Commander's or Coordinator's goal.
+    Leader,
+}
+
+/// One agent's decision.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Decision {
+    /// The final (consensus) goal g_i.
+    pub goal: GoalId,
+    /// The role k_i.
+    pub role: Role,
+    /// The initial intent g'_i.
+    pub intent: GoalId,
+    /// Stage-1 text ("My priority is P, next target point is [x, y]").
+    pub initial_text: String,
+    /// Stage-2 text ("I recommend going to target [x, y]"); empty for one-stage policies.
+    pub consensus_text: String,
+    /// Set when the final goal came from a fallback rule rather than the consensus answer.
+    pub fallback: Option<Fallback>,
+}
+
+/// A high-level policy.
+pub trait HighLevelPolicy: Send {
+    /// Short name, as in `--policy`.
+    fn name(&self) -> &str;
+    /// Called at the start of every episode with the episode seed.
+    fn reset(&mut self, _seed: u64) {}
+    /// One decision round: a decision per agent, in agent order.
+    fn decide(&mut self, ctx: &DecisionContext<'_>) -> Vec<Decision>;
+}
+
+/// The policy `cfg` names.
+pub fn make_policy(cfg: &PolicyConfig) -> Box<dyn HighLevelPolicy> {
+    match cfg.kind {
+        PolicyKind::Rules => Box::new(RulesPolicy::new(cfg.clone())),
+    }
+}

@@ -1,0 +1,223 @@
+//! Parameters of the DS-CEFC world: arena, bodies, obstacles, targets, sensors and communication.
+//!
+//! Every default here is the value fixed in DESIGN.md, and `configs/default.toml` repeats them
+//! (a test asserts the two agree).
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::Real;
+
+/// The square arena, centred at the origin and closed by walls.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArenaConfig {
+    /// Half the side length, in m; the arena spans [-h, h]^2. Default 10 (a 20 x 20 m arena).
+    pub half_width: Real,
+    /// Wall thickness, in m (walls sit outside the arena). Default 0.5.
+    pub wall_thickness: Real,
+}
+
+impl Default for ArenaConfig {
+    fn default() -> Self {
+        Self { half_width: 10.0, wall_thickness: 0.5 }
+    }
+}
+
+/// The swarm's UAVs (discs in the plane; altitude is held by the low layer).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UavConfig {
+    /// Number of UAVs n. Default 8 (the paper evaluates 8-11).
+    pub count: usize,
+    /// Body radius, in m. Default 0.1.
+    pub radius: Real,
+    /// Speed limit, in m/s. Default 1.0 (the paper's velocity range [-1, 1]).
+    pub max_speed: Real,
+    /// Acceleration limit per axis and in norm, in m/s^2. Default 3.0.
+    pub max_accel: Real,
+    /// Half side of the spawn box centred at the origin, in m. Default 2.0 (spawn in [-2, 2]^2).
+    pub spawn_half_width: Real,
+    /// Minimum free gap between two spawned UAVs' surfaces, in m. Default 0.1.
+    pub spawn_gap: Real,
+}
+
+impl Default for UavConfig {
+    fn default() -> Self {
+        Self {
+            count: 8,
+            radius: 0.1,
+            max_speed: 1.0,
+            max_accel: 3.0,
+            spawn_half_width: 2.0,
+            spawn_gap: 0.1,
+        }
+    }
+}
+
+/// Which policy drives the pursuer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PursuerKind {
+    /// Scripted: chase the centroid of the nearest cluster of >= `cluster_size` UAVs, steer around obstacles.
+    Greedy,
+    /// No pursuer in the arena (ablation; parked outside and ignored by rewards).
+    None,
+}
+
+/// The adversarial pursuer ("enemy").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PursuerConfig {
+    /// Policy of the pursuer. Default `greedy`.
+    pub kind: PursuerKind,
+    /// Body radius, in m. Default 0.15.
+    pub radius: Real,
+    /// Speed limit, in m/s. Default 0.75 (the paper's table; its text says "twice as fast").
+    pub max_speed: Real,
+    /// Acceleration limit, in m/s^2. Default 3.0.
+    pub max_accel: Real,
+    /// Minimum spawn distance from every UAV, in m. Default 6.0.
+    pub spawn_min_distance: Real,
+    /// Smallest UAV cluster worth chasing. Default 3.
+    pub cluster_size: usize,
+    /// Linkage distance that joins UAVs into one cluster, in m. Default 3.0.
+    pub cluster_link: Real,
+    /// Greedy pursuer: position gain towards its aim point, in 1/s^2. Default 2.0.
+    pub chase_gain: Real,
+    /// Greedy pursuer: range within which obstacles and walls push it away, in m. Default 1.0.
+    pub avoid_range: Real,
+    /// Greedy pursuer: acceleration of that push at contact, in m/s^2. Default 4.0.
+    pub avoid_gain: Real,
+}
+
+impl Default for PursuerConfig {
+    fn default() -> Self {
+        Self {
+            kind: PursuerKind::Greedy,
+            radius: 0.15,
+            max_speed: 0.75,
+            max_accel: 3.0,
+            spawn_min_distance: 6.0,
+            cluster_size: 3,
+            cluster_link: 3.0,
+            chase_gain: 2.0,
+            avoid_range: 1.0,
+            avoid_gain: 4.0,
+        }
+    }
+}
+
+/// Static disc obstacles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// Obstacles per m^2 of arena; the count is round(density * area). Default 0.03 (12 on 400 m^2).
+    pub density: Real,
+    /// Disc radius, in m. Default 0.4.
+    pub radius: Real,
+    /// Minimum distance from an obstacle's surface to any target grid point, in m. Default 1.0.
+    pub target_clearance: Real,
+    /// Minimum distance from an obstacle's surface to the spawn box, in m. Default 1.0.
+    pub spawn_clearance: Real,
+    /// Minimum free gap between two obstacles and between an obstacle and a wall, in m. Default 0.5.
+    pub min_gap: Real,
+}
+
+impl Default for ObstacleConfig {
+    fn default() -> Self {
+        Self {
+            density: 0.03,
+            radius: 0.4,
+            target_clearance: 1.0,
+            spawn_clearance: 1.0,
+            min_gap: 0.5,
+        }
+    }
+}
+
+/// The candidate goal grid G and the active target regions drawn from it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TargetConfig {
+    /// Grid x coordinates, in m. Default [-8, 0, 8].
+    pub xs: Vec<Real>,
+    /// Grid y coordinates, in m. Default [-8, 0, 8]; G = xs x ys (3x3 by default).
+    pub ys: Vec<Real>,
+    /// Number K of simultaneously active target regions. Default 2.
+    pub active: usize,
+    /// Urgency decrease per step per covering formation (the paper's omega_d). Default 0.003.
+    pub urgency_decay: Real,
+    /// A formation covers a target when all members are within this distance of it, in m. Default 3.0.
+    pub cover_radius: Real,
+    /// Smallest group that counts as a formation (the paper's C_min). Default 3.
+    pub min_members: usize,
+    /// Largest formation error (Hausdorff distance to the ideal shape) that still covers, in m. Default 1.0.
+    pub max_formation_error: Real,
+}
+
+impl Default for TargetConfig {
+    fn default() -> Self {
+        Self {
+            xs: vec![-8.0, 0.0, 8.0],
+            ys: vec![-8.0, 0.0, 8.0],
+            active: 2,
+            urgency_decay: 0.003,
+            cover_radius: 3.0,
+            min_members: 3,
+            max_formation_error: 1.0,
+        }
+    }
+}
+
+/// On-board sensing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Observation radius delta_obs: the pursuer is seen within it, in m. Default 3.0.
+    pub obs_radius: Real,
+    /// Number of range rays, evenly spaced from +x counter-clockwise. Default 8.
+    pub rays: usize,
+    /// Maximum ray range, in m (a ray that hits nothing reads this). Default 3.0.
+    pub ray_range: Real,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self { obs_radius: 3.0, rays: 8, ray_range: 3.0 }
+    }
+}
+
+/// Neighbour communication.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommConfig {
+    /// Two UAVs are neighbours when closer than this, in m. Default 3.0 (= delta_obs).
+    pub radius: Real,
+    /// Messages hop through up to this many neighbours (1 = direct neighbours only). Default 1.
+    pub hops: usize,
+}
+
+impl Default for CommConfig {
+    fn default() -> Self {
+        Self { radius: 3.0, hops: 1 }
+    }
+}
+
+/// Everything [`crate::world::World`] needs, gathered from the top-level config sections.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WorldConfig {
+    /// Arena and walls.
+    pub arena: ArenaConfig,
+    /// UAV bodies and spawn.
+    pub uav: UavConfig,
+    /// Pursuer body and spawn.
+    pub pursuer: PursuerConfig,
+    /// Obstacle placement.
+    pub obstacles: ObstacleConfig,
+    /// Target grid and urgency.
+    pub targets: TargetConfig,
+    /// Rays and observation radius.
+    pub sensors: SensorConfig,
+    /// Neighbour radius and hops.
+    pub comm: CommConfig,
+}

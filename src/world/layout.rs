@@ -1,0 +1,168 @@
+//! Seeded placement of obstacles, UAV spawns and the pursuer spawn (pure geometry, no rapier).
+//!
+//! Each placement draws only from its own stream, so the obstacle field depends on the seed and
+//! the obstacle/target/arena settings alone, never on the number of UAVs or on the policy.
+
+use rand::RngExt;
+
+use crate::math::{Real, Vec2, vec2};
+use crate::rng::Rng;
+
+use super::config::WorldConfig;
+
+/// A static disc obstacle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstacle {
+    /// Centre, in m.
+    pub center: Vec2,
+    /// Radius, in m.
+    pub radius: Real,
+}
+
+/// Rejection attempts per body before a placement gives up (obstacles) or widens (spawn box).
+const MAX_TRIES: usize = 2_000;
+
+/// Number of obstacles the density asks for on this arena.
+pub fn obstacle_count(cfg: &WorldConfig) -> usize {
+    let side = 2.0 * cfg.arena.half_width;
+    (cfg.obstacles.density * side * side).round().max(0.0) as usize
+}
+
+/// Places obstacle discs uniformly, rejecting any that would sit within `target_clearance` of a
+/// grid point, within `spawn_clearance` of the spawn box, or within `min_gap` of another obstacle
+/// or a wall. Returns fewer than asked only when the rules leave no room (the caller reports it).
+pub fn place_obstacles(cfg: &WorldConfig, grid: &[Vec2], rng: &mut Rng) -> Vec<Obstacle> {
+    let o = &cfg.obstacles;
+    let want = obstacle_count(cfg);
+    let lim = cfg.arena.half_width - o.radius - o.min_gap;
+    let mut out: Vec<Obstacle> = Vec::with_capacity(want);
+    if lim <= 0.0 {
+        return out;
+    }
+    let s = cfg.uav.spawn_half_width;
+    for _ in 0..want {
+        for _ in 0..MAX_TRIES {
+            let c = vec2(rng.random_range(-lim..=lim), rng.random_range(-lim..=lim));
+            let near_target = grid.iter().any(|g| (c - g).norm() - o.radius < o.target_clearance);
+            // Distance from the centre to the spawn box [-s, s]^2.
+            let dx = (c.x.abs() - s).max(0.0);
+            let dy = (c.y.abs() - s).max(0.0);
+            let near_spawn = (dx * dx + dy * dy).sqrt() - o.radius < o.spawn_clearance;
+            let overlaps = out
+                .iter()
+                .any(|b| (c - b.center).norm() < o.radius + b.radius + o.min_gap);
+            if !near_target && !near_spawn && !overlaps {
+                out.push(Obstacle { center: c, radius: o.radius });
+                break;
+            }
+        }
+    }
+    out
+}
+
+/// Spawns `cfg.uav.count` UAVs uniformly in the spawn box without overlap (surface gap at least
+/// `spawn_gap`). A box too small for the swarm grows by 10% whenever a body finds no room.
+pub fn spawn_uavs(cfg: &WorldConfig, rng: &mut Rng) -> Vec<Vec2> {
+    let u = &cfg.uav;
+    let min_d = 2.0 * u.radius + u.spawn_gap;
+    let max_half = cfg.arena.half_width - u.radius;
+    let mut half = u.spawn_half_width.min(max_half);
+    let mut out: Vec<Vec2> = Vec::with_capacity(u.count);
+    while out.len() < u.count {
+        let mut placed = false;
+        for _ in 0..MAX_TRIES {
+            let p = vec2(rng.random_range(-half..=half), rng.random_range(-half..=half));
+            if out.iter().all(|q| (p - q).norm() >= min_d) {
+                out.push(p);
+                placed = true;
+                break;
+            }
+        }
+        if !placed {
+            half = (half * 1.1).min(max_half);
+        }
+    }
+    out
+}
+
+/// Spawns the pursuer uniformly in the arena, at least `spawn_min_distance` from every UAV and
+/// clear of obstacles; when no such point is found it takes the candidate farthest from the swarm.
+pub fn spawn_pursuer(cfg: &WorldConfig, uavs: &[Vec2], obstacles: &[Obstacle], rng: &mut Rng) -> Vec2 {
+    let p = &cfg.pursuer;
+    let lim = cfg.arena.half_width - p.radius - 0.05;
+    let mut best = vec2(lim, lim);
+    let mut best_d = Real::NEG_INFINITY;
+    for _ in 0..MAX_TRIES {
+        let c = vec2(rng.random_range(-lim..=lim), rng.random_range(-lim..=lim));
+        if obstacles.iter().any(|o| (c - o.center).norm() < o.radius + p.radius + 0.1) {
+            continue;
+        }
+        let d = uavs.iter().map(|q| (c - q).norm()).fold(Real::INFINITY, Real::min);
+        if d >= p.spawn_min_distance {
+            return c;
+        }
+        if d > best_d {
+            best_d = d;
+            best = c;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{Stream, stream};
+
+    fn grid() -> Vec<Vec2> {
+        let v = [-8.0, 0.0, 8.0];
+        v.iter().flat_map(|&y| v.iter().map(move |&x| vec2(x, y))).collect()
+    }
+
+    #[test]
+    fn default_density_gives_twelve_obstacles_that_respect_every_rule() {
+        let cfg = WorldConfig::default();
+        assert_eq!(obstacle_count(&cfg), 12);
+        for seed in 0..50 {
+            let obs = place_obstacles(&cfg, &grid(), &mut stream(seed, Stream::Obstacles));
+            assert_eq!(obs.len(), 12, "seed {seed}");
+            for (i, a) in obs.iter().enumerate() {
+                for g in grid() {
+                    assert!((a.center - g).norm() - a.radius >= 1.0);
+                }
+                assert!(a.center.x.abs().max(a.center.y.abs()) - a.radius >= 2.0 + 1.0 - 1e-9);
+                assert!(a.center.x.abs() + a.radius <= 10.0 - 0.5 + 1e-9);
+                for b in &obs[i + 1..] {
+                    assert!((a.center - b.center).norm() >= 0.8 + 0.5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn spawns_do_not_overlap_and_pursuer_keeps_its_distance() {
+        let mut cfg = WorldConfig::default();
+        cfg.uav.count = 11;
+        for seed in 0..50 {
+            let uavs = spawn_uavs(&cfg, &mut stream(seed, Stream::Spawn));
+            assert_eq!(uavs.len(), 11);
+            for (i, a) in uavs.iter().enumerate() {
+                assert!(a.x.abs() <= 2.0 && a.y.abs() <= 2.0);
+                for b in &uavs[i + 1..] {
+                    assert!((a - b).norm() >= 0.3 - 1e-12);
+                }
+            }
+            let obs = place_obstacles(&cfg, &grid(), &mut stream(seed, Stream::Obstacles));
+            let e = spawn_pursuer(&cfg, &uavs, &obs, &mut stream(seed, Stream::Pursuer));
+            assert!(uavs.iter().all(|u| (u - e).norm() >= 6.0));
+        }
+    }
+
+    #[test]
+    fn a_crowded_spawn_box_grows_instead_of_looping_forever() {
+        let mut cfg = WorldConfig::default();
+        cfg.uav.count = 256;
+        let uavs = spawn_uavs(&cfg, &mut stream(1, Stream::Spawn));
+        assert_eq!(uavs.len(), 256);
+    }
+}
