@@ -1,0 +1,93 @@
+//! The hierarchical episode loop: pi_H every `decision_interval` steps, pi_M and pi_L every step.
+
+use serde::Serialize;
+
+use crate::env::{
+    EnvConfig, EpisodeInfo, GreedyPursuer, IdlePursuer, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv,
+};
+use crate::math::Real;
+use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
+use crate::world::PursuerKind;
+
+/// Sees an episode as it runs (recorders, progress, tests). Every method has an empty default.
+pub trait EpisodeObserver {
+    /// After a decision round, before the goals take effect on the next step.
+    fn on_decision(&mut self, _env: &SwarmEnv, _decisions: &[Decision]) {}
+    /// After every step.
+    fn on_step(&mut self, _env: &SwarmEnv, _outcome: &StepOutcome) {}
+}
+
+/// An observer that does nothing.
+impl EpisodeObserver for () {}
+
+/// The outcome of one episode.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct EpisodeResult {
+    /// Episode seed.
+    pub seed: u64,
+    /// Sum of the weighted reward R over the episode.
+    pub reward: Real,
+    /// Sums of each reward component over the episode.
+    pub terms: RewardTerms,
+    /// The environment's statistics.
+    pub info: EpisodeInfo,
+    /// Decision rounds taken.
+    pub decisions: usize,
+    /// How often an agent's final goal differed from its initial intent (consensus changes).
+    pub goal_changes: usize,
+}
+
+/// The pursuer policy the config names.
+pub fn make_pursuer(kind: PursuerKind) -> Box<dyn PursuerPolicy> {
+    match kind {
+        PursuerKind::Greedy => Box::new(GreedyPursuer::new()),
+        PursuerKind::None => Box::new(IdlePursuer),
+    }
+}
+
+/// Runs one episode of `seed` to its step limit.
+pub fn run_episode(
+    cfg: &EnvConfig,
+    policy: &mut dyn HighLevelPolicy,
+    pursuer: &mut dyn PursuerPolicy,
+    seed: u64,
+    observer: &mut dyn EpisodeObserver,
+) -> EpisodeResult {
+    let mut env = SwarmEnv::new(cfg.clone(), seed);
+    policy.reset(seed);
+    pursuer.reset(seed);
+    let mut result = EpisodeResult { seed, ..EpisodeResult::default() };
+    let mut state = Vec::new();
+    let mut goals = Vec::new();
+    while !env.done() {
+        if env.decision_due() {
+            let observations = env.observations();
+            let reach: Vec<Vec<usize>> =
+                (0..env.num_agents()).map(|i| env.reachable(i, cfg.world.comm.hops)).collect();
+            env.state_vector(&mut state);
+            let ctx = DecisionContext {
+                step: env.step_index(),
+                observations: &observations,
+                reach: &reach,
+                goal_points: env.goal_points(),
+                max_formation: cfg.control.max_group,
+                min_formation: cfg.world.targets.min_members,
+                half_width: cfg.world.arena.half_width,
+                state: &state,
+            };
+            let decisions = policy.decide(&ctx);
+            goals.clear();
+            goals.extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));
+            result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
+            result.decisions += 1;
+            observer.on_decision(&env, &decisions);
+            env.set_goals(&goals);
+        }
+        let out = env.step(pursuer);
+        result.reward += out.reward;
+        result.terms.add(&out.terms);
+        observer.on_step(&env, &out);
+    }
+    result.info = env.info().clone();
+    result
+}

@@ -1,0 +1,1 @@
+//! The real `rally` binary in a temp directory.

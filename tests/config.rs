@@ -1,0 +1,1 @@
+//! Config layering, validation and the shipped files.

@@ -1,0 +1,1 @@
+//! SwarmEnv on hand-built and seeded scenes.
