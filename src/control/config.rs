@@ -10,6 +10,10 @@ use crate::math::Real;
 pub struct ControlConfig {
     /// Radius of the regular polygon the first ring of a formation sits on, in m. Default 0.8.
     pub formation_radius: Real,
+    /// Smallest centre distance between neighbouring slots, in m: a ring grows beyond
+    /// `formation_radius` when its polygon would be tighter (7-8 members at 0.8 m). Default 0.7
+    /// (a 0.5 m free gap between 0.1 m discs, where the collision penalty K starts).
+    pub min_slot_spacing: Real,
     /// Extra radius of each further ring when a group larger than `max_group` splits, in m. Default 0.8.
     pub ring_spacing: Real,
     /// Smallest group that is a formation (the paper's C_min). Default 3.
@@ -22,13 +26,16 @@ pub struct ControlConfig {
     pub kd: Real,
     /// The pursuer repels agents closer than this, in m. Default 2.0.
     pub pursuer_radius: Real,
-    /// Pursuer repulsion at contact, falling linearly to 0 at `pursuer_radius`, in m/s^2. Default 6.0.
+    /// Flee acceleration from the pursuer, in m/s^2. Inside `pursuer_radius` the command blends
+    /// from slot tracking (weight 1 - w) to fleeing (weight w), w rising linearly from 0 at the
+    /// radius to 1 at contact. Default 3.0.
     pub pursuer_gain: Real,
-    /// Obstacles and walls repel agents whose free distance is below this, in m (0 disables). Default 0.6.
+    /// Obstacles and walls repel agents whose free distance is below this, in m (0 disables). Default 1.0.
     pub obstacle_range: Real,
-    /// Obstacle repulsion at contact, falling linearly to 0 at `obstacle_range`, in m/s^2. Default 3.0.
+    /// Obstacle repulsion at contact, falling linearly to 0 at `obstacle_range`, in m/s^2; an
+    /// obstacle ahead adds the same amount sideways so agents slide around it. Default 4.0.
     pub obstacle_gain: Real,
-    /// Neighbours repel each other when their free gap is below this, in m (0 disables). Default 0.3.
+    /// Neighbours repel each other when their free gap is below this, in m (0 disables). Default 0.6.
     pub separation_range: Real,
     /// Separation push at contact, falling linearly to 0 at `separation_range`, in m/s^2. Default 3.0.
     pub separation_gain: Real,
@@ -38,16 +45,17 @@ impl Default for ControlConfig {
     fn default() -> Self {
         Self {
             formation_radius: 0.8,
+            min_slot_spacing: 0.7,
             ring_spacing: 0.8,
             min_group: 3,
             max_group: 8,
             kp: 2.0,
             kd: 0.5,
             pursuer_radius: 2.0,
-            pursuer_gain: 6.0,
-            obstacle_range: 0.6,
-            obstacle_gain: 3.0,
-            separation_range: 0.3,
+            pursuer_gain: 3.0,
+            obstacle_range: 1.0,
+            obstacle_gain: 4.0,
+            separation_range: 0.6,
             separation_gain: 3.0,
         }
     }

@@ -159,7 +159,7 @@ fn split_and_assign(
         let mut chunk: Vec<usize> = members[start..start + size].to_vec();
         chunk.sort_unstable();
         start += size;
-        let radius = cfg.formation_radius + ring as Real * cfg.ring_spacing;
+        let radius = ring_radius(cfg, size) + ring as Real * cfg.ring_spacing;
         let ordered = assign_slots(positions, &chunk, center, radius);
         let g = plan.groups.len();
         let group = Group { goal, center, radius, members: ordered };
@@ -169,6 +169,16 @@ fn split_and_assign(
         }
         plan.groups.push(group);
     }
+}
+
+/// Radius of an `m`-slot ring: `formation_radius`, widened so neighbouring slots stay
+/// `min_slot_spacing` apart (the side of a regular m-gon of radius r is 2 r sin(pi / m)).
+pub fn ring_radius(cfg: &ControlConfig, m: usize) -> Real {
+    if m < 2 {
+        return cfg.formation_radius;
+    }
+    let side = 2.0 * (std::f64::consts::PI / m as Real).sin();
+    cfg.formation_radius.max(cfg.min_slot_spacing / side)
 }
 
 /// Members reordered so that `result[k]` takes polygon vertex `k`, minimising the total squared
@@ -235,6 +245,11 @@ mod tests {
         inner.sort();
         assert_eq!(inner, vec![5, 6, 7, 8, 9, 10]);
         assert!((plan.groups[1].radius - 1.6).abs() < 1e-12);
+        // Eight slots at 0.8 m would sit 0.61 m apart; the ring widens to keep 0.7 m.
+        let cfg = ControlConfig::default();
+        assert_eq!(ring_radius(&cfg, 6), 0.8);
+        let r8 = ring_radius(&cfg, 8);
+        assert!((2.0 * r8 * (std::f64::consts::PI / 8.0).sin() - 0.7).abs() < 1e-12);
         for g in &plan.groups {
             assert!(g.members.len() >= 3 && g.members.len() <= 8);
         }

@@ -9,5 +9,5 @@ mod formation;
 mod nominal;
 
 pub use config::ControlConfig;
-pub use formation::{FormationPlan, Group, Planner, ideal_shape};
+pub use formation::{FormationPlan, Group, Planner, ideal_shape, ring_radius};
 pub use nominal::nominal_command;

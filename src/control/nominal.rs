@@ -34,16 +34,28 @@ pub fn nominal_command(
     let mut u = (slot - p) * cfg.kp - v * cfg.kd;
 
     if pursuer_visible {
+        // Inside the pursuer radius, fleeing takes over from slot tracking in proportion to how
+        // close it is (a sum alone lets the slot pull the agent back into reach).
         let away = p - world.pursuer_position();
-        let d = away.norm();
-        u += unit_or_zero(away) * ramp(cfg.pursuer_gain, cfg.pursuer_radius, d);
+        let w = ramp(1.0, cfg.pursuer_radius, away.norm());
+        u = u * (1.0 - w) + unit_or_zero(away) * (w * cfg.pursuer_gain);
     }
 
     if cfg.obstacle_range > 0.0 {
+        let heading = unit_or_zero(v);
         for o in world.obstacles() {
             let away = p - o.center;
             let free = away.norm() - o.radius - r;
-            u += unit_or_zero(away) * ramp(cfg.obstacle_gain, cfg.obstacle_range, free);
+            let push = ramp(cfg.obstacle_gain, cfg.obstacle_range, free);
+            if push > 0.0 {
+                let n = unit_or_zero(away);
+                u += n * push;
+                // Heading into it: slide along it, on the side the motion already favours.
+                if heading.dot(&n) < 0.0 {
+                    let t = vec2(-n.y, n.x);
+                    u += t * (push * t.dot(&heading).signum());
+                }
+            }
         }
         let h = wc.arena.half_width;
         for (free, dir) in [

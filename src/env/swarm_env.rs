@@ -169,6 +169,19 @@ impl SwarmEnv {
         self.replan();
     }
 
+    /// Places agent `i` at `position` with `velocity` (hand-built scenes); neighbours and the
+    /// formation plan follow at once.
+    pub fn place_agent(&mut self, i: usize, position: Vec2, velocity: Vec2) {
+        self.world.set_uav_state(i, position, velocity);
+        self.refresh_neighbours();
+        self.replan();
+    }
+
+    /// Places the pursuer (hand-built scenes).
+    pub fn place_pursuer(&mut self, position: Vec2, velocity: Vec2) {
+        self.world.set_pursuer_state(position, velocity);
+    }
+
     /// Direct neighbour lists (centres closer than the communication radius), by agent.
     pub fn neighbours(&self) -> &[Vec<usize>] {
         &self.neighbours

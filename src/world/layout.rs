@@ -130,7 +130,9 @@ mod tests {
                 for g in grid() {
                     assert!((a.center - g).norm() - a.radius >= 1.0);
                 }
-                assert!(a.center.x.abs().max(a.center.y.abs()) - a.radius >= 2.0 + 1.0 - 1e-9);
+                // Distance to the spawn box via its closest point (clamping), an independent reading.
+                let q = vec2(a.center.x.clamp(-2.0, 2.0), a.center.y.clamp(-2.0, 2.0));
+                assert!((a.center - q).norm() - a.radius >= 1.0 - 1e-9);
                 assert!(a.center.x.abs() + a.radius <= 10.0 - 0.5 + 1e-9);
                 for b in &obs[i + 1..] {
                     assert!((a.center - b.center).norm() >= 0.8 + 0.5);

@@ -312,6 +312,27 @@ impl World {
         out.sort_unstable();
     }
 
+    /// Teleports UAV `i` (hand-built scenes, tests). Sensors see the new state at once.
+    pub fn set_uav_state(&mut self, i: usize, position: Vec2, velocity: Vec2) {
+        let Some(&h) = self.uav_bodies.get(i) else { return };
+        let b = &mut self.physics.bodies[h];
+        b.set_translation(to_r(position), true);
+        b.set_linvel(to_r(velocity), true);
+        self.positions[i] = position;
+        self.velocities[i] = velocity;
+        self.physics.detect_collisions(&(), &());
+    }
+
+    /// Teleports the pursuer (hand-built scenes, tests).
+    pub fn set_pursuer_state(&mut self, position: Vec2, velocity: Vec2) {
+        let b = &mut self.physics.bodies[self.pursuer_body];
+        b.set_translation(to_r(position), true);
+        b.set_linvel(to_r(velocity), true);
+        self.pursuer_pos = position;
+        self.pursuer_vel = velocity;
+        self.physics.detect_collisions(&(), &());
+    }
+
     /// Moves the pursuer far outside the arena, where it touches and threatens nothing (used
     /// when `pursuer.kind = "none"`).
     pub fn park_pursuer(&mut self) {

@@ -1,0 +1,161 @@
+//! Statistics over the episodes of an evaluation: per metric, the mean, sample standard deviation,
+//! 95% confidence interval of the mean (Student's t with n - 1 degrees of freedom), min and max.
+//!
+//! The metrics are read from [`EpisodeResult`]s in a fixed order ([`METRICS`]), so a summary is a
+//! pure function of the results and identical for identical results.
+
+use serde::Serialize;
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use super::episode::EpisodeResult;
+
+/// The metrics summarised for every evaluation, in table order, with what each one is.
+pub const METRICS: &[(&str, &str)] = &[
+    ("reward", "total weighted reward R, summed over the episode"),
+    ("formation", "formation term F, episode sum"),
+    ("navigation", "navigation term N, episode sum"),
+    ("completion", "completion term C, episode sum"),
+    ("enemy", "enemy term E, episode sum"),
+    ("collision", "collision term K, episode sum"),
+    ("targets_completed", "targets whose urgency reached 0"),
+    ("coverage_steps", "target-steps with an active target covered"),
+    ("collisions", "UAV contacts with obstacles, walls or UAVs"),
+    ("pursuer_contacts", "UAV contacts with the pursuer"),
+    ("min_separation", "smallest UAV-UAV centre distance, in m"),
+    ("threat_time", "agent-seconds within the pursuer's enemy radius, in s"),
+    ("goal_changes", "final goals that differed from the initial intent"),
+];
+
+/// The value of every metric of [`METRICS`] for one episode, in the same order.
+pub fn metric_values(r: &EpisodeResult) -> [f64; 13] {
+    [
+        r.reward,
+        r.terms.formation,
+        r.terms.navigation,
+        r.terms.completion,
+        r.terms.enemy,
+        r.terms.collision,
+        r.info.targets_completed as f64,
+        r.info.coverage_steps as f64,
+        r.info.collisions as f64,
+        r.info.pursuer_contacts as f64,
+        r.info.min_separation,
+        r.info.threat_time,
+        r.goal_changes as f64,
+    ]
+}
+
+/// One metric summarised over the episodes of an evaluation.
+///
+/// `std` and the confidence bounds are `None` (JSON `null`) when they are undefined, i.e. for a
+/// single episode.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MetricSummary {
+    /// Metric name, one of [`METRICS`].
+    pub metric: String,
+    /// Sample mean.
+    pub mean: f64,
+    /// Sample standard deviation (divisor n - 1).
+    pub std: Option<f64>,
+    /// Lower bound of the 95% confidence interval of the mean.
+    pub ci95_low: Option<f64>,
+    /// Upper bound of the 95% confidence interval of the mean.
+    pub ci95_high: Option<f64>,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl MetricSummary {
+    /// Summarises `values` (at least one; an empty slice gives NaN mean and infinite bounds).
+    pub fn of(metric: &str, values: &[f64]) -> Self {
+        let n = values.len();
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (std, half) = if n >= 2 {
+            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            let std = var.sqrt();
+            (Some(std), Some(t_quantile_975(n - 1) * std / (n as f64).sqrt()))
+        } else {
+            (None, None)
+        };
+        Self {
+            metric: metric.to_string(),
+            mean,
+            std,
+            ci95_low: half.map(|h| mean - h),
+            ci95_high: half.map(|h| mean + h),
+            min,
+            max,
+        }
+    }
+
+    /// Half the width of the confidence interval, when it is defined.
+    pub fn ci95_half_width(&self) -> Option<f64> {
+        Some((self.ci95_high? - self.ci95_low?) / 2.0)
+    }
+}
+
+/// The 0.975 quantile of Student's t with `dof` degrees of freedom (>= 1).
+fn t_quantile_975(dof: usize) -> f64 {
+    // `new` only fails for a non-positive scale or freedom, which `dof >= 1` rules out.
+    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::NAN, |t| t.inverse_cdf(0.975))
+}
+
+/// Summarises every metric of [`METRICS`] over `results`.
+pub fn summarize(results: &[EpisodeResult]) -> Vec<MetricSummary> {
+    let rows: Vec<[f64; 13]> = results.iter().map(metric_values).collect();
+    METRICS
+        .iter()
+        .enumerate()
+        .map(|(m, (name, _))| {
+            let column: Vec<f64> = rows.iter().map(|row| row[m]).collect();
+            MetricSummary::of(name, &column)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn t_quantiles_match_the_printed_tables() {
+        // Two-sided 95%: t_{0.975} for 1, 2, 29 dof and the normal limit.
+        assert!((t_quantile_975(1) - 12.706).abs() < 1e-3);
+        assert!((t_quantile_975(2) - 4.303).abs() < 1e-3);
+        assert!((t_quantile_975(29) - 2.045).abs() < 1e-3);
+        assert!((t_quantile_975(100_000) - 1.960).abs() < 1e-3);
+    }
+
+    #[test]
+    fn summary_by_hand() {
+        let s = MetricSummary::of("x", &[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(s.mean, 2.5);
+        let std = (5.0f64 / 3.0).sqrt();
+        assert!((s.std.unwrap() - std).abs() < 1e-12);
+        let half = 3.182446 * std / 2.0;
+        assert!((s.ci95_half_width().unwrap() - half).abs() < 1e-5);
+        assert_eq!((s.min, s.max), (1.0, 4.0));
+    }
+
+    #[test]
+    fn one_episode_has_no_spread() {
+        let s = MetricSummary::of("x", &[7.0]);
+        assert_eq!((s.mean, s.min, s.max), (7.0, 7.0, 7.0));
+        assert_eq!((s.std, s.ci95_low, s.ci95_high), (None, None, None));
+    }
+
+    #[test]
+    fn every_metric_is_summarised_in_order() {
+        let results = vec![EpisodeResult { seed: 3, reward: -2.0, ..EpisodeResult::default() }; 2];
+        let summary = summarize(&results);
+        let names: Vec<&str> = summary.iter().map(|s| s.metric.as_str()).collect();
+        let expected: Vec<&str> = METRICS.iter().map(|m| m.0).collect();
+        assert_eq!(names, expected);
+        assert_eq!(summary[0].mean, -2.0);
+        assert_eq!(summary[0].std, Some(0.0));
+    }
+}
