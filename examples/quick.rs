@@ -30,10 +30,32 @@ fn main() {
         let mut pol = make_policy(&cfg.policy);
         let mut pur = make_pursuer(cfg.pursuer.kind);
         let r = run_episode(&cfg.env(), pol.as_mut(), pur.as_mut(), seed, &mut ());
-        let v = [r.reward, r.terms.formation, r.terms.navigation, r.terms.completion, r.terms.enemy, r.terms.collision,
-            r.info.targets_completed as f64, r.info.collisions as f64, r.info.threat_time];
-        for k in 0..9 { sum[k] += v[k] / n as f64; }
+        let v = [
+            r.reward,
+            r.terms.formation,
+            r.terms.navigation,
+            r.terms.completion,
+            r.terms.enemy,
+            r.terms.collision,
+            r.info.targets_completed as f64,
+            r.info.collisions as f64,
+            r.info.threat_time,
+        ];
+        for k in 0..9 {
+            sum[k] += v[k] / n as f64;
+        }
     }
-    println!("R {:.0} F {:.0} N {:.0} C {:.0} E {:.0} K {:.0} done {:.2} coll {:.1} threat {:.0}   ({:.2} s)",
-        sum[0], sum[1], sum[2], sum[3], sum[4], sum[5], sum[6], sum[7], sum[8], t.elapsed().as_secs_f64());
+    println!(
+        "R {:.0} F {:.0} N {:.0} C {:.0} E {:.0} K {:.0} done {:.2} coll {:.1} threat {:.0}   ({:.2} s)",
+        sum[0],
+        sum[1],
+        sum[2],
+        sum[3],
+        sum[4],
+        sum[5],
+        sum[6],
+        sum[7],
+        sum[8],
+        t.elapsed().as_secs_f64()
+    );
 }

@@ -17,11 +17,7 @@ pub fn vec2(x: Real, y: Real) -> Vec2 {
 #[inline]
 pub fn clamp_norm(v: Vec2, max: Real) -> Vec2 {
     let n2 = v.norm_squared();
-    if n2 > max * max && n2 > 0.0 {
-        v * (max / n2.sqrt())
-    } else {
-        v
-    }
+    if n2 > max * max && n2 > 0.0 { v * (max / n2.sqrt()) } else { v }
 }
 
 /// Unit vector along `v`, or zero when `v` is (numerically) zero.
@@ -61,11 +57,7 @@ pub fn hausdorff(a: &[Vec2], b: &[Vec2]) -> Real {
     }
     let directed = |x: &[Vec2], y: &[Vec2]| {
         x.iter()
-            .map(|p| {
-                y.iter()
-                    .map(|q| (p - q).norm())
-                    .fold(Real::INFINITY, Real::min)
-            })
+            .map(|p| y.iter().map(|q| (p - q).norm()).fold(Real::INFINITY, Real::min))
             .fold(0.0, Real::max)
     };
     directed(a, b).max(directed(b, a))

@@ -66,9 +66,12 @@ mod tests {
 
     #[test]
     fn same_seed_same_draws_and_streams_differ() {
-        let a: Vec<u64> = (0..4).map(|_| 0).scan(stream(7, Stream::Spawn), |r, _: u64| Some(r.random())).collect();
-        let b: Vec<u64> = (0..4).map(|_| 0).scan(stream(7, Stream::Spawn), |r, _: u64| Some(r.random())).collect();
-        let c: Vec<u64> = (0..4).map(|_| 0).scan(stream(7, Stream::Targets), |r, _: u64| Some(r.random())).collect();
+        let a: Vec<u64> =
+            (0..4).map(|_| 0).scan(stream(7, Stream::Spawn), |r, _: u64| Some(r.random())).collect();
+        let b: Vec<u64> =
+            (0..4).map(|_| 0).scan(stream(7, Stream::Spawn), |r, _: u64| Some(r.random())).collect();
+        let c: Vec<u64> =
+            (0..4).map(|_| 0).scan(stream(7, Stream::Targets), |r, _: u64| Some(r.random())).collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         let mut s0 = substream(7, Stream::Policy, 0);

@@ -101,15 +101,15 @@ impl Planner {
         plan.group_of.resize(n, usize::MAX);
         // Components in order of their smallest member (the root search is deterministic).
         let mut members = Vec::new();
-        for i in 0..n {
+        for (i, &goal) in goals.iter().enumerate() {
             if plan.group_of[i] != usize::MAX {
                 continue;
             }
             let root = find(&mut self.parent, i);
             members.clear();
             members.extend((i..n).filter(|&j| find(&mut self.parent, j) == root));
-            let center = goal_points.get(goals[i]).copied().unwrap_or_else(Vec2::zeros);
-            split_and_assign(&self.cfg, positions, goals[i], center, &mut members, plan);
+            let center = goal_points.get(goal).copied().unwrap_or_else(Vec2::zeros);
+            split_and_assign(&self.cfg, positions, goal, center, &mut members, plan);
         }
         &self.plan
     }
@@ -261,11 +261,7 @@ mod tests {
         let center = Vec2::zeros();
         let got = assign_slots(&pos, &[0, 1, 2, 3], center, 0.8);
         let cost = |order: &[usize]| -> Real {
-            order
-                .iter()
-                .enumerate()
-                .map(|(k, &a)| (pos[a] - polygon_vertex(4, k, 0.8)).norm_squared())
-                .sum()
+            order.iter().enumerate().map(|(k, &a)| (pos[a] - polygon_vertex(4, k, 0.8)).norm_squared()).sum()
         };
         let mut best = Real::INFINITY;
         let mut perm = [0usize, 1, 2, 3];

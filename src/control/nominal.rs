@@ -31,7 +31,9 @@ pub fn nominal_command(
     let v = world.velocities()[i];
     let wc = world.config();
     let r = wc.uav.radius;
-    let mut u = (slot - p) * cfg.kp - v * cfg.kd;
+    // Tracking is capped before the repulsions join, so a far slot cannot drown them.
+    let a_max = wc.uav.max_accel;
+    let mut u = clamp_norm((slot - p) * cfg.kp - v * cfg.kd, a_max);
 
     if pursuer_visible {
         // Inside the pursuer radius, fleeing takes over from slot tracking in proportion to how
@@ -76,7 +78,7 @@ pub fn nominal_command(
         }
     }
 
-    clamp_norm(u, wc.uav.max_accel)
+    clamp_norm(u, a_max)
 }
 
 #[cfg(test)]

@@ -105,7 +105,8 @@ impl PursuerPolicy for GreedyPursuer {
         let Some(aim) = self.aim(view) else { return -view.velocity };
         let to_aim = aim - p;
         let heading = unit_or_zero(to_aim);
-        let mut u = to_aim * cfg.chase_gain - view.velocity;
+        // The chase is capped before the avoidance terms join, so a far aim cannot drown them.
+        let mut u = clamp_norm(to_aim * cfg.chase_gain - view.velocity, cfg.max_accel);
         for o in view.obstacles {
             let away = p - o.center;
             let free = away.norm() - o.radius - cfg.radius;
@@ -162,6 +163,28 @@ mod tests {
         assert!((aim - vec2(-19.0 / 3.0, 1.0 / 3.0)).norm() < 1e-12);
         let u = g.act(&view(vec2(3.0, 0.0), &uavs, &cfg));
         assert!(u.x < 0.0 && u.norm() <= cfg.max_accel + 1e-12);
+    }
+
+    #[test]
+    fn steers_around_an_obstacle_in_its_way() {
+        use crate::dynamics::PointMass;
+        let cfg = PursuerConfig::default();
+        let uavs = [vec2(3.0, 0.0), vec2(3.0, 0.4), vec2(3.4, 0.0)];
+        let obstacles = [Obstacle { center: vec2(0.0, 0.05), radius: 0.4 }];
+        let model = PointMass::new(0.25, cfg.max_speed, cfg.max_accel);
+        let mut g = GreedyPursuer::new();
+        let (mut p, mut v) = (vec2(-3.0, 0.0), Vec2::zeros());
+        let mut closest = Real::INFINITY;
+        for _ in 0..200 {
+            let view =
+                PursuerView { position: p, velocity: v, obstacles: &obstacles, ..view(p, &uavs, &cfg) };
+            let a = g.act(&view);
+            (p, v) = model.step(p, v, a, 0.1);
+            closest = closest.min((p - obstacles[0].center).norm() - 0.4 - cfg.radius);
+        }
+        assert!(closest > 0.0, "touched the obstacle (free distance {closest})");
+        let c = vec2(3.4 / 3.0 + 2.0, 0.4 / 3.0);
+        assert!((p - c).norm() < 1.0, "ended at {p:?}, cluster centroid {c:?}");
     }
 
     #[test]

@@ -44,12 +44,7 @@ impl RewardTerms {
 
 /// N = sum_i kappa_{g_i} |p_i - p_{g_i}| / half_width, where `urgency[i]` is kappa of agent i's goal.
 pub fn navigation_term(positions: &[Vec2], goal_points: &[Vec2], urgency: &[Real], half_width: Real) -> Real {
-    positions
-        .iter()
-        .zip(goal_points)
-        .zip(urgency)
-        .map(|((p, g), k)| k * (p - g).norm() / half_width)
-        .sum()
+    positions.iter().zip(goal_points).zip(urgency).map(|((p, g), k)| k * (p - g).norm() / half_width).sum()
 }
 
 /// E = sum_i max(radius - |p_i - p_e|, 0).

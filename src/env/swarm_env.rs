@@ -268,7 +268,8 @@ impl SwarmEnv {
     pub fn state_vector(&self, out: &mut Vec<f32>) {
         let h = self.cfg.world.arena.half_width;
         out.clear();
-        let mut push = |p: Vec2, v: Vec2| out.extend([(p.x / h) as f32, (p.y / h) as f32, v.x as f32, v.y as f32]);
+        let mut push =
+            |p: Vec2, v: Vec2| out.extend([(p.x / h) as f32, (p.y / h) as f32, v.x as f32, v.y as f32]);
         for (p, v) in self.world.positions().iter().zip(self.world.velocities()) {
             push(*p, *v);
         }
@@ -277,7 +278,9 @@ impl SwarmEnv {
         let active = self.world.targets().active();
         for slot in 0..k {
             match active.get(slot) {
-                Some(t) => out.extend([(t.position.x / h) as f32, (t.position.y / h) as f32, t.urgency as f32]),
+                Some(t) => {
+                    out.extend([(t.position.x / h) as f32, (t.position.y / h) as f32, t.urgency as f32])
+                }
                 None => out.extend([0.0, 0.0, 0.0]),
             }
         }
@@ -308,7 +311,14 @@ impl SwarmEnv {
         self.commands.clear();
         for i in 0..n {
             let slot = self.planner.current().slot[i];
-            let u = nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], self.sees_pursuer(i));
+            let u = nominal_command(
+                &self.cfg.control,
+                &self.world,
+                i,
+                slot,
+                &self.neighbours[i],
+                self.sees_pursuer(i),
+            );
             self.commands.push(u);
         }
         for i in 0..n {
@@ -325,12 +335,7 @@ impl SwarmEnv {
         self.replan();
         let (terms, completed) = self.score();
         self.info.steps += 1;
-        StepOutcome {
-            terms,
-            reward: terms.total(&self.cfg.reward.weights),
-            completed,
-            done: self.done(),
-        }
+        StepOutcome { terms, reward: terms.total(&self.cfg.reward.weights), completed, done: self.done() }
     }
 
     fn refresh_neighbours(&mut self) {
@@ -386,7 +391,8 @@ impl SwarmEnv {
         self.goal_points.extend(self.goals.iter().map(|&g| grid[g]));
         self.urgency.clear();
         let inactive = self.cfg.reward.inactive_goal_urgency;
-        self.urgency.extend(self.goals.iter().map(|&g| self.world.targets().urgency_of(g).unwrap_or(inactive)));
+        self.urgency
+            .extend(self.goals.iter().map(|&g| self.world.targets().urgency_of(g).unwrap_or(inactive)));
         terms.navigation = navigation_term(positions, &self.goal_points, &self.urgency, wc.arena.half_width);
 
         // Enemy interference and threat time.

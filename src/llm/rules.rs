@@ -74,7 +74,8 @@ pub struct RulesReasoner {
 /// Distance from `q` to the segment `a`-`b`.
 fn point_segment_distance(q: Vec2, a: Vec2, b: Vec2) -> Real {
     let ab = b - a;
-    let t = if ab.norm_squared() > 0.0 { ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+    let t =
+        if ab.norm_squared() > 0.0 { ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
     (q - (a + ab * t)).norm()
 }
 
@@ -92,7 +93,8 @@ impl RulesReasoner {
         let at_goal = (1.0 - (g - e.position).norm() / r).max(0.0);
         let on_path = 0.5 * (1.0 - point_segment_distance(e.position, o.position, g) / r).max(0.0);
         let to_me = o.position - e.position;
-        let closing = if to_me.norm() > 1e-9 { (e.velocity.dot(&to_me) / to_me.norm()).max(0.0) } else { 0.0 };
+        let closing =
+            if to_me.norm() > 1e-9 { (e.velocity.dot(&to_me) / to_me.norm()).max(0.0) } else { 0.0 };
         at_goal.max(on_path) * (1.0 + closing.min(1.0))
     }
 
@@ -101,7 +103,9 @@ impl RulesReasoner {
         let p = grid[g];
         let urgency = o.targets.iter().find(|t| t.goal == g).map_or(0.0, |t| t.urgency);
         let dist = (p - o.position).norm() / (2.0 * half_width);
-        self.cfg.urgency_weight * urgency - self.cfg.distance_weight * dist - self.cfg.threat_weight * self.threat(o, p)
+        self.cfg.urgency_weight * urgency
+            - self.cfg.distance_weight * dist
+            - self.cfg.threat_weight * self.threat(o, p)
     }
 
     /// Stage 1: the best goal by score (ties to the lower index) and its sentence.
@@ -116,7 +120,10 @@ impl RulesReasoner {
         let (goal, score) = best;
         let threat = self.threat(o, grid[goal]);
         let urgent = o.targets.iter().any(|t| t.goal == goal);
-        let priority = if o.pursuer.is_some() && threat == 0.0 && o.targets.iter().any(|t| self.threat(o, t.position) > 0.0) {
+        let priority = if o.pursuer.is_some()
+            && threat == 0.0
+            && o.targets.iter().any(|t| self.threat(o, t.position) > 0.0)
+        {
             "evading the enemy"
         } else if urgent {
             "the most urgent target"
@@ -133,7 +140,13 @@ impl RulesReasoner {
         let m = others.len() + 1;
         match roles {
             0 | 1 => Role::Executor,
-            2 => if rank == 0 { Role::Commander } else { Role::Executor },
+            2 => {
+                if rank == 0 {
+                    Role::Commander
+                } else {
+                    Role::Executor
+                }
+            }
             _ => {
                 if roles >= 4 && closest_to_pursuer && m >= 4 && rank != 0 {
                     Role::Decoy
@@ -173,19 +186,25 @@ impl RulesReasoner {
                 // The goal most backed by leaders; ties to the best-scored leader.
                 let leaders = |m: &Message| matches!(m.role, Role::Commander | Role::Coordinator);
                 let backing = |g: GoalId| msgs.iter().filter(|m| leaders(m) && m.intent == g).count();
-                best_of(&|m| leaders(m) && msgs.iter().all(|n| !leaders(n) || backing(n.intent) <= backing(m.intent)))
-                    .map_or(own.goal, |m| m.intent)
+                best_of(&|m| {
+                    leaders(m) && msgs.iter().all(|n| !leaders(n) || backing(n.intent) <= backing(m.intent))
+                })
+                .map_or(own.goal, |m| m.intent)
             }
             Role::Decoy => {
                 // Away from the team: the grid point farthest from where the others go.
                 let team: Vec<Vec2> = msgs.iter().map(|m| grid[m.intent]).collect();
-                let far = |g: GoalId| team.iter().map(|q| (grid[g] - q).norm()).fold(Real::INFINITY, Real::min);
+                let far =
+                    |g: GoalId| team.iter().map(|q| (grid[g] - q).norm()).fold(Real::INFINITY, Real::min);
                 (0..grid.len()).fold(own.goal, |b, g| if far(g) > far(b) { g } else { b })
             }
         };
         if matches!(role, Role::Coordinator | Role::Executor) && support(goal) < min_formation {
             // Join the most supported goal in reach when it can make a formation and ours cannot.
-            if let Some(g) = (0..grid.len()).filter(|&g| support(g) >= min_formation).max_by_key(|&g| (support(g), usize::MAX - g)) {
+            if let Some(g) = (0..grid.len())
+                .filter(|&g| support(g) >= min_formation)
+                .max_by_key(|&g| (support(g), usize::MAX - g))
+            {
                 goal = g;
             }
         }
@@ -247,7 +266,14 @@ mod tests {
         let g = grid();
         let o = obs(vec2(0.0, 0.0), &[(8, 1.0), (0, 1.0)]);
         let own = Intent { goal: 0, score: 0.1, priority: "x", text: String::new() };
-        let msg = |agent, intent, role, score| Message { agent, position: Vec2::zeros(), velocity: Vec2::zeros(), intent, role, score };
+        let msg = |agent, intent, role, score| Message {
+            agent,
+            position: Vec2::zeros(),
+            velocity: Vec2::zeros(),
+            intent,
+            role,
+            score,
+        };
         let msgs = [msg(1, 8, Role::Commander, 0.9), msg(2, 8, Role::Executor, 0.2)];
         assert_eq!(r.consensus(&o, &own, Role::Commander, &msgs, &g, 3).0, 0);
         let (goal, text) = r.consensus(&o, &own, Role::Coordinator, &msgs, &g, 3);

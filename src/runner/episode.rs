@@ -77,7 +77,8 @@ pub fn run_episode(
             };
             let decisions = policy.decide(&ctx);
             goals.clear();
-            goals.extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));
+            goals
+                .extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));
             result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
             result.decisions += 1;
             observer.on_decision(&env, &decisions);

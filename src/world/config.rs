@@ -43,14 +43,7 @@ pub struct UavConfig {
 
 impl Default for UavConfig {
     fn default() -> Self {
-        Self {
-            count: 8,
-            radius: 0.1,
-            max_speed: 1.0,
-            max_accel: 3.0,
-            spawn_half_width: 2.0,
-            spawn_gap: 0.1,
-        }
+        Self { count: 8, radius: 0.1, max_speed: 1.0, max_accel: 3.0, spawn_half_width: 2.0, spawn_gap: 0.1 }
     }
 }
 
@@ -125,13 +118,7 @@ pub struct ObstacleConfig {
 
 impl Default for ObstacleConfig {
     fn default() -> Self {
-        Self {
-            density: 0.03,
-            radius: 0.4,
-            target_clearance: 1.0,
-            spawn_clearance: 1.0,
-            min_gap: 0.5,
-        }
+        Self { density: 0.03, radius: 0.4, target_clearance: 1.0, spawn_clearance: 1.0, min_gap: 0.5 }
     }
 }
 

@@ -48,9 +48,7 @@ pub fn place_obstacles(cfg: &WorldConfig, grid: &[Vec2], rng: &mut Rng) -> Vec<O
             let dx = (c.x.abs() - s).max(0.0);
             let dy = (c.y.abs() - s).max(0.0);
             let near_spawn = (dx * dx + dy * dy).sqrt() - o.radius < o.spawn_clearance;
-            let overlaps = out
-                .iter()
-                .any(|b| (c - b.center).norm() < o.radius + b.radius + o.min_gap);
+            let overlaps = out.iter().any(|b| (c - b.center).norm() < o.radius + b.radius + o.min_gap);
             if !near_target && !near_spawn && !overlaps {
                 out.push(Obstacle { center: c, radius: o.radius });
                 break;

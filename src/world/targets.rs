@@ -39,11 +39,7 @@ impl TargetSet {
     /// The grid `xs x ys` (row-major: y outer, x inner) with `cfg.active` distinct targets drawn
     /// uniformly from it by `rng` (the `targets` stream).
     pub fn new(cfg: &TargetConfig, mut rng: Rng) -> Self {
-        let grid: Vec<Vec2> = cfg
-            .ys
-            .iter()
-            .flat_map(|&y| cfg.xs.iter().map(move |&x| vec2(x, y)))
-            .collect();
+        let grid: Vec<Vec2> = cfg.ys.iter().flat_map(|&y| cfg.xs.iter().map(move |&x| vec2(x, y))).collect();
         let k = cfg.active.min(grid.len());
         let mut active = Vec::with_capacity(k);
         for _ in 0..k {

@@ -78,10 +78,8 @@ impl EventHandler for EventCollector {
         event: CollisionEvent,
         _pair: Option<&ContactPair>,
     ) {
-        if let CollisionEvent::Started(a, b, _) = event {
-            if let Ok(mut v) = self.started.lock() {
-                v.push((a, b));
-            }
+        if let (CollisionEvent::Started(a, b, _), Ok(mut v)) = (event, self.started.lock()) {
+            v.push((a, b));
         }
     }
 
@@ -134,14 +132,20 @@ impl World {
         let positions = spawn_uavs(cfg, &mut stream(seed, Stream::Spawn));
         let pursuer_pos = spawn_pursuer(cfg, &positions, &obstacles, &mut stream(seed, Stream::Pursuer));
 
-        let mut physics = PhysicsWorld::default();
-        physics.gravity = Vector::ZERO;
-        physics.integration_parameters.dt = dt;
+        let mut physics = PhysicsWorld {
+            gravity: Vector::ZERO,
+            integration_parameters: IntegrationParameters { dt, ..IntegrationParameters::default() },
+            ..PhysicsWorld::default()
+        };
 
         let h = cfg.arena.half_width;
         let t = cfg.arena.wall_thickness;
         let (walls, _) = physics.insert(RigidBodyBuilder::fixed(), wall(h + t, t / 2.0, 0.0, h + t / 2.0));
-        for (hx, hy, x, y) in [(h + t, t / 2.0, 0.0, -h - t / 2.0), (t / 2.0, h, h + t / 2.0, 0.0), (t / 2.0, h, -h - t / 2.0, 0.0)] {
+        for (hx, hy, x, y) in [
+            (h + t, t / 2.0, 0.0, -h - t / 2.0),
+            (t / 2.0, h, h + t / 2.0, 0.0),
+            (t / 2.0, h, -h - t / 2.0, 0.0),
+        ] {
             physics.insert_collider(wall(hx, hy, x, y), Some(walls));
         }
         for (k, o) in obstacles.iter().enumerate() {
@@ -161,10 +165,8 @@ impl World {
                 body
             })
             .collect();
-        let (pursuer_body, _) = physics.insert(
-            disc_body(pursuer_pos),
-            disc(cfg.pursuer.radius, G_PURSUER, BodyKind::Pursuer),
-        );
+        let (pursuer_body, _) =
+            physics.insert(disc_body(pursuer_pos), disc(cfg.pursuer.radius, G_PURSUER, BodyKind::Pursuer));
         // Brings the broad phase up to date so sensors work before the first step.
         physics.detect_collisions(&(), &());
 
@@ -303,10 +305,11 @@ impl World {
             &shape,
             QueryFilter::default().groups(groups),
         ) {
-            if let Some(BodyKind::Uav(j)) = BodyKind::decode(c.user_data) {
-                if j != i && (self.positions[j] - p).norm() < radius {
-                    out.push(j);
-                }
+            if let Some(BodyKind::Uav(j)) = BodyKind::decode(c.user_data)
+                && j != i
+                && (self.positions[j] - p).norm() < radius
+            {
+                out.push(j);
             }
         }
         out.sort_unstable();
@@ -355,11 +358,8 @@ impl World {
     pub fn static_clearance_at(&self, p: Vec2, radius: Real) -> Real {
         let h = self.cfg.arena.half_width;
         let wall = (h - p.x.abs()).min(h - p.y.abs());
-        let obst = self
-            .obstacles
-            .iter()
-            .map(|o| (p - o.center).norm() - o.radius)
-            .fold(Real::INFINITY, Real::min);
+        let obst =
+            self.obstacles.iter().map(|o| (p - o.center).norm() - o.radius).fold(Real::INFINITY, Real::min);
         (wall.min(obst) - radius).max(0.0)
     }
 }
@@ -374,11 +374,7 @@ fn wall(hx: Real, hy: Real, x: Real, y: Real) -> ColliderBuilder {
 }
 
 fn disc_body(p: Vec2) -> RigidBodyBuilder {
-    RigidBodyBuilder::dynamic()
-        .translation(to_r(p))
-        .lock_rotations()
-        .linear_damping(0.0)
-        .can_sleep(false)
+    RigidBodyBuilder::dynamic().translation(to_r(p)).lock_rotations().linear_damping(0.0).can_sleep(false)
 }
 
 fn disc(radius: Real, group: Group, kind: BodyKind) -> ColliderBuilder {
