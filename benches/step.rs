@@ -2,6 +2,8 @@
 //! one environment step (11 agents, 12 obstacles, nominal controller, greedy pursuer) and one full
 //! 1000-step episode with the rules policy.
 
+#![allow(missing_docs)] // criterion_group! generates undocumented items
+
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

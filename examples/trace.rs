@@ -45,7 +45,7 @@ fn main() {
             env.set_goals(&goals);
         }
         let out = env.step(&mut pur);
-        if env.step_index() % 25 == 0 {
+        if env.step_index().is_multiple_of(25) {
             let p = env.world().positions();
             let pe = env.world().pursuer_position();
             let dmin = p.iter().map(|q| (q - pe).norm()).fold(f64::INFINITY, f64::min);

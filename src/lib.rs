@@ -14,3 +14,4 @@ pub mod llm;
 pub mod policy;
 pub mod runner;
 pub mod config;
+pub mod cli;

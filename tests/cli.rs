@@ -1,1 +1,246 @@
-//! The real `rally` binary in a temp directory.
+//! The real `rally` binary in a temp directory: `eval` output and run directory, reproducibility
+//! across reruns and thread counts, `config`, and one-line errors with exit code 2 on bad input.
+
+use std::fs;
+use std::io::Read;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use rally::config::Config;
+use serde_json::Value;
+
+/// Short episodes keep these tests fast in every profile.
+const SHORT: &[&str] = &["--set", "episode.steps=100"];
+
+/// Runs `rally ARGS` in `dir` with a closed stdin.
+fn rally(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rally"))
+        .args(args)
+        .current_dir(dir)
+        .stdin(Stdio::null())
+        .output()
+        .expect("cannot start the rally binary")
+}
+
+/// Runs `rally ARGS`, asserts success, and returns stdout.
+fn ok(dir: &Path, args: &[&str]) -> String {
+    let out = rally(dir, args);
+    assert!(
+        out.status.success(),
+        "rally {args:?} failed ({:?})\n--- stdout\n{}\n--- stderr\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("stdout is not UTF-8")
+}
+
+/// `rally eval --format json --out OUT ARGS... --set episode.steps=100`, parsed.
+fn eval_json(dir: &Path, out: &str, args: &[&str]) -> Value {
+    let mut all = vec!["eval", "--format", "json", "--out", out];
+    all.extend_from_slice(args);
+    all.extend_from_slice(SHORT);
+    serde_json::from_str(&ok(dir, &all)).expect("eval --format json did not print JSON")
+}
+
+fn seeds(report: &Value) -> Vec<u64> {
+    report["episodes"]
+        .as_array()
+        .expect("episodes is a list")
+        .iter()
+        .map(|e| e["seed"].as_u64().unwrap())
+        .collect()
+}
+
+fn read_config(path: &Path) -> Config {
+    let text = fs::read_to_string(path).expect("config.toml missing");
+    toml::from_str(&text).expect("config.toml does not parse back into a Config")
+}
+
+#[test]
+fn eval_json_has_seeded_episodes_and_writes_the_run_dir() {
+    let tmp = tempfile::tempdir().unwrap();
+    let report = eval_json(tmp.path(), "run", &["--episodes", "3", "--seed", "40"]);
+    assert_eq!(seeds(&report), vec![40, 41, 42]);
+    assert_eq!(report["episode_count"], 3);
+    assert_eq!(report["policy"], "rules");
+    assert_eq!(report["agents"], 8, "the default swarm is 8 UAVs");
+    let metrics: Vec<&str> =
+        report["summary"].as_array().unwrap().iter().map(|m| m["metric"].as_str().unwrap()).collect();
+    for m in ["reward", "formation", "navigation", "completion", "enemy", "collision", "targets_completed"] {
+        assert!(metrics.contains(&m), "summary lacks {m}: {metrics:?}");
+    }
+    assert!(report.get("wall_seconds").is_none(), "wall-clock time would break bit-identical reruns");
+
+    let run = tmp.path().join("run");
+    let on_disk: Value = serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, report, "stdout JSON and results.json differ");
+    let cfg = read_config(&run.join("config.toml"));
+    assert_eq!((cfg.seed, cfg.eval.episodes, cfg.episode.steps, cfg.uav.count), (40, 3, 100, 8));
+    let leftovers: Vec<_> = fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n.to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "temp files left behind: {leftovers:?}");
+}
+
+#[test]
+fn agents_flag_reaches_the_report_and_the_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let report = eval_json(tmp.path(), "run", &["--agents", "11", "--episodes", "1"]);
+    assert_eq!(report["agents"], 11);
+    assert_eq!(read_config(&tmp.path().join("run/config.toml")).uav.count, 11);
+}
+
+#[test]
+fn config_toml_in_the_run_dir_is_what_rally_config_prints() {
+    let tmp = tempfile::tempdir().unwrap();
+    let flags = ["--agents", "9", "--seed", "5", "--episodes", "2", "--set", "episode.steps=100"];
+    let mut eval = vec!["eval", "--quiet", "--out", "run"];
+    eval.extend_from_slice(&flags);
+    ok(tmp.path(), &eval);
+    let mut config = vec!["config"];
+    config.extend_from_slice(&flags);
+    let printed = ok(tmp.path(), &config);
+    assert_eq!(fs::read_to_string(tmp.path().join("run/config.toml")).unwrap(), printed);
+    let cfg: Config = toml::from_str(&printed).unwrap();
+    assert_eq!((cfg.uav.count, cfg.seed, cfg.eval.episodes), (9, 5, 2));
+}
+
+#[test]
+fn same_seed_twice_gives_identical_results_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    eval_json(tmp.path(), "a", &["--episodes", "2", "--seed", "3"]);
+    eval_json(tmp.path(), "b", &["--episodes", "2", "--seed", "3"]);
+    let a = fs::read(tmp.path().join("a/results.json")).unwrap();
+    let b = fs::read(tmp.path().join("b/results.json")).unwrap();
+    assert!(a == b, "reruns of one seed differ");
+}
+
+#[test]
+fn thread_count_does_not_change_results() {
+    let tmp = tempfile::tempdir().unwrap();
+    eval_json(tmp.path(), "one", &["--episodes", "4", "--jobs", "1"]);
+    eval_json(tmp.path(), "two", &["--episodes", "4", "--jobs", "2"]);
+    let one = fs::read(tmp.path().join("one/results.json")).unwrap();
+    let two = fs::read(tmp.path().join("two/results.json")).unwrap();
+    assert!(one == two, "--jobs 1 and --jobs 2 gave different results.json");
+}
+
+#[test]
+fn table_names_every_metric_and_the_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut args = vec!["eval", "--agents", "11", "--episodes", "2", "--out", "run"];
+    args.extend_from_slice(SHORT);
+    let table = ok(tmp.path(), &args);
+    let header = table.lines().next().unwrap();
+    for part in ["policy rules", "agents 11", "episodes 2", "seed 0", "config ", "run run"] {
+        assert!(header.contains(part), "header lacks {part:?}: {header}");
+    }
+    for m in rally::runner::METRICS {
+        assert!(table.lines().any(|l| l.starts_with(&format!("{} ", m.0))), "table lacks {}:\n{table}", m.0);
+    }
+    assert!(table.contains("ci95"), "{table}");
+}
+
+#[test]
+fn default_run_dir_is_timestamped_under_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut args = vec!["eval", "--episodes", "1", "--quiet"];
+    args.extend_from_slice(SHORT);
+    ok(tmp.path(), &args);
+    let dirs: Vec<_> = fs::read_dir(tmp.path().join("runs")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    assert!(dirs[0].file_name().unwrap().to_string_lossy().starts_with("eval-"), "{dirs:?}");
+    assert!(dirs[0].join("results.json").is_file() && dirs[0].join("config.toml").is_file());
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    fs::write(tmp.path().join("bad.toml"), "[uav]\ncout = 3\n").unwrap();
+    let cases: &[&[&str]] = &[
+        &["eval", "--agents", "0"],
+        &["eval", "--agents", "abc"],
+        &["eval", "--episodes", "0"],
+        &["eval", "--scenario", "no-such-scenario"],
+        &["eval", "--set", "no.such.key=1"],
+        &["eval", "--set", "uav.count=0"],
+        &["eval", "--set", "uav.count=-1"],
+        &["eval", "--set", "episode.dt=-1"],
+        &["eval", "--config", "missing.toml"],
+        &["eval", "--config", "."],
+        &["eval", "--config", "bad.toml"],
+        &["eval", "--policy", "oracle"],
+        &["eval", "--format", "xml"],
+        &["eval", "--agnets", "3"],
+        &["config", "--agents", "100000"],
+        &["launch"],
+    ];
+    for args in cases {
+        let out = rally(tmp.path(), args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "rally {args:?}: exit {:?}, stderr: {stderr}", out.status);
+        assert!(!stderr.contains("panicked"), "rally {args:?} panicked: {stderr}");
+        let lines: Vec<&str> = stderr.lines().collect();
+        assert!(
+            lines.len() == 1 && lines[0].starts_with("rally: "),
+            "rally {args:?}: not one `rally:` line: {stderr}"
+        );
+        assert!(out.stdout.is_empty(), "rally {args:?} printed to stdout");
+    }
+    assert!(!tmp.path().join("runs").exists(), "a failed run left a run directory");
+}
+
+#[test]
+fn errors_name_what_is_wrong() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stderr = |args: &[&str]| String::from_utf8_lossy(&rally(tmp.path(), args).stderr).into_owned();
+    assert!(stderr(&["eval", "--agents", "0"]).contains("--agents"));
+    assert!(stderr(&["eval", "--scenario", "nowhere"]).contains("nowhere"));
+    assert!(stderr(&["eval", "--set", "uav.cout=3"]).contains("uav.cout"));
+    assert!(stderr(&["eval", "--config", "missing.toml"]).contains("missing.toml"));
+}
+
+#[test]
+fn closed_stdout_is_not_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rally"))
+        .args(["eval", "--episodes", "2", "--format", "json", "--out", "run"])
+        .args(SHORT)
+        .current_dir(tmp.path())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end before the episodes finish, as `rally eval | head -c0` would.
+    drop(child.stdout.take());
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "exit {status:?}, stderr: {stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("rally:"), "{stderr}");
+}
+
+#[test]
+fn help_and_version_exit_0() {
+    let tmp = tempfile::tempdir().unwrap();
+    let help = ok(tmp.path(), &["eval", "--help"]);
+    for flag in [
+        "--agents",
+        "--episodes",
+        "--seed",
+        "--policy",
+        "--scenario",
+        "--config",
+        "--set",
+        "--jobs",
+        "--out",
+        "--format",
+    ] {
+        assert!(help.contains(flag), "eval --help lacks {flag}");
+    }
+    assert!(ok(tmp.path(), &["--version"]).starts_with("rally "));
+}

@@ -34,12 +34,12 @@ fn form(env: &mut SwarmEnv, goal: usize, m: usize) {
     env.set_goals(&goals);
     let shape: Vec<Vec2> = ideal_shape(m, 0.8).collect();
     for i in 0..n {
-        let p = if i < m { centre + shape[i] } else { vec2(-9.0 + 4.0 * (i - m) as f64, -9.5) };
+        let p = shape.get(i).map_or_else(|| vec2(-9.0 + 4.0 * (i - m) as f64, -9.5), |s| centre + s);
         env.place_agent(i, p, Vec2::zeros());
     }
     // The optimal assignment puts agent k on vertex k again (each sits exactly on one).
-    for i in 0..m {
-        assert_eq!(env.plan().slot[i], centre + shape[i]);
+    for (slot, s) in env.plan().slot.iter().zip(&shape) {
+        assert_eq!(*slot, centre + s);
     }
 }
 
@@ -63,9 +63,12 @@ fn same_seed_gives_bit_identical_episodes() {
     assert_ne!(a.reward.to_bits(), c.reward.to_bits());
 }
 
+/// Spawn positions, obstacle centres, active target goals and the pursuer's position.
+type SceneRecord = (Vec<Vec2>, Vec<Vec2>, Vec<usize>, Vec2);
+
 /// Records the scene at the first decision.
 #[derive(Default)]
-struct Scene(Option<(Vec<Vec2>, Vec<Vec2>, Vec<usize>, Vec2)>);
+struct Scene(Option<SceneRecord>);
 
 impl EpisodeObserver for Scene {
     fn on_decision(&mut self, env: &SwarmEnv, _d: &[Decision]) {

@@ -68,7 +68,7 @@ pub enum ConfigError {
         known: Vec<&'static str>,
     },
     /// A resolved value is outside its allowed range.
-    #[error("config error: {key} = {value}{} must be {rule}", from(.from))]
+    #[error("config error: {key} = {value}{} must be {rule}", from_suffix(.from))]
     Invalid {
         /// The dotted key.
         key: String,
@@ -85,9 +85,9 @@ impl ConfigError {
     /// The dotted key the error is about, when there is one.
     pub fn key(&self) -> Option<&str> {
         match self {
-            ConfigError::UnknownKey { key, .. } | ConfigError::BadValue { key, .. } | ConfigError::Invalid { key, .. } => {
-                Some(key)
-            }
+            ConfigError::UnknownKey { key, .. }
+            | ConfigError::BadValue { key, .. }
+            | ConfigError::Invalid { key, .. } => Some(key),
             _ => None,
         }
     }
@@ -102,7 +102,7 @@ fn at(layer: &str, line: &Option<usize>) -> String {
 }
 
 /// ` (from LAYER)` or nothing.
-fn from(from: &Option<String>) -> String {
+fn from_suffix(from: &Option<String>) -> String {
     from.as_ref().map(|f| format!(" (from {f})")).unwrap_or_default()
 }
 
@@ -149,7 +149,12 @@ pub(crate) fn from_toml(err: &toml::de::Error, layer: &str, text: Option<&str>) 
         // "unknown field `cout`, expected one of `count`, `radius`" / "..., there are no fields".
         let (field, expected) = rest.split_once(", ").unwrap_or((rest, ""));
         path.extend(quoted(field));
-        return ConfigError::UnknownKey { layer: layer.to_string(), line, key: path.join("."), expected: quoted(expected) };
+        return ConfigError::UnknownKey {
+            layer: layer.to_string(),
+            line,
+            key: path.join("."),
+            expected: quoted(expected),
+        };
     }
     ConfigError::BadValue { layer: layer.to_string(), line, key: path.join("."), message }
 }

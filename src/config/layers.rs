@@ -89,7 +89,8 @@ pub fn resolve_traced(layers: &Layers) -> Result<Resolved, ConfigError> {
     }
     for path in &layers.files {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read { path: shown.clone(), error })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|error| ConfigError::Read { path: shown.clone(), error })?;
         apply(&parse_layer(&text, &shown)?, &shown);
     }
     for arg in &layers.sets {
@@ -106,7 +107,8 @@ pub fn resolve_traced(layers: &Layers) -> Result<Resolved, ConfigError> {
         })?;
         apply(&value_layer(&key, s.value.clone(), &s.flag)?, &s.flag);
     }
-    let config = Config::deserialize(Value::Table(merged)).map_err(|e| from_toml(&e, "merged config", None))?;
+    let config =
+        Config::deserialize(Value::Table(merged)).map_err(|e| from_toml(&e, "merged config", None))?;
     if let Err(mut e) = config.validate() {
         if let ConfigError::Invalid { key, from, .. } = &mut e {
             *from = provenance.get(key.as_str()).cloned();
@@ -119,7 +121,8 @@ pub fn resolve_traced(layers: &Layers) -> Result<Resolved, ConfigError> {
 /// Loads the scenario layer: its table and its provenance name.
 fn load_scenario(s: &str) -> Result<(Table, String), ConfigError> {
     if s.contains('/') || s.ends_with(".toml") {
-        let text = std::fs::read_to_string(s).map_err(|error| ConfigError::Read { path: s.to_string(), error })?;
+        let text =
+            std::fs::read_to_string(s).map_err(|error| ConfigError::Read { path: s.to_string(), error })?;
         return Ok((parse_layer(&text, s)?, format!("scenario {s}")));
     }
     let text = scenario_text(s)
@@ -152,27 +155,29 @@ fn split_key(key: &str) -> Result<Vec<String>, &'static str> {
 }
 
 /// Splits a `--set key.path=value` argument. The value is parsed as a TOML value (`11`, `0.5`,
-/// `true`, `[1, 2]`, `"greedy"`); anything that does not parse is taken as a bare string.
+/// `true`, `[1, 2]`, `"greedy"`); anything that does not parse is taken as a bare string
+/// (`none`). Whitespace around the key and the value is ignored.
 pub fn parse_set(arg: &str) -> Result<(Vec<String>, Value), ConfigError> {
     let bad = |reason: &str| ConfigError::BadSet { arg: arg.to_string(), reason: reason.to_string() };
     let (key, raw) = arg.split_once('=').ok_or_else(|| bad("expected key.path=value"))?;
     let key = split_key(key).map_err(bad)?;
-    let value = raw.trim().parse::<Value>().unwrap_or_else(|_| Value::String(raw.to_string()));
+    let raw = raw.trim();
+    let value = raw.parse::<Value>().unwrap_or_else(|_| Value::String(raw.to_string()));
     Ok((key, value))
 }
 
 /// A layer holding one value at `key`, checked alone against [`Config`].
 fn value_layer(key: &[String], value: Value, layer: &str) -> Result<Table, ConfigError> {
-    let mut table = Table::new();
-    let (last, parents) = key.split_last().expect("split_key never returns an empty key");
-    let mut at = &mut table;
-    for p in parents {
-        at = match at.entry(p.clone()).or_insert_with(|| Value::Table(Table::new())) {
-            Value::Table(t) => t,
-            _ => unreachable!("freshly inserted table"),
-        };
+    let mut nested = value;
+    for part in key.iter().rev() {
+        let mut t = Table::new();
+        t.insert(part.clone(), nested);
+        nested = Value::Table(t);
     }
-    at.insert(last.clone(), value);
+    let table = match nested {
+        Value::Table(t) => t,
+        _ => Table::new(),
+    };
     Config::deserialize(Value::Table(table.clone())).map_err(|e| from_toml(&e, layer, None))?;
     Ok(table)
 }
@@ -204,7 +209,13 @@ fn record(table: &Table, prefix: &str, layer: &str, provenance: &mut BTreeMap<St
 }
 
 /// Deep merge: tables merge key-wise, anything else replaces; provenance follows.
-fn merge(base: &mut Table, layer: &Table, prefix: &str, name: &str, provenance: &mut BTreeMap<String, String>) {
+fn merge(
+    base: &mut Table,
+    layer: &Table,
+    prefix: &str,
+    name: &str,
+    provenance: &mut BTreeMap<String, String>,
+) {
     for (k, v) in layer {
         let path = join(prefix, k);
         match (base.get_mut(k), v) {

@@ -2,8 +2,23 @@
 //!
 //! Layers, later wins: built-in defaults (= `configs/default.toml`) <- scenario file <-
 //! `--config FILE`... <- `--set key.path=value` <- sugar flags (`--agents`, `--seed`, `--episodes`).
+//!
+//! - `layers`: [`Layers`], [`resolve`], provenance, the built-in scenarios;
+//! - `validate`: [`Config::validate`], the allowed range of every value;
+//! - `error`: [`ConfigError`], one line per error, naming file, line and key.
+
+mod error;
+mod layers;
+mod validate;
+
+pub use error::ConfigError;
+pub use layers::{
+    DEFAULT_LAYER, Layers, Resolved, Sugar, parse_set, resolve, resolve_traced, scenario_names, scenario_text,
+};
+pub use validate::MAX_AGENTS;
 
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::control::ControlConfig;
 use crate::dynamics::DynamicsConfig;
@@ -11,7 +26,8 @@ use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
 use crate::policy::PolicyConfig;
 use crate::runner::EvalConfig;
 use crate::world::{
-    ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig, WorldConfig,
+    ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig,
+    WorldConfig,
 };
 
 /// The whole resolved configuration of a run.
@@ -66,5 +82,27 @@ impl Config {
             dynamics: self.dynamics.clone(),
             reward: self.reward.clone(),
         }
+    }
+}
+
+/// `configs/default.toml`: every key at its default, with a comment per key (a test asserts it
+/// equals [`Config::default()`] and spells out every key).
+pub const DEFAULT_TOML: &str = include_str!("../../configs/default.toml");
+
+impl Config {
+    /// The configuration as TOML text; `toml::from_str` of it gives `self` back.
+    ///
+    /// Only a config that cannot be TOML (an integer above 2^63 - 1, which [`Config::validate`]
+    /// rejects) gives a one-line `# cannot serialize ...` comment instead.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| {
+            format!("# cannot serialize the config: {}\n", error::one_line(&e.to_string()))
+        })
+    }
+
+    /// The config hash: the first 16 hex digits of the SHA-256 of [`Config::to_toml_string`].
+    pub fn hash(&self) -> String {
+        let digest = Sha256::digest(self.to_toml_string().as_bytes());
+        digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
     }
 }

@@ -16,9 +16,8 @@ pub struct ControlConfig {
     pub min_slot_spacing: Real,
     /// Extra radius of each further ring when a group larger than `max_group` splits, in m. Default 0.8.
     pub ring_spacing: Real,
-    /// Smallest group that is a formation (the paper's C_min). Default 3.
-    pub min_group: usize,
-    /// Largest formation (the paper's C_max); larger groups split into rings. Default 8.
+    /// Largest formation (the paper's C_max); larger groups split into rings. Default 8. (C_min,
+    /// the smallest group that counts as a formation, is `targets.min_members`.)
     pub max_group: usize,
     /// PD position gain towards the slot, in 1/s^2. Default 2.0.
     pub kp: Real,
@@ -47,7 +46,6 @@ impl Default for ControlConfig {
             formation_radius: 0.8,
             min_slot_spacing: 0.7,
             ring_spacing: 0.8,
-            min_group: 3,
             max_group: 8,
             kp: 2.0,
             kd: 0.5,

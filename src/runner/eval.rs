@@ -121,7 +121,8 @@ fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
-    if let Ok(style) = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes, {elapsed} (eta {eta})")
+    if let Ok(style) =
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes, {elapsed} (eta {eta})")
     {
         bar.set_style(style.progress_chars("=> "));
     }
@@ -132,13 +133,12 @@ fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runner::EvalConfig;
 
     fn small(jobs: usize) -> Config {
-        let mut cfg = Config::default();
-        cfg.seed = 11;
+        let mut cfg = Config { seed: 11, ..Config::default() };
         cfg.episode.steps = 60;
-        cfg.eval.episodes = 3;
-        cfg.eval.jobs = jobs;
+        cfg.eval = EvalConfig { episodes: 3, jobs };
         cfg
     }
 

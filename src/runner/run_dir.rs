@@ -50,8 +50,11 @@ fn sync_dir(dir: Option<&Path>) -> io::Result<()> {
 /// `<root>/<prefix>-<UTC timestamp>` (e.g. `runs/eval-20250101T120000Z`), with `-2`, `-3`, ...
 /// appended when a run of the same second already took the name.
 pub fn default_run_dir(root: &Path, prefix: &str) -> PathBuf {
-    let stamp: String =
-        humantime::format_rfc3339_seconds(SystemTime::now()).to_string().chars().filter(|&c| c != '-' && c != ':').collect();
+    let stamp: String = humantime::format_rfc3339_seconds(SystemTime::now())
+        .to_string()
+        .chars()
+        .filter(|&c| c != '-' && c != ':')
+        .collect();
     let base = root.join(format!("{prefix}-{stamp}"));
     let mut candidate = base.clone();
     let mut k = 2;
@@ -78,7 +81,8 @@ impl RunDir {
     /// are overwritten.
     pub fn create(path: impl Into<PathBuf>) -> anyhow::Result<Self> {
         let path = path.into();
-        fs::create_dir_all(&path).with_context(|| format!("cannot create run directory {}", path.display()))?;
+        fs::create_dir_all(&path)
+            .with_context(|| format!("cannot create run directory {}", path.display()))?;
         Ok(Self { path })
     }
 

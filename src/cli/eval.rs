@@ -1,0 +1,160 @@
+//! `rally eval`: resolve the config, run the episodes in parallel ([`crate::runner::evaluate`]),
+//! write `results.json` and `config.toml` to the run directory, and print a table (or the JSON).
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+
+use crate::runner::{EvalOptions, EvalReport, MetricSummary, RunDir, default_run_dir, evaluate, to_json};
+
+use super::LayerArgs;
+
+/// What `rally eval` prints on stdout.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A header line and an aligned table of mean, std and 95% CI per metric.
+    #[default]
+    Table,
+    /// The results JSON (the same bytes as results.json).
+    Json,
+}
+
+/// `rally eval`: run episodes in parallel and summarise every metric.
+#[derive(Clone, Debug, Args)]
+pub struct EvalArgs {
+    /// The config layers.
+    #[command(flatten)]
+    pub layers: LayerArgs,
+    /// Run directory for results.json and config.toml [default: runs/eval-<UTC timestamp>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Output on stdout.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+    /// No progress bar and no timing line on stderr (the bar is hidden anyway when stderr is not a terminal).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Runs `rally eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let cfg = args.layers.resolve()?;
+    let dir = RunDir::create(args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval")))?;
+    // The config goes first, so even an interrupted run leaves what it was running.
+    dir.write_config(&cfg)?;
+    let report = evaluate(&cfg, &EvalOptions { quiet: args.quiet })?;
+    let json = to_json(&report)?;
+    dir.write(RunDir::RESULTS, json.as_bytes())?;
+    if !args.quiet {
+        let rate = report.episode_count as f64 / report.wall_seconds.max(1e-9);
+        let _ = writeln!(
+            io::stderr(),
+            "eval: {} episodes in {:.2} s on {} threads ({rate:.2} episodes/s)",
+            report.episode_count,
+            report.wall_seconds,
+            report.threads,
+        );
+    }
+    let text = match args.format {
+        Format::Json => json,
+        Format::Table => render_table(&report, dir.path()),
+    };
+    let mut out = io::stdout().lock();
+    out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("cannot write to stdout")?;
+    Ok(())
+}
+
+/// The header line and the aligned table `--format table` prints.
+pub fn render_table(report: &EvalReport, dir: &Path) -> String {
+    let mut s = format!(
+        "policy {} | agents {} | episodes {} | steps {} | seed {} | config {} | run {}\n",
+        report.policy,
+        report.agents,
+        report.episode_count,
+        report.steps,
+        report.seed,
+        report.config_hash,
+        dir.display(),
+    );
+    let header = ["metric", "mean", "std", "ci95 low", "ci95 high", "min", "max"];
+    let rows: Vec<[String; 7]> = report.summary.iter().map(row).collect();
+    let mut widths = header.map(str::len);
+    for r in &rows {
+        for (w, cell) in widths.iter_mut().zip(r) {
+            *w = (*w).max(cell.len());
+        }
+    }
+    let mut line = |cells: [&str; 7]| {
+        for (i, (cell, w)) in cells.iter().zip(widths).enumerate() {
+            if i == 0 {
+                s.push_str(&format!("{cell:<w$}"));
+            } else {
+                s.push_str(&format!("  {cell:>w$}"));
+            }
+        }
+        s.push('\n');
+    };
+    line(header);
+    for r in &rows {
+        line([&r[0], &r[1], &r[2], &r[3], &r[4], &r[5], &r[6]]);
+    }
+    s
+}
+
+/// One table row: the metric name and its numbers, "n/a" where undefined (one episode).
+fn row(m: &MetricSummary) -> [String; 7] {
+    let opt = |v: Option<f64>| v.filter(|v| v.is_finite()).map_or_else(|| "n/a".to_string(), num);
+    [m.metric.clone(), num(m.mean), opt(m.std), opt(m.ci95_low), opt(m.ci95_high), num(m.min), num(m.max)]
+}
+
+/// A number with 3 decimals (4 significant digits for small magnitudes).
+fn num(v: f64) -> String {
+    if v != 0.0 && v.abs() < 0.01 { format!("{v:.3e}") } else { format!("{v:.3}") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::{EpisodeResult, summarize};
+
+    fn report(n: usize) -> EvalReport {
+        let episodes: Vec<EpisodeResult> = (0..n as u64)
+            .map(|seed| EpisodeResult {
+                seed,
+                reward: -100.0 * (seed as f64 + 1.0),
+                ..EpisodeResult::default()
+            })
+            .collect();
+        EvalReport {
+            policy: "rules".into(),
+            agents: 8,
+            episode_count: n,
+            seed: 0,
+            steps: 1000,
+            config_hash: "abc".into(),
+            wall_seconds: 1.0,
+            threads: 2,
+            summary: summarize(&episodes),
+            episodes,
+        }
+    }
+
+    #[test]
+    fn table_columns_line_up() {
+        let t = render_table(&report(3), Path::new("runs/x"));
+        let lines: Vec<&str> = t.lines().collect();
+        assert!(lines[0].contains("policy rules") && lines[0].contains("run runs/x"), "{}", lines[0]);
+        let width = lines[1].len();
+        assert!(lines[1..].iter().all(|l| l.len() == width), "{t}");
+        assert!(lines.iter().any(|l| l.starts_with("reward ") && l.contains("-200.000")), "{t}");
+    }
+
+    #[test]
+    fn one_episode_prints_na_for_the_spread() {
+        let t = render_table(&report(1), Path::new("r"));
+        let reward = t.lines().find(|l| l.starts_with("reward")).unwrap();
+        assert_eq!(reward.matches("n/a").count(), 3, "{reward}");
+    }
+}

@@ -1,0 +1,198 @@
+//! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
+//! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`).
+//!
+//! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
+//! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
+
+mod config;
+mod eval;
+
+pub use config::{ConfigArgs, run as run_config};
+pub use eval::{EvalArgs, Format, run as run_eval};
+
+use std::io;
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::config::{Config, Layers, Sugar, resolve};
+
+/// rally: simulate and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
+#[derive(Debug, Parser)]
+#[command(name = "rally", version, propagate_version = true)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run episodes in parallel and print mean, std and 95% CI of every metric.
+    Eval(EvalArgs),
+    /// Print the resolved configuration as TOML (what a run would write as config.toml).
+    Config(ConfigArgs),
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Eval(args) => eval::run(args),
+        Command::Config(args) => config::run(args),
+    }
+}
+
+/// The flags that build the configuration, shared by every subcommand.
+///
+/// Layers, later wins: built-in defaults (= configs/default.toml) <- `--scenario` <- `--config`
+/// files in order <- `--set` in order <- the shorthand flags (`--agents`, `--seed`, ...).
+#[derive(Clone, Debug, Default, Args)]
+pub struct LayerArgs {
+    /// Built-in scenario name, or a path to a scenario .toml file.
+    #[arg(long, value_name = "NAME")]
+    pub scenario: Option<String>,
+    /// A config file layered over the scenario; repeatable, later files win.
+    #[arg(long = "config", value_name = "FILE")]
+    pub configs: Vec<PathBuf>,
+    /// Set one key, e.g. `--set episode.steps=200`; repeatable, applied after the files.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Number of UAVs (uav.count) [config default: 8].
+    #[arg(long, value_name = "N", value_parser = positive)]
+    pub agents: Option<u64>,
+    /// Base seed (seed); episode k uses seed + k [config default: 0].
+    #[arg(long, value_name = "S", value_parser = whole)]
+    pub seed: Option<u64>,
+    /// Number of episodes (eval.episodes) [config default: 30].
+    #[arg(long, value_name = "E", value_parser = positive)]
+    pub episodes: Option<u64>,
+    /// Worker threads (eval.jobs), 0 = one per core [config default: 0].
+    #[arg(long, value_name = "J", value_parser = whole)]
+    pub jobs: Option<u64>,
+    /// High-level policy (policy.kind): rules [config default: rules].
+    #[arg(long, value_name = "NAME")]
+    pub policy: Option<String>,
+}
+
+impl LayerArgs {
+    /// The config layers these flags describe.
+    pub fn layers(&self) -> Layers {
+        let mut sugar = Vec::new();
+        let mut push = |flag: &str, key: &str, value: toml::Value| {
+            sugar.push(Sugar { flag: flag.to_string(), key: key.to_string(), value });
+        };
+        // The value parsers keep these within i64, so the casts are exact.
+        if let Some(n) = self.agents {
+            push("--agents", "uav.count", toml::Value::Integer(n as i64));
+        }
+        if let Some(s) = self.seed {
+            push("--seed", "seed", toml::Value::Integer(s as i64));
+        }
+        if let Some(e) = self.episodes {
+            push("--episodes", "eval.episodes", toml::Value::Integer(e as i64));
+        }
+        if let Some(j) = self.jobs {
+            push("--jobs", "eval.jobs", toml::Value::Integer(j as i64));
+        }
+        if let Some(p) = &self.policy {
+            push("--policy", "policy.kind", toml::Value::String(p.clone()));
+        }
+        Layers {
+            scenario: self.scenario.clone(),
+            files: self.configs.clone(),
+            sets: self.sets.clone(),
+            sugar,
+        }
+    }
+
+    /// Resolves the layers into a validated [`Config`].
+    pub fn resolve(&self) -> anyhow::Result<Config> {
+        Ok(resolve(&self.layers())?)
+    }
+}
+
+/// Parses an integer >= 1 that fits a TOML integer.
+fn positive(s: &str) -> Result<u64, String> {
+    match whole(s)? {
+        0 => Err("must be at least 1".to_string()),
+        n => Ok(n),
+    }
+}
+
+/// Parses a whole number in [0, 2^63 - 1] (TOML integers are signed 64-bit).
+fn whole(s: &str) -> Result<u64, String> {
+    let n: u128 = s.trim().parse().map_err(|_| format!("`{s}` is not a whole number"))?;
+    u64::try_from(n)
+        .ok()
+        .filter(|&n| n <= i64::MAX as u64)
+        .ok_or_else(|| format!("must be at most {}", i64::MAX))
+}
+
+/// Turns a clap error into what `main` prints, with the exit code: help and version go to stdout
+/// as clap renders them (exit 0); usage errors become one line `rally: ...` (exit 2), keeping
+/// clap's tip when it has one.
+pub fn clap_error_message(err: &clap::Error) -> (String, u8) {
+    use clap::error::ErrorKind;
+    let rendered = err.render().to_string();
+    if matches!(err.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+        return (rendered, 0);
+    }
+    if err.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+        // `rally` alone: the help, but as an error.
+        return (rendered, 2);
+    }
+    let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("invalid arguments");
+    let first = first.strip_prefix("error: ").unwrap_or(first);
+    let tips: Vec<&str> = lines.filter_map(|l| l.strip_prefix("tip: ")).collect();
+    let mut msg = format!("rally: {first}");
+    if !tips.is_empty() {
+        msg.push_str(&format!(" ({})", tips.join("; ")));
+    }
+    msg.push_str("; see `rally --help`");
+    (msg, 2)
+}
+
+/// Whether `err` is, somewhere in its chain, a closed pipe (`rally eval | head`): not an error.
+pub fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|e| e.downcast_ref::<io::Error>().is_some_and(|e| e.kind() == io::ErrorKind::BrokenPipe))
+}
+
+/// Collapses a message into one line (error chains may hold multi-line messages).
+pub fn one_line(msg: &str) -> String {
+    msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn sugar_flags_map_to_their_keys() {
+        let cli = Cli::try_parse_from(["rally", "eval", "--agents", "11", "--seed", "7", "--set", "a.b=1"])
+            .unwrap();
+        let Command::Eval(args) = cli.command else { panic!("not eval") };
+        let layers = args.layers.layers();
+        let keys: Vec<(&str, &str)> =
+            layers.sugar.iter().map(|s| (s.flag.as_str(), s.key.as_str())).collect();
+        assert_eq!(keys, vec![("--agents", "uav.count"), ("--seed", "seed")]);
+        assert_eq!(layers.sugar[0].value, toml::Value::Integer(11));
+        assert_eq!(layers.sets, vec!["a.b=1".to_string()]);
+    }
+
+    #[test]
+    fn zero_agents_is_a_one_line_usage_error() {
+        let err = Cli::try_parse_from(["rally", "eval", "--agents", "0"]).unwrap_err();
+        let (msg, code) = clap_error_message(&err);
+        assert_eq!(code, 2);
+        assert!(msg.starts_with("rally: ") && !msg.contains('\n'), "{msg}");
+        assert!(msg.contains("--agents") && msg.contains("at least 1"), "{msg}");
+    }
+}
