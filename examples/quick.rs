@@ -20,6 +20,10 @@ fn main() {
             "pg" => cfg.control.pursuer_gain = v,
             "thr" => cfg.policy.rules.threat_weight = v,
             "r" => cfg.control.formation_radius = v,
+            "range" => cfg.safety.range = v,
+            "rows" => cfg.safety.max_rows = v as usize,
+            "safety" => cfg.safety.enabled = v > 0.0,
+            "k" => { cfg.safety.k0 = v * v; cfg.safety.k1 = 2.0 * v; }
             _ => panic!("{k}"),
         }
     }
@@ -41,6 +45,9 @@ fn main() {
             r.info.collisions as f64,
             r.info.threat_time,
         ];
+        if seed == 0 {
+            println!("{:?}", r.info.safety);
+        }
         for k in 0..9 {
             sum[k] += v[k] / n as f64;
         }

@@ -13,6 +13,7 @@ use rally::world::PursuerKind;
 /// slots with zero velocity stay put and every term can be computed by hand.
 fn quiet(agents: usize) -> EnvConfig {
     let mut c = Config::default();
+    c.safety.enabled = false;
     c.uav.count = agents;
     c.obstacles.density = 0.0;
     c.pursuer.kind = PursuerKind::None;
@@ -250,5 +251,5 @@ fn contacts_are_counted_from_rapier_events() {
     assert_eq!(env.info().collisions, 1, "one contact started: {:?}", env.info());
     let x = env.world().positions()[0].x;
     assert!(x <= 10.0 - 0.1 + 0.02, "rapier keeps the disc inside the wall: x = {x}");
-    assert_eq!(env.info().min_clearance, 0.0);
+    assert_eq!(env.info().min_wall_gap, 0.0);
 }

@@ -20,7 +20,7 @@ pub use validate::MAX_AGENTS;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::control::ControlConfig;
+use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
 use crate::policy::PolicyConfig;
@@ -54,6 +54,8 @@ pub struct Config {
     pub comm: CommConfig,
     /// Mid layer.
     pub control: ControlConfig,
+    /// Mid layer: CBF-QP safety filter.
+    pub safety: SafetyConfig,
     /// Low layer.
     pub dynamics: DynamicsConfig,
     /// Reward.
@@ -79,6 +81,7 @@ impl Config {
             },
             episode: self.episode.clone(),
             control: self.control.clone(),
+            safety: self.safety.clone(),
             dynamics: self.dynamics.clone(),
             reward: self.reward.clone(),
         }

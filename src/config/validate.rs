@@ -125,6 +125,11 @@ impl Config {
         non_negative("obstacles.target_clearance", o.target_clearance)?;
         non_negative("obstacles.spawn_clearance", o.spawn_clearance)?;
         non_negative("obstacles.min_gap", o.min_gap)?;
+        for (k, &[x, y, r]) in o.extra.iter().enumerate() {
+            let key = format!("obstacles.extra[{k}]");
+            positive(&key, r)?;
+            float_in(&key, x.abs().max(y.abs()), 0.0, h, true)?;
+        }
 
         int_in("control.max_group", self.control.max_group, 1, MAX_AGENTS)?;
         let t = &self.targets;
@@ -147,6 +152,15 @@ impl Config {
 
         positive("comm.radius", self.comm.radius)?;
         int_in("comm.hops", self.comm.hops, 1, MAX_AGENTS)?;
+
+        let sf = &self.safety;
+        non_negative("safety.range", sf.range)?;
+        non_negative("safety.margin", sf.margin)?;
+        non_negative("safety.k0", sf.k0)?;
+        non_negative("safety.k1", sf.k1)?;
+        non_negative("safety.brake_gain", sf.brake_gain)?;
+        int_in("safety.max_rows", sf.max_rows, 1, 1024)?;
+        non_negative("safety.intervention_eps", sf.intervention_eps)?;
 
         let c = &self.control;
         positive("control.formation_radius", c.formation_radius)?;

@@ -7,7 +7,11 @@
 mod config;
 mod formation;
 mod nominal;
+mod qp;
+mod safety;
 
 pub use config::ControlConfig;
 pub use formation::{FormationPlan, Group, Planner, ideal_shape, ring_radius};
 pub use nominal::nominal_command;
+pub use qp::{Qp, QpError, QpSolution};
+pub use safety::{SafetyConfig, SafetyFilter, SafetyStats};

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::ControlConfig;
+use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::math::Real;
 use crate::world::WorldConfig;
@@ -73,8 +73,10 @@ pub struct EnvConfig {
     pub world: WorldConfig,
     /// Episode timing.
     pub episode: EpisodeConfig,
-    /// The mid layer.
+    /// The mid layer's nominal controller.
     pub control: ControlConfig,
+    /// The mid layer's safety filter.
+    pub safety: SafetyConfig,
     /// The low layer.
     pub dynamics: DynamicsConfig,
     /// The reward.

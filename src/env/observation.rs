@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::SafetyStats;
 use crate::math::{Real, Vec2};
 use crate::world::{GoalId, Target};
 
@@ -50,8 +51,12 @@ pub struct EpisodeInfo {
     pub pursuer_contacts: usize,
     /// Smallest UAV-UAV centre distance seen, in m (capped at the communication radius).
     pub min_separation: Real,
-    /// Smallest free distance from a UAV to an obstacle or wall, in m.
-    pub min_clearance: Real,
+    /// Smallest free distance from a UAV's surface to an obstacle's, in m (capped at the arena width).
+    pub min_obstacle_gap: Real,
+    /// Smallest free distance from a UAV's surface to a wall, in m (capped at the arena width).
+    pub min_wall_gap: Real,
+    /// The safety filter's counters (all zero when it is disabled).
+    pub safety: SafetyStats,
     /// Agent-seconds spent within the pursuer's enemy radius, in s.
     pub threat_time: Real,
 }

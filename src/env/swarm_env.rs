@@ -6,7 +6,7 @@
 //! every body, a rapier step (contacts), then neighbours, the new formation plan, coverage and
 //! reward on the post-step state.
 
-use crate::control::{FormationPlan, Planner, ideal_shape, nominal_command};
+use crate::control::{FormationPlan, Planner, SafetyFilter, ideal_shape, nominal_command};
 use crate::dynamics::PointMass;
 use crate::math::{Real, Vec2, centroid, hausdorff};
 use crate::world::{BodyKind, GoalId, PursuerKind, World};
@@ -34,6 +34,7 @@ pub struct SwarmEnv {
     cfg: EnvConfig,
     world: World,
     planner: Planner,
+    safety: SafetyFilter,
     uav_model: PointMass,
     pursuer_model: PointMass,
     seed: u64,
@@ -42,6 +43,7 @@ pub struct SwarmEnv {
     info: EpisodeInfo,
     // Scratch, kept between steps.
     commands: Vec<Vec2>,
+    nominal: Vec<Vec2>,
     clearances: Vec<Real>,
     goal_points: Vec<Vec2>,
     urgency: Vec<Real>,
@@ -60,6 +62,7 @@ impl SwarmEnv {
         let damping = cfg.dynamics.point_mass.damping;
         let mut env = Self {
             planner: Planner::new(cfg.control.clone()),
+            safety: SafetyFilter::new(cfg.safety.clone(), damping, cfg.episode.dt),
             uav_model: PointMass::new(damping, u.max_speed, u.max_accel),
             pursuer_model: PointMass::new(damping, p.max_speed, p.max_accel),
             world,
@@ -69,6 +72,7 @@ impl SwarmEnv {
             neighbours: Vec::new(),
             info: EpisodeInfo::default(),
             commands: Vec::new(),
+            nominal: Vec::new(),
             clearances: Vec::new(),
             goal_points: Vec::new(),
             urgency: Vec::new(),
@@ -102,9 +106,11 @@ impl SwarmEnv {
             })
             .collect();
         self.neighbours = vec![Vec::new(); n];
+        self.safety.reset_stats();
         self.info = EpisodeInfo {
             min_separation: self.cfg.world.comm.radius,
-            min_clearance: Real::INFINITY,
+            min_obstacle_gap: 2.0 * self.cfg.world.arena.half_width,
+            min_wall_gap: 2.0 * self.cfg.world.arena.half_width,
             ..EpisodeInfo::default()
         };
         self.refresh_neighbours();
@@ -299,9 +305,14 @@ impl SwarmEnv {
         }
     }
 
-    /// The nominal mid-layer commands of the last step, in m/s^2.
+    /// The commands sent to the dynamics in the last step (after the safety filter), in m/s^2.
     pub fn commands(&self) -> &[Vec2] {
         &self.commands
+    }
+
+    /// The nominal formation commands of the last step (before the safety filter), in m/s^2.
+    pub fn nominal_commands(&self) -> &[Vec2] {
+        &self.nominal
     }
 
     /// Advances one step with `pursuer` driving the adversary.
@@ -309,16 +320,17 @@ impl SwarmEnv {
         let dt = self.cfg.episode.dt;
         let n = self.num_agents();
         self.commands.clear();
+        self.nominal.clear();
         for i in 0..n {
             let slot = self.planner.current().slot[i];
-            let u = nominal_command(
-                &self.cfg.control,
-                &self.world,
-                i,
-                slot,
-                &self.neighbours[i],
-                self.sees_pursuer(i),
-            );
+            let seen = self.sees_pursuer(i);
+            let u = nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], seen);
+            self.nominal.push(u);
+            let u = if self.cfg.safety.enabled {
+                self.safety.filter(&self.world, i, u, &self.neighbours[i], seen)
+            } else {
+                u
+            };
             self.commands.push(u);
         }
         for i in 0..n {
@@ -335,6 +347,7 @@ impl SwarmEnv {
         self.replan();
         let (terms, completed) = self.score();
         self.info.steps += 1;
+        self.info.safety = *self.safety.stats();
         StepOutcome { terms, reward: terms.total(&self.cfg.reward.weights), completed, done: self.done() }
     }
 
@@ -405,14 +418,15 @@ impl SwarmEnv {
         // Collision penalty on the closest obstacle, wall or agent, surface to surface.
         self.clearances.clear();
         for i in 0..positions.len() {
-            let stat = self.world.static_clearance(i);
-            let mut d = stat;
+            let (og, wg) = (self.world.obstacle_gap(i), self.world.wall_gap(i));
+            self.info.min_obstacle_gap = self.info.min_obstacle_gap.min(og);
+            self.info.min_wall_gap = self.info.min_wall_gap.min(wg);
+            let mut d = og.min(wg);
             for &j in &self.neighbours[i] {
                 let centre = (positions[i] - positions[j]).norm();
                 self.info.min_separation = self.info.min_separation.min(centre);
                 d = d.min((centre - 2.0 * r).max(0.0));
             }
-            self.info.min_clearance = self.info.min_clearance.min(stat);
             self.clearances.push(d);
         }
         terms.collision = collision_term(&self.clearances);

@@ -22,12 +22,17 @@ pub const METRICS: &[(&str, &str)] = &[
     ("collisions", "UAV contacts with obstacles, walls or UAVs"),
     ("pursuer_contacts", "UAV contacts with the pursuer"),
     ("min_separation", "smallest UAV-UAV centre distance, in m"),
+    ("min_obstacle_gap", "smallest UAV-obstacle free distance, in m"),
+    ("min_wall_gap", "smallest UAV-wall free distance, in m"),
     ("threat_time", "agent-seconds within the pursuer's enemy radius, in s"),
     ("goal_changes", "final goals that differed from the initial intent"),
+    ("interventions", "agent-steps where the safety filter changed the command"),
+    ("qp_solves", "agent-steps where clarabel solved the safety QP"),
+    ("safety_fallbacks", "agent-steps braked by the safety filter: failed or infeasible solves, non-finite commands"),
 ];
 
 /// The value of every metric of [`METRICS`] for one episode, in the same order.
-pub fn metric_values(r: &EpisodeResult) -> [f64; 13] {
+pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
     [
         r.reward,
         r.terms.formation,
@@ -40,8 +45,13 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; 13] {
         r.info.collisions as f64,
         r.info.pursuer_contacts as f64,
         r.info.min_separation,
+        r.info.min_obstacle_gap,
+        r.info.min_wall_gap,
         r.info.threat_time,
         r.goal_changes as f64,
+        r.info.safety.interventions as f64,
+        r.info.safety.solves as f64,
+        (r.info.safety.infeasible + r.info.safety.invalid_commands) as f64,
     ]
 }
 
@@ -106,7 +116,7 @@ fn t_quantile_975(dof: usize) -> f64 {
 
 /// Summarises every metric of [`METRICS`] over `results`.
 pub fn summarize(results: &[EpisodeResult]) -> Vec<MetricSummary> {
-    let rows: Vec<[f64; 13]> = results.iter().map(metric_values).collect();
+    let rows: Vec<[f64; METRICS.len()]> = results.iter().map(metric_values).collect();
     METRICS
         .iter()
         .enumerate()

@@ -33,7 +33,7 @@ pub struct UavConfig {
     pub radius: Real,
     /// Speed limit, in m/s. Default 1.0 (the paper's velocity range [-1, 1]).
     pub max_speed: Real,
-    /// Acceleration limit per axis and in norm, in m/s^2. Default 3.0.
+    /// Acceleration limit per axis, in m/s^2 (the nominal controller also keeps the norm below it). Default 3.0.
     pub max_accel: Real,
     /// Half side of the spawn box centred at the origin, in m. Default 2.0 (spawn in [-2, 2]^2).
     pub spawn_half_width: Real,
@@ -114,11 +114,14 @@ pub struct ObstacleConfig {
     pub spawn_clearance: Real,
     /// Minimum free gap between two obstacles and between an obstacle and a wall, in m. Default 0.5.
     pub min_gap: Real,
+    /// Hand-placed obstacles `[x, y, radius]` (m), added before the random ones, which avoid them.
+    /// Default none.
+    pub extra: Vec<[Real; 3]>,
 }
 
 impl Default for ObstacleConfig {
     fn default() -> Self {
-        Self { density: 0.03, radius: 0.4, target_clearance: 1.0, spawn_clearance: 1.0, min_gap: 0.5 }
+        Self { density: 0.03, radius: 0.4, target_clearance: 1.0, spawn_clearance: 1.0, min_gap: 0.5, extra: Vec::new() }
     }
 }
 

@@ -22,7 +22,7 @@ pub struct Obstacle {
 /// Rejection attempts per body before a placement gives up (obstacles) or widens (spawn box).
 const MAX_TRIES: usize = 2_000;
 
-/// Number of obstacles the density asks for on this arena.
+/// Number of random obstacles the density asks for on this arena (hand-placed ones not counted).
 pub fn obstacle_count(cfg: &WorldConfig) -> usize {
     let side = 2.0 * cfg.arena.half_width;
     (cfg.obstacles.density * side * side).round().max(0.0) as usize
@@ -30,12 +30,14 @@ pub fn obstacle_count(cfg: &WorldConfig) -> usize {
 
 /// Places obstacle discs uniformly, rejecting any that would sit within `target_clearance` of a
 /// grid point, within `spawn_clearance` of the spawn box, or within `min_gap` of another obstacle
-/// or a wall. Returns fewer than asked only when the rules leave no room (the caller reports it).
+/// or a wall. Hand-placed `extra` obstacles come first and are kept as given. Returns fewer than
+/// asked only when the rules leave no room (the caller reports it).
 pub fn place_obstacles(cfg: &WorldConfig, grid: &[Vec2], rng: &mut Rng) -> Vec<Obstacle> {
     let o = &cfg.obstacles;
     let want = obstacle_count(cfg);
     let lim = cfg.arena.half_width - o.radius - o.min_gap;
-    let mut out: Vec<Obstacle> = Vec::with_capacity(want);
+    let mut out: Vec<Obstacle> = Vec::with_capacity(want + o.extra.len());
+    out.extend(o.extra.iter().map(|&[x, y, r]| Obstacle { center: vec2(x, y), radius: r }));
     if lim <= 0.0 {
         return out;
     }

@@ -348,19 +348,24 @@ impl World {
         self.pursuer_vel = Vec2::zeros();
     }
 
-    /// Free distance from UAV `i`'s surface to the nearest obstacle or wall, in m (0 if touching).
-    pub fn static_clearance(&self, i: usize) -> Real {
+    /// Free distance from UAV `i`'s surface to the nearest obstacle's, in m (0 if touching,
+    /// infinite without obstacles).
+    pub fn obstacle_gap(&self, i: usize) -> Real {
         let Some(&p) = self.positions.get(i) else { return Real::INFINITY };
-        self.static_clearance_at(p, self.cfg.uav.radius)
+        let d = self.obstacles.iter().map(|o| (p - o.center).norm() - o.radius).fold(Real::INFINITY, Real::min);
+        (d - self.cfg.uav.radius).max(0.0)
     }
 
-    /// Free distance from a disc of radius `radius` at `p` to the nearest obstacle or wall, in m.
-    pub fn static_clearance_at(&self, p: Vec2, radius: Real) -> Real {
+    /// Free distance from UAV `i`'s surface to the nearest wall, in m (0 if touching).
+    pub fn wall_gap(&self, i: usize) -> Real {
+        let Some(&p) = self.positions.get(i) else { return Real::INFINITY };
         let h = self.cfg.arena.half_width;
-        let wall = (h - p.x.abs()).min(h - p.y.abs());
-        let obst =
-            self.obstacles.iter().map(|o| (p - o.center).norm() - o.radius).fold(Real::INFINITY, Real::min);
-        (wall.min(obst) - radius).max(0.0)
+        ((h - p.x.abs()).min(h - p.y.abs()) - self.cfg.uav.radius).max(0.0)
+    }
+
+    /// Free distance from UAV `i`'s surface to the nearest obstacle or wall, in m (0 if touching).
+    pub fn static_clearance(&self, i: usize) -> Real {
+        self.obstacle_gap(i).min(self.wall_gap(i))
     }
 }
 

@@ -1,0 +1,228 @@
+//! [`SafetyFilter`]: the CBF-QP that sits between the nominal formation command and the dynamics.
+//!
+//! For each agent it minimises |u - u_nom|^2 subject to second-order (exponential) control
+//! barrier constraints h'' + k1 h' + k0 h >= 0 for the damped double integrator
+//! p'' = u - gamma v (gamma = damping / dt), one row per obstacle, wall, neighbour and the seen
+//! pursuer whose gap h is below `range`, and |u_x|, |u_y| <= a_max. A neighbour pair shares the
+//! required relative acceleration half and half. The nominal command is checked against the rows
+//! first; when one is violated, the projection onto the most violated row is tried (it is the
+//! optimum whenever it satisfies the rest), and clarabel solves the QP only when it does not. A
+//! failed or infeasible solve, or a non-finite nominal command, brakes (u = -k v, boxed) and is
+//! counted; nothing here panics.
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::{Real, Vec2, vec2};
+use crate::world::World;
+
+use super::qp::Qp;
+
+/// The `[safety]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// Whether the filter runs (false = nominal commands go straight to the dynamics). Default true.
+    pub enabled: bool,
+    /// Constraints are added for bodies whose free gap is below this, in m. Default 2.0.
+    pub range: Real,
+    /// Extra clearance the barriers keep beyond touching, in m. Default 0.05.
+    pub margin: Real,
+    /// Barrier gain k0 on h, in 1/s^2 (k0 = lambda^2 puts both poles at -lambda). Default 4.0.
+    pub k0: Real,
+    /// Barrier gain k1 on h', in 1/s (k1 = 2 lambda). Default 4.0.
+    pub k1: Real,
+    /// Whether the seen pursuer is a barrier too (best effort: its acceleration is unknown). Default true.
+    pub avoid_pursuer: bool,
+    /// Braking gain of the fallback u = -k v, in 1/s. Default 3.0.
+    pub brake_gain: Real,
+    /// Most barrier rows per agent (the closest are kept). Default 24.
+    pub max_rows: usize,
+    /// |u - u_nom| above this counts as an intervention, in m/s^2. Default 1e-6.
+    pub intervention_eps: Real,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            range: 2.0,
+            margin: 0.05,
+            k0: 4.0,
+            k1: 4.0,
+            avoid_pursuer: true,
+            brake_gain: 3.0,
+            max_rows: 24,
+            intervention_eps: 1e-6,
+        }
+    }
+}
+
+/// Counters of the filter over an episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SafetyStats {
+    /// Agent-steps filtered.
+    pub calls: usize,
+    /// Agent-steps where the nominal command violated a row and projecting it onto the most
+    /// violated row alone was already the QP's optimum (no solver call).
+    pub projections: usize,
+    /// Agent-steps where clarabel solved the QP.
+    pub solves: usize,
+    /// Agent-steps where the output differed from the nominal command by more than eps.
+    pub interventions: usize,
+    /// Solves that were infeasible or failed (the agent braked instead).
+    pub infeasible: usize,
+    /// Non-finite nominal commands rejected to braking.
+    pub invalid_commands: usize,
+}
+
+/// One barrier row in "n . u >= rhs" form, with its gap for ordering.
+#[derive(Clone, Copy, Debug)]
+struct Barrier {
+    n: Vec2,
+    rhs: Real,
+    gap: Real,
+}
+
+/// The filter with its QP and scratch rows.
+#[derive(Debug)]
+pub struct SafetyFilter {
+    cfg: SafetyConfig,
+    gamma: Real,
+    qp: Qp,
+    rows: Vec<Barrier>,
+    stats: SafetyStats,
+}
+
+impl SafetyFilter {
+    /// A filter for a model with per-step velocity `damping` and step `dt` (s).
+    pub fn new(cfg: SafetyConfig, damping: Real, dt: Real) -> Self {
+        let gamma = if dt > 0.0 { damping / dt } else { 0.0 };
+        let qp = Qp::new(cfg.max_rows.max(1));
+        Self { cfg, gamma, qp, rows: Vec::new(), stats: SafetyStats::default() }
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &SafetyConfig {
+        &self.cfg
+    }
+
+    /// Counters since the last reset.
+    pub fn stats(&self) -> &SafetyStats {
+        &self.stats
+    }
+
+    /// Zeroes the counters (start of an episode).
+    pub fn reset_stats(&mut self) {
+        self.stats = SafetyStats::default();
+    }
+
+    /// The safe command of agent `i` for nominal `u_nom`; `neighbours` are the agents it sees and
+    /// `pursuer_visible` whether it sees the pursuer.
+    pub fn filter(&mut self, world: &World, i: usize, u_nom: Vec2, neighbours: &[usize], pursuer_visible: bool) -> Vec2 {
+        self.stats.calls += 1;
+        let a_max = world.config().uav.max_accel;
+        let v = world.velocities()[i];
+        if !(u_nom.x.is_finite() && u_nom.y.is_finite()) {
+            self.stats.invalid_commands += 1;
+            self.stats.interventions += 1;
+            return self.brake(v, a_max);
+        }
+        self.collect(world, i, neighbours, pursuer_visible);
+        let boxed = u_nom.x.abs() <= a_max && u_nom.y.abs() <= a_max;
+        if boxed && self.rows.iter().all(|r| r.n.dot(&u_nom) >= r.rhs - 1e-12) {
+            return u_nom;
+        }
+        // If the projection onto the most violated row is feasible for every row and the box, it is
+        // the optimum: it minimises over a superset of the feasible set and lies inside it.
+        if let Some(worst) = self.rows.iter().min_by(|a, b| (a.n.dot(&u_nom) - a.rhs).total_cmp(&(b.n.dot(&u_nom) - b.rhs)))
+        {
+            let u = u_nom + worst.n * (worst.rhs - worst.n.dot(&u_nom)).max(0.0);
+            if u.x.abs() <= a_max && u.y.abs() <= a_max && self.rows.iter().all(|r| r.n.dot(&u) >= r.rhs - 1e-9) {
+                self.stats.projections += 1;
+                if (u - u_nom).norm() > self.cfg.intervention_eps {
+                    self.stats.interventions += 1;
+                }
+                return u;
+            }
+        }
+        self.stats.solves += 1;
+        self.qp.clear();
+        if self.rows.len() > self.qp.capacity() {
+            self.rows.sort_by(|a, b| a.gap.total_cmp(&b.gap));
+        }
+        for r in &self.rows {
+            // n . u >= rhs  <=>  (-n) . u <= -rhs
+            if !self.qp.push(-r.n, -r.rhs) {
+                break;
+            }
+        }
+        let u = match self.qp.solve(u_nom, a_max) {
+            Ok(s) => s.u,
+            Err(_) => {
+                self.stats.infeasible += 1;
+                self.brake(v, a_max)
+            }
+        };
+        if (u - u_nom).norm() > self.cfg.intervention_eps {
+            self.stats.interventions += 1;
+        }
+        u
+    }
+
+    fn brake(&self, v: Vec2, a_max: Real) -> Vec2 {
+        let u = -v * self.cfg.brake_gain;
+        let u = if u.x.is_finite() && u.y.is_finite() { u } else { Vec2::zeros() };
+        vec2(u.x.clamp(-a_max, a_max), u.y.clamp(-a_max, a_max))
+    }
+
+    /// The barrier "n . u >= rhs" for a gap h with unit normal n (pointing away from the hazard),
+    /// relative velocity v, curvature term `curv` = (|v|^2 - (n.v)^2) / d, and responsibility share.
+    fn barrier(&self, n: Vec2, h: Real, v: Vec2, curv: Real, share: Real) -> Barrier {
+        let nv = n.dot(&v);
+        let rhs = share * (self.gamma * nv - curv - self.cfg.k1 * nv - self.cfg.k0 * h);
+        Barrier { n, rhs, gap: h }
+    }
+
+    fn collect(&mut self, world: &World, i: usize, neighbours: &[usize], pursuer_visible: bool) {
+        self.rows.clear();
+        let wc = world.config();
+        let r = wc.uav.radius;
+        let p = world.positions()[i];
+        let v = world.velocities()[i];
+        let (m, range) = (self.cfg.margin, self.cfg.range);
+        let mut rows = std::mem::take(&mut self.rows);
+        let disc = |rows: &mut Vec<Barrier>, c: Vec2, vc: Vec2, reach: Real, share: Real| {
+            let d_vec = p - c;
+            let d = d_vec.norm();
+            let h = d - reach - m;
+            if h < range && d > 1e-9 {
+                let n = d_vec / d;
+                let vr = v - vc;
+                let curv = (vr.norm_squared() - n.dot(&vr).powi(2)).max(0.0) / d;
+                rows.push(self.barrier(n, h, vr, curv, share));
+            }
+        };
+        for o in world.obstacles() {
+            disc(&mut rows, o.center, Vec2::zeros(), o.radius + r, 1.0);
+        }
+        for &j in neighbours {
+            disc(&mut rows, world.positions()[j], world.velocities()[j], 2.0 * r, 0.5);
+        }
+        if pursuer_visible && self.cfg.avoid_pursuer {
+            disc(&mut rows, world.pursuer_position(), world.pursuer_velocity(), wc.pursuer.radius + r, 1.0);
+        }
+        let hw = wc.arena.half_width;
+        for (gap, n) in [
+            (hw - p.x, vec2(-1.0, 0.0)),
+            (hw + p.x, vec2(1.0, 0.0)),
+            (hw - p.y, vec2(0.0, -1.0)),
+            (hw + p.y, vec2(0.0, 1.0)),
+        ] {
+            let h = gap - r - m;
+            if h < range {
+                rows.push(self.barrier(n, h, v, 0.0, 1.0));
+            }
+        }
+        self.rows = rows;
+    }
+}
