@@ -1,7 +1,7 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy` -> `runner` -> `cli`,
+//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy`/`record` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
 pub mod math;
@@ -12,6 +12,7 @@ pub mod control;
 pub mod env;
 pub mod llm;
 pub mod policy;
+pub mod record;
 pub mod runner;
 pub mod config;
 pub mod cli;

@@ -2,5 +2,9 @@
 
 mod cli;
 mod config;
+mod dynamics;
 mod env;
+mod llm;
+mod llm_real;
+mod mock_server;
 mod safety;

@@ -1,13 +1,16 @@
 //! `rally eval`: resolve the config, run the episodes in parallel ([`crate::runner::evaluate`]),
 //! write `results.json` and `config.toml` to the run directory, and print a table (or the JSON).
+//! `--record` also writes one MCAP log per episode; `--live` streams the episodes to Foxglove.
 
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use crate::runner::{EvalOptions, EvalReport, MetricSummary, RunDir, default_run_dir, evaluate, to_json};
+use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
+use crate::runner::{EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, default_run_dir, evaluate_with, to_json};
 
 use super::LayerArgs;
 
@@ -36,6 +39,51 @@ pub struct EvalArgs {
     /// No progress bar and no timing line on stderr (the bar is hidden anyway when stderr is not a terminal).
     #[arg(long, short)]
     pub quiet: bool,
+    /// Write one MCAP episode log per episode into DIR (zstd-chunked, for Foxglove and `rally
+    /// replay`) [default DIR: <run dir>/episodes].
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    pub record: Option<Option<PathBuf>>,
+    /// Stream each episode's /scene and /state to the Foxglove app through a WebSocket server
+    /// on ADDR (HOST:PORT or PORT); episodes then run one after another [default ADDR: 127.0.0.1:8765].
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_LIVE_ADDR, value_parser = parse_addr)]
+    pub live: Option<LiveAddr>,
+    /// Pace of the live view, in multiples of real time; 0 streams as fast as the episodes run.
+    #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = non_negative)]
+    pub live_speed: f64,
+}
+
+/// Where the live view listens.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LiveAddr {
+    /// Host name or IP address.
+    pub host: String,
+    /// TCP port; 0 picks a free one.
+    pub port: u16,
+}
+
+/// Parses `HOST:PORT`, `[IPv6]:PORT` or a bare `PORT` (on 127.0.0.1).
+fn parse_addr(s: &str) -> Result<LiveAddr, String> {
+    let bad = || format!("`{s}` is not HOST:PORT or PORT, e.g. {DEFAULT_LIVE_ADDR}");
+    let s = s.trim();
+    if let Ok(port) = s.parse::<u16>() {
+        return Ok(LiveAddr { host: "127.0.0.1".into(), port });
+    }
+    if let Ok(addr) = s.parse::<std::net::SocketAddr>() {
+        return Ok(LiveAddr { host: addr.ip().to_string(), port: addr.port() });
+    }
+    let (host, port) = s.rsplit_once(':').ok_or_else(bad)?;
+    let port = port.parse::<u16>().map_err(|_| bad())?;
+    if host.is_empty() || host.contains(':') {
+        return Err(bad());
+    }
+    Ok(LiveAddr { host: host.to_string(), port })
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number >= 0")),
+    }
 }
 
 /// Runs `rally eval`.
@@ -44,9 +92,33 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let dir = RunDir::create(args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval")))?;
     // The config goes first, so even an interrupted run leaves what it was running.
     dir.write_config(&cfg)?;
-    let report = evaluate(&cfg, &EvalOptions { quiet: args.quiet })?;
+    let record = args.record.clone().map(|d| d.unwrap_or_else(|| dir.path().join("episodes")));
+    let live = match &args.live {
+        Some(a) => {
+            let server = LiveServer::start(&a.host, a.port)?;
+            // Printed even with --quiet: without it there is nothing to connect to.
+            let _ = writeln!(
+                io::stderr(),
+                "live: streaming /scene and /state on {}: in Foxglove, Open connection > Foxglove WebSocket > {}",
+                server.url(),
+                server.url()
+            );
+            Some(Arc::new(server))
+        }
+        None => None,
+    };
+    let rec = RecordOptions { dir: record.clone(), config: cfg.record.clone(), live: live.clone(), live_speed: args.live_speed };
+    let report = evaluate_with(&cfg, &EvalOptions { quiet: args.quiet }, &rec);
+    drop(rec);
+    if let Some(server) = live.and_then(|l| Arc::try_unwrap(l).ok()) {
+        server.stop();
+    }
+    let report = report?;
     let json = to_json(&report)?;
     dir.write(RunDir::RESULTS, json.as_bytes())?;
+    if let (Some(logs), false) = (&record, args.quiet) {
+        let _ = writeln!(io::stderr(), "eval: {} episode logs in {}", report.logs.len(), logs.display());
+    }
     if !args.quiet {
         let rate = report.episode_count as f64 / report.wall_seconds.max(1e-9);
         let _ = writeln!(
@@ -136,6 +208,7 @@ mod tests {
             config_hash: "abc".into(),
             wall_seconds: 1.0,
             threads: 2,
+            logs: Vec::new(),
             summary: summarize(&episodes),
             episodes,
         }

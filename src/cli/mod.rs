@@ -1,14 +1,17 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
-//! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`).
+//! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
+//! `replay.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
 
 mod config;
 mod eval;
+mod replay;
 
 pub use config::{ConfigArgs, run as run_config};
-pub use eval::{EvalArgs, Format, run as run_eval};
+pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
+pub use replay::{ReplayArgs, Size, run as run_replay};
 
 use std::io;
 use std::path::PathBuf;
@@ -33,6 +36,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Print the resolved configuration as TOML (what a run would write as config.toml).
     Config(ConfigArgs),
+    /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
+    Replay(ReplayArgs),
 }
 
 /// Runs the parsed command line.
@@ -40,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
+        Command::Replay(args) => replay::run(args),
     }
 }
 

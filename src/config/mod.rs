@@ -23,7 +23,9 @@ use sha2::{Digest, Sha256};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
+use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
+use crate::record::RecordConfig;
 use crate::runner::EvalConfig;
 use crate::world::{
     ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig,
@@ -62,8 +64,12 @@ pub struct Config {
     pub reward: RewardConfig,
     /// High-level policy.
     pub policy: PolicyConfig,
+    /// LLM backend of the LLM policies.
+    pub llm: LlmConfig,
     /// Evaluation.
     pub eval: EvalConfig,
+    /// Episode logs (MCAP).
+    pub record: RecordConfig,
 }
 
 impl Config {

@@ -145,6 +145,16 @@ impl Config {
         int_in("targets.min_members", t.min_members, 1, self.control.max_group)?;
         positive("targets.max_formation_error", t.max_formation_error)?;
 
+        if let Err((key, value, rule)) = self.record.check() {
+            fail(key, value, rule)?;
+        }
+        let d = &self.dynamics;
+        for (section, check) in [("dynamics.quadrotor", d.quadrotor.check()), ("dynamics.px4", d.px4.check())] {
+            if let Err(e) = check {
+                fail(&format!("{section}.{}", e.key), e.value, e.rule)?;
+            }
+        }
+
         let s = &self.sensors;
         positive("sensors.obs_radius", s.obs_radius)?;
         int_in("sensors.rays", s.rays, 1, 1024)?;
@@ -193,6 +203,9 @@ impl Config {
         non_negative("policy.rules.distance_weight", pol.rules.distance_weight)?;
         non_negative("policy.rules.threat_weight", pol.rules.threat_weight)?;
         positive("policy.rules.threat_radius", pol.rules.threat_radius)?;
+        if let Err((key, value, rule)) = self.llm.check() {
+            fail(&key, value, rule)?;
+        }
 
         int_in("eval.episodes", self.eval.episodes, 1, 1_000_000)?;
         int_in("eval.jobs", self.eval.jobs, 0, 1024)

@@ -1,8 +1,27 @@
 //! The low layer pi_L: how a commanded acceleration becomes motion.
 //!
-//! Rank 2, uses `math` only. [`PointMass`] is MPE's semi-implicit double integrator; the
-//! PX4-style quadrotor with its control cascade plugs in beside it (`dynamics.kind`).
+//! Rank 2, uses `math` only. [`PointMass`] is MPE's semi-implicit double integrator;
+//! [`Px4Swarm`] flies one rigid-body [`Quadrotor`] per agent with PX4's cascade
+//! ([`Px4Cascade`]: acceleration -> thrust vector -> attitude -> body rates -> mixer -> motors).
+//! Both sit behind the [`LowLevel`] seam the environment holds; [`make_low_level`] picks one
+//! by `dynamics.kind`.
 
+mod config;
+mod low_level;
+mod mixer;
 mod point_mass;
+mod px4;
+mod px4_config;
+mod px4_swarm;
+mod quadrotor;
+#[cfg(test)]
+mod tests;
 
-pub use point_mass::{DynamicsConfig, DynamicsKind, PointMass, PointMassConfig};
+pub use config::{DynamicsConfig, DynamicsKind, InvalidParam};
+pub use low_level::{LowLevel, LowLevelMetrics, Telemetry, make_low_level};
+pub use mixer::{Airmode, MixerOutput, QuadXMixer};
+pub use point_mass::{PointMass, PointMassConfig};
+pub use px4::{CascadeOutput, Px4Cascade};
+pub use px4_config::Px4Config;
+pub use px4_swarm::Px4Swarm;
+pub use quadrotor::{GRAVITY, Quadrotor, QuadrotorConfig, QuadrotorState, Vec3};

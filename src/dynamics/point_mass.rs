@@ -7,14 +7,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::math::{Real, Vec2, clamp_norm};
 
-/// Which low-layer model moves the bodies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum DynamicsKind {
-    /// MPE's damped double integrator.
-    PointMass,
-}
-
 /// Parameters of the point-mass model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -29,22 +21,6 @@ impl Default for PointMassConfig {
     }
 }
 
-/// The `[dynamics]` section: the model and its parameters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DynamicsConfig {
-    /// Low-layer model. Default `point-mass`.
-    pub kind: DynamicsKind,
-    /// Point-mass parameters.
-    pub point_mass: PointMassConfig,
-}
-
-impl Default for DynamicsConfig {
-    fn default() -> Self {
-        Self { kind: DynamicsKind::PointMass, point_mass: PointMassConfig::default() }
-    }
-}
-
 /// MPE's semi-implicit point mass with per-body limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PointMass {
@@ -52,7 +28,7 @@ pub struct PointMass {
     pub damping: Real,
     /// Speed limit, in m/s.
     pub max_speed: Real,
-    /// Acceleration limit (norm), in m/s^2.
+    /// Acceleration limit per axis (|a_x|, |a_y| <= max_accel, the safety filter's box), in m/s^2.
     pub max_accel: Real,
 }
 
@@ -64,11 +40,12 @@ impl PointMass {
 
     /// The velocity after one step of length `dt` under commanded acceleration `accel`.
     ///
-    /// The command is clamped to `max_accel` (norm) first, then MPE's update applies, then the
-    /// speed limit.
+    /// The command is clamped to `max_accel` per axis first (a non-finite command counts as
+    /// zero), then MPE's update applies, then the speed limit.
     #[inline]
     pub fn next_velocity(&self, velocity: Vec2, accel: Vec2, dt: Real) -> Vec2 {
-        let a = clamp_norm(accel, self.max_accel);
+        let axis = |a: Real| if a.is_finite() { a.clamp(-self.max_accel, self.max_accel) } else { 0.0 };
+        let a = Vec2::new(axis(accel.x), axis(accel.y));
         clamp_norm(velocity * (1.0 - self.damping) + a * dt, self.max_speed)
     }
 

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::SafetyStats;
+use crate::dynamics::LowLevelMetrics;
 use crate::math::{Real, Vec2};
 use crate::world::{GoalId, Target};
 
@@ -57,6 +58,8 @@ pub struct EpisodeInfo {
     pub min_wall_gap: Real,
     /// The safety filter's counters (all zero when it is disabled).
     pub safety: SafetyStats,
+    /// The low layer's figures (max tilt, altitude error, acceleration tracking; zero for the point mass).
+    pub low_level: LowLevelMetrics,
     /// Agent-seconds spent within the pursuer's enemy radius, in s.
     pub threat_time: Real,
 }

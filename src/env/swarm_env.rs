@@ -7,7 +7,7 @@
 //! reward on the post-step state.
 
 use crate::control::{FormationPlan, Planner, SafetyFilter, ideal_shape, nominal_command};
-use crate::dynamics::PointMass;
+use crate::dynamics::{LowLevel, LowLevelMetrics, PointMass, make_low_level};
 use crate::math::{Real, Vec2, centroid, hausdorff};
 use crate::world::{BodyKind, GoalId, PursuerKind, World};
 
@@ -35,7 +35,7 @@ pub struct SwarmEnv {
     world: World,
     planner: Planner,
     safety: SafetyFilter,
-    uav_model: PointMass,
+    uav_model: Box<dyn LowLevel>,
     pursuer_model: PointMass,
     seed: u64,
     goals: Vec<GoalId>,
@@ -63,7 +63,7 @@ impl SwarmEnv {
         let mut env = Self {
             planner: Planner::new(cfg.control.clone()),
             safety: SafetyFilter::new(cfg.safety.clone(), damping, cfg.episode.dt),
-            uav_model: PointMass::new(damping, u.max_speed, u.max_accel),
+            uav_model: make_low_level(&cfg.dynamics, u.max_speed, u.max_accel),
             pursuer_model: PointMass::new(damping, p.max_speed, p.max_accel),
             world,
             cfg,
@@ -93,6 +93,7 @@ impl SwarmEnv {
         if self.cfg.world.pursuer.kind == PursuerKind::None {
             self.world.park_pursuer();
         }
+        self.uav_model.reset(self.world.positions());
         let n = self.world.num_uavs();
         let grid = self.world.targets().grid();
         self.goals = self
@@ -179,6 +180,7 @@ impl SwarmEnv {
     /// formation plan follow at once.
     pub fn place_agent(&mut self, i: usize, position: Vec2, velocity: Vec2) {
         self.world.set_uav_state(i, position, velocity);
+        self.uav_model.place(i, position, velocity);
         self.refresh_neighbours();
         self.replan();
     }
@@ -315,6 +317,11 @@ impl SwarmEnv {
         &self.nominal
     }
 
+    /// The low layer's metrics so far.
+    pub fn low_level_metrics(&self) -> LowLevelMetrics {
+        self.uav_model.metrics()
+    }
+
     /// Advances one step with `pursuer` driving the adversary.
     pub fn step(&mut self, pursuer: &mut dyn PursuerPolicy) -> StepOutcome {
         let dt = self.cfg.episode.dt;
@@ -334,7 +341,7 @@ impl SwarmEnv {
             self.commands.push(u);
         }
         for i in 0..n {
-            let v = self.uav_model.next_velocity(self.world.velocities()[i], self.commands[i], dt);
+            let v = self.uav_model.advance(i, self.world.velocities()[i], self.commands[i], dt);
             self.world.set_uav_velocity(i, v);
         }
         if self.cfg.world.pursuer.kind != PursuerKind::None {
@@ -343,11 +350,16 @@ impl SwarmEnv {
             self.world.set_pursuer_velocity(v);
         }
         self.world.step();
+        for i in 0..n {
+            let v = self.uav_model.sync(i, self.world.positions()[i], self.world.velocities()[i]);
+            self.world.sync_uav_velocity(i, v);
+        }
         self.refresh_neighbours();
         self.replan();
         let (terms, completed) = self.score();
         self.info.steps += 1;
         self.info.safety = *self.safety.stats();
+        self.info.low_level = self.uav_model.metrics();
         StepOutcome { terms, reward: terms.total(&self.cfg.reward.weights), completed, done: self.done() }
     }
 

@@ -1,13 +1,40 @@
-//! Language-level reasoning: the answer sentences the prompts ask for, and the built-in `rules`
-//! reasoner that writes them without an LLM.
+//! Language-level reasoning: the answer sentences the prompts ask for and their tolerant
+//! parsers, the prompt templates, the built-in `rules` reasoner that writes the sentences without
+//! an LLM, the OpenAI-compatible client with its response cache, the recorded answers of the
+//! `replay` backend, and the LLM figures of an episode.
 //!
-//! Rank 5: uses `env` (observation types). The OpenAI-compatible client, prompt templates and the
-//! response cache join here.
+//! Rank 5: uses `env` (observation types). `client.rs` is the only file naming the HTTP crate,
+//! `cache.rs` the only one naming SQLite.
 
+mod ask;
+mod backend;
+mod cache;
+mod client;
+mod config;
+mod error;
+mod parse;
+mod prompt;
+mod replay;
 mod rules;
 mod sentence;
+mod stats;
 
+pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, Stage, TaskFacts, render_messages};
+pub use backend::{Answer, LlmService, Source};
+pub use cache::{ResponseCache, cache_key};
+pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply};
+pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
+pub use error::{CallError, LlmError};
+pub use parse::{Reading, read_assignments, read_intent, read_recommendation, read_role};
+pub use prompt::{PromptSet, STATIC_VARS, Template, Vars};
+pub use replay::{ReplayBook, Slot};
 pub use rules::{Intent, Message, RulesConfig, RulesReasoner};
 pub use sentence::{
     format_point, goal_of, intent_sentence, parse_intent, parse_recommendation, recommend_sentence,
 };
+pub use stats::{CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, Verdict, percentile};
+
+/// Collapses a message into one line.
+pub(crate) fn one_line(msg: &str) -> String {
+    msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}

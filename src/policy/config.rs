@@ -1,4 +1,5 @@
 //! The `[policy]` section: which high-level policy, how many roles, and the rules reasoner's weights.
+//! The LLM policies' backend is the root `[llm]` section ([`crate::llm::LlmConfig`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -10,6 +11,14 @@ use crate::llm::RulesConfig;
 pub enum PolicyKind {
     /// The deterministic rules reasoner with a neighbour round (no LLM, offline).
     Rules,
+    /// RALLY: LLM_init -> roles -> neighbour exchange -> LLM_cons, with the role fallbacks.
+    Rally,
+    /// One call with the role and no refinement (the ablation of Theorem 1).
+    OneStage,
+    /// DITTO: the LLM picks its own role and goal; no role network, no refinement.
+    Ditto,
+    /// CoNavGPT: one centralised call with the global state assigns every agent's goal.
+    Conavgpt,
 }
 
 impl PolicyKind {
@@ -17,7 +26,16 @@ impl PolicyKind {
     pub fn name(self) -> &'static str {
         match self {
             PolicyKind::Rules => "rules",
+            PolicyKind::Rally => "rally",
+            PolicyKind::OneStage => "one-stage",
+            PolicyKind::Ditto => "ditto",
+            PolicyKind::Conavgpt => "conavgpt",
         }
+    }
+
+    /// Whether the policy asks the `[llm]` backend.
+    pub fn uses_llm(self) -> bool {
+        !matches!(self, PolicyKind::Rules)
     }
 }
 

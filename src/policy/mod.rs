@@ -1,17 +1,28 @@
 //! High-level policies pi_H behind one trait, [`HighLevelPolicy`]: every `decision_interval`
 //! steps each agent picks a goal in G (and, for role policies, a role) from what it may see.
 //!
-//! Rank 6: uses `env` and `llm`. Built in: `rules` (no LLM, the offline default).
+//! Rank 6: uses `env` and `llm`. Built in: `rules` (no LLM, the offline default); the LLM
+//! policies `rally`, `one-stage`, `ditto` and `conavgpt` ([`LlmPolicy`]) ask the `[llm]` backend,
+//! which is the rules reasoner by default, so they too run offline unless told otherwise.
 
 mod config;
+mod factory;
+mod llm_policy;
+mod roles;
 mod rules;
 
 pub use config::{PolicyConfig, PolicyKind};
+pub use factory::{PolicyFactory, task_facts};
+pub use llm_policy::LlmPolicy;
+pub use roles::{RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
+
+use std::sync::Arc;
 
 use serde::Serialize;
 
 use crate::env::{Observation, Role};
+use crate::llm::{CallTrace, LlmConfig, LlmService, LlmStats, TaskFacts};
 use crate::math::Vec2;
 use crate::world::GoalId;
 
@@ -75,11 +86,24 @@ pub trait HighLevelPolicy: Send {
     fn reset(&mut self, _seed: u64) {}
     /// One decision round: a decision per agent, in agent order.
     fn decide(&mut self, ctx: &DecisionContext<'_>) -> Vec<Decision>;
+    /// The LLM figures of the episode so far (LLM policies only).
+    fn llm_stats(&self) -> Option<&LlmStats> {
+        None
+    }
+    /// The calls of the last decision round: prompts, replies, how they read (LLM policies only).
+    fn last_calls(&self) -> &[CallTrace] {
+        &[]
+    }
 }
 
-/// The policy `cfg` names.
+/// The policy `cfg` names; LLM policies answer with the built-in `rules` backend (use a
+/// [`PolicyFactory`] for the `[llm]` section's backend).
 pub fn make_policy(cfg: &PolicyConfig) -> Box<dyn HighLevelPolicy> {
-    match cfg.kind {
-        PolicyKind::Rules => Box::new(RulesPolicy::new(cfg.clone())),
+    if cfg.kind.uses_llm() {
+        // The rules backend with the built-in prompts cannot fail to build (a unit test loads them).
+        if let Ok(s) = LlmService::new(&LlmConfig::default(), &cfg.rules) {
+            return Box::new(LlmPolicy::new(cfg, Arc::new(s), TaskFacts::default()));
+        }
     }
+    Box::new(RulesPolicy::new(cfg.clone()))
 }

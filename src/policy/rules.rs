@@ -7,6 +7,7 @@
 use crate::env::Role;
 use crate::llm::{Intent, Message, RulesReasoner};
 
+use super::roles::rank_roles;
 use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig};
 
 /// The `rules` policy.
@@ -33,17 +34,8 @@ impl HighLevelPolicy for RulesPolicy {
         let obs = ctx.observations;
         let intents: Vec<Intent> =
             obs.iter().map(|o| self.reasoner.intent(o, ctx.goal_points, ctx.half_width)).collect();
-        let roles: Vec<Role> = (0..obs.len())
-            .map(|i| {
-                let reach = &ctx.reach[i];
-                let others: Vec<f64> = reach.iter().map(|&j| intents[j].score).collect();
-                let closest = obs[i].pursuer.is_some_and(|e| {
-                    let d = (obs[i].position - e.position).norm();
-                    reach.iter().all(|&j| (obs[j].position - e.position).norm() > d)
-                });
-                self.reasoner.role(intents[i].score, &others, self.cfg.roles, closest)
-            })
-            .collect();
+        let scores: Vec<f64> = intents.iter().map(|t| t.score).collect();
+        let roles: Vec<Role> = rank_roles(&self.reasoner, ctx, &scores, self.cfg.roles);
         (0..obs.len())
             .map(|i| {
                 let msgs: Vec<Message> = ctx.reach[i]

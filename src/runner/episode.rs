@@ -5,16 +5,21 @@ use serde::Serialize;
 use crate::env::{
     EnvConfig, EpisodeInfo, GreedyPursuer, IdlePursuer, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv,
 };
+use crate::llm::LlmStats;
 use crate::math::Real;
 use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
 use crate::world::PursuerKind;
 
 /// Sees an episode as it runs (recorders, progress, tests). Every method has an empty default.
 pub trait EpisodeObserver {
+    /// Once, after the environment is reset and before the first decision.
+    fn on_start(&mut self, _env: &SwarmEnv) {}
     /// After a decision round, before the goals take effect on the next step.
     fn on_decision(&mut self, _env: &SwarmEnv, _decisions: &[Decision]) {}
     /// After every step.
     fn on_step(&mut self, _env: &SwarmEnv, _outcome: &StepOutcome) {}
+    /// Once, after the last step, with the episode's result.
+    fn on_finish(&mut self, _env: &SwarmEnv, _result: &EpisodeResult) {}
 }
 
 /// An observer that does nothing.
@@ -35,6 +40,9 @@ pub struct EpisodeResult {
     pub decisions: usize,
     /// How often an agent's final goal differed from its initial intent (consensus changes).
     pub goal_changes: usize,
+    /// LLM figures (all zero for policies that ask no LLM); cache hits, retries and latencies
+    /// are kept but not serialised, so cached re-runs give identical results.
+    pub llm: LlmStats,
 }
 
 /// The pursuer policy the config names.
@@ -57,6 +65,7 @@ pub fn run_episode(
     policy.reset(seed);
     pursuer.reset(seed);
     let mut result = EpisodeResult { seed, ..EpisodeResult::default() };
+    observer.on_start(&env);
     let mut state = Vec::new();
     let mut goals = Vec::new();
     while !env.done() {
@@ -90,5 +99,9 @@ pub fn run_episode(
         observer.on_step(&env, &out);
     }
     result.info = env.info().clone();
+    if let Some(stats) = policy.llm_stats() {
+        result.llm = stats.clone();
+    }
+    observer.on_finish(&env, &result);
     result
 }

@@ -4,8 +4,15 @@
 //!
 //! The report holds nothing that depends on the thread count or the clock, so two evaluations of
 //! the same config give byte-identical `results.json` whatever `eval.jobs` is.
+//!
+//! With [`RecordOptions::dir`] ([`evaluate_with`]) every episode also writes its MCAP log
+//! (byte-identical for the same config and seed, whatever the thread count); with
+//! [`RecordOptions::live`] every episode is streamed to the Foxglove live view, one after another
+//! on one timeline.
 
 use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -15,8 +22,10 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::policy::make_policy;
+use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
 use super::episode::{EpisodeResult, make_pursuer, run_episode};
+use super::recording::{RecordingObserver, episode_log_path, episode_meta};
 use super::stats::{MetricSummary, summarize};
 
 /// How to run an evaluation (what does not change its results).
@@ -24,6 +33,20 @@ use super::stats::{MetricSummary, summarize};
 pub struct EvalOptions {
     /// No progress bar. The bar is also hidden whenever stderr is not a terminal.
     pub quiet: bool,
+}
+
+/// Episode logs and the live view of an evaluation (neither changes its results).
+#[derive(Clone, Debug, Default)]
+pub struct RecordOptions {
+    /// Write one MCAP log per episode into this directory (created if needed), named by
+    /// [`super::episode_log_path`].
+    pub dir: Option<PathBuf>,
+    /// How the logs are written.
+    pub config: RecordConfig,
+    /// Stream every episode to this live view; episodes then run one after another.
+    pub live: Option<Arc<LiveServer>>,
+    /// Pace of the live view, in multiples of real time; 0 = as fast as the episodes run.
+    pub live_speed: f64,
 }
 
 /// The outcome of an evaluation: what `results.json` holds.
@@ -48,6 +71,9 @@ pub struct EvalReport {
     /// Worker threads used; not serialised, for the same reason.
     #[serde(skip)]
     pub threads: usize,
+    /// The episode logs written, in episode order (empty without [`RecordOptions::dir`]).
+    #[serde(skip)]
+    pub logs: Vec<PathBuf>,
     /// One row per metric of [`super::METRICS`], in that order.
     pub summary: Vec<MetricSummary>,
     /// Every episode's result, in episode (= seed) order.
@@ -61,11 +87,37 @@ impl EvalReport {
     }
 }
 
-/// The hash that identifies what an evaluation computes: [`Config::hash`] with `eval.jobs` = 0.
+/// The hash that identifies what an evaluation computes: [`Config::hash`] with `eval.jobs` = 0
+/// and the `[record]` section at its defaults (neither changes a result).
 pub fn results_hash(cfg: &Config) -> String {
     let mut c = cfg.clone();
     c.eval.jobs = 0;
+    c.record = RecordConfig::default();
     c.hash()
+}
+
+/// One episode with its log and/or live feed, as `opts` asks.
+fn run_recorded(
+    cfg: &Config,
+    opts: &RecordOptions,
+    finisher: Option<&Finisher>,
+    k: usize,
+) -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
+    let env_cfg = cfg.env();
+    let mut policy = make_policy(&cfg.policy);
+    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    let seed = cfg.seed.wrapping_add(k as u64);
+    let file = match &opts.dir {
+        Some(dir) => Some(McapSink::create(&episode_log_path(dir, k, seed), &opts.config)?),
+        None => None,
+    };
+    // Episode k starts where the previous ones ended on the live timeline.
+    let offset = sim_nanos(k * cfg.episode.steps, cfg.episode.dt);
+    let feed = opts.live.as_ref().map(|s| s.feed(offset, opts.live_speed));
+    let recorder = Recorder::new(opts.config.clone(), file, feed);
+    let mut observer = RecordingObserver::new(recorder, episode_meta(cfg, seed));
+    let result = run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut observer);
+    Ok((result, observer.finish(finisher)?))
 }
 
 /// Runs `cfg.eval.episodes` episodes of `cfg` on `cfg.eval.jobs` threads (0 = rayon's default:
@@ -73,6 +125,14 @@ pub fn results_hash(cfg: &Config) -> String {
 ///
 /// Fails only when there is nothing to run or the thread pool cannot be built.
 pub fn evaluate(cfg: &Config, opts: &EvalOptions) -> anyhow::Result<EvalReport> {
+    evaluate_with(cfg, opts, &RecordOptions::default())
+}
+
+/// [`evaluate`], also writing episode logs and/or streaming to the live view as `rec` asks.
+///
+/// Fails as [`evaluate`] does, or when an episode log cannot be written (the error names the
+/// file).
+pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> anyhow::Result<EvalReport> {
     let n = cfg.eval.episodes;
     if n == 0 {
         bail!("eval.episodes is 0: nothing to evaluate");
@@ -82,25 +142,43 @@ pub fn evaluate(cfg: &Config, opts: &EvalOptions) -> anyhow::Result<EvalReport> 
         .thread_name(|i| format!("rally-eval-{i}"))
         .build()
         .context("cannot start the evaluation threads")?;
+    let finisher = match &rec.dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create the log directory {}", dir.display()))?;
+            Some(Finisher::start()?)
+        }
+        None => None,
+    };
     let env_cfg = cfg.env();
     let progress = progress_bar(n as u64, opts.quiet);
     let start = Instant::now();
+    let recording = rec.dir.is_some() || rec.live.is_some();
+    let one = |k: usize| -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
+        let out = if recording {
+            run_recorded(cfg, rec, finisher.as_ref(), k)?
+        } else {
+            let mut policy = make_policy(&cfg.policy);
+            let mut pursuer = make_pursuer(cfg.pursuer.kind);
+            let seed = cfg.seed.wrapping_add(k as u64);
+            (run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut ()), None)
+        };
+        progress.inc(1);
+        Ok(out)
+    };
     // An indexed parallel iterator collects in index order, so the list comes out in episode
-    // order whatever the scheduling.
-    let episodes: Vec<EpisodeResult> = pool.install(|| {
-        (0..n)
-            .into_par_iter()
-            .map(|k| {
-                let mut policy = make_policy(&cfg.policy);
-                let mut pursuer = make_pursuer(cfg.pursuer.kind);
-                let seed = cfg.seed.wrapping_add(k as u64);
-                let result = run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut ());
-                progress.inc(1);
-                result
-            })
-            .collect()
-    });
+    // order whatever the scheduling. The live view shows one episode at a time.
+    let ran: anyhow::Result<Vec<(EpisodeResult, Option<PathBuf>)>> = if rec.live.is_some() {
+        (0..n).map(one).collect()
+    } else {
+        pool.install(|| (0..n).into_par_iter().map(one).collect())
+    };
     progress.finish_and_clear();
+    // Every log is durable and renamed before the report says it exists.
+    if let Some(f) = finisher {
+        f.wait()?;
+    }
+    let (episodes, logs): (Vec<EpisodeResult>, Vec<Option<PathBuf>>) = ran?.into_iter().unzip();
     Ok(EvalReport {
         policy: cfg.policy.kind.name().to_string(),
         agents: cfg.uav.count,
@@ -109,7 +187,8 @@ pub fn evaluate(cfg: &Config, opts: &EvalOptions) -> anyhow::Result<EvalReport> 
         steps: cfg.episode.steps,
         config_hash: results_hash(cfg),
         wall_seconds: start.elapsed().as_secs_f64(),
-        threads: pool.current_num_threads(),
+        threads: if rec.live.is_some() { 1 } else { pool.current_num_threads() },
+        logs: logs.into_iter().flatten().collect(),
         summary: summarize(&episodes),
         episodes,
     })

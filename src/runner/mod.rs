@@ -1,15 +1,18 @@
-//! Runs episodes: the hierarchical loop, parallel evaluation, statistics and run directories.
+//! Runs episodes: the hierarchical loop, parallel evaluation, episode recording, statistics and
+//! run directories.
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
 mod config;
 mod episode;
 mod eval;
+mod recording;
 mod run_dir;
 mod stats;
 
 pub use config::EvalConfig;
 pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
-pub use eval::{EvalOptions, EvalReport, evaluate, results_hash};
+pub use eval::{EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_with, results_hash};
+pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};

@@ -28,7 +28,15 @@ pub const METRICS: &[(&str, &str)] = &[
     ("goal_changes", "final goals that differed from the initial intent"),
     ("interventions", "agent-steps where the safety filter changed the command"),
     ("qp_solves", "agent-steps where clarabel solved the safety QP"),
-    ("safety_fallbacks", "agent-steps braked by the safety filter: failed or infeasible solves, non-finite commands"),
+    (
+        "safety_fallbacks",
+        "agent-steps braked by the safety filter: failed or infeasible solves, non-finite commands",
+    ),
+    ("llm_calls", "LLM calls (answered by any backend)"),
+    ("llm_illegal", "LLM answers without a legal goal of G"),
+    ("llm_failed", "LLM calls without an answer (timeouts, errors, empty choices)"),
+    ("llm_fallbacks", "final goals set by a role fallback, plus unusable stage-1 intents"),
+    ("llm_tokens", "LLM prompt plus completion tokens"),
 ];
 
 /// The value of every metric of [`METRICS`] for one episode, in the same order.
@@ -52,6 +60,11 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
         r.info.safety.interventions as f64,
         r.info.safety.solves as f64,
         (r.info.safety.infeasible + r.info.safety.invalid_commands) as f64,
+        r.llm.calls as f64,
+        r.llm.illegal as f64,
+        r.llm.failed as f64,
+        r.llm.total_fallbacks() as f64,
+        (r.llm.prompt_tokens + r.llm.completion_tokens) as f64,
     ]
 }
 

@@ -250,6 +250,15 @@ impl World {
         }
     }
 
+    /// Sets UAV `i`'s body velocity after a step and what `velocities()` reports (the low
+    /// layer's end-of-step velocity).
+    pub fn sync_uav_velocity(&mut self, i: usize, v: Vec2) {
+        if let Some(&h) = self.uav_bodies.get(i) {
+            self.physics.bodies[h].set_linvel(to_r(v), true);
+            self.velocities[i] = v;
+        }
+    }
+
     /// Sets the velocity the pursuer moves with during the next step.
     pub fn set_pursuer_velocity(&mut self, v: Vec2) {
         self.physics.bodies[self.pursuer_body].set_linvel(to_r(v), true);

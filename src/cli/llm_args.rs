@@ -1,0 +1,106 @@
+//! The LLM flags of `rally eval` ([`LlmArgs`]): backend, model, endpoints, cache mode and role
+//! count, each a shorthand for one `[llm]` / `[policy]` key, applied as sugar layers after
+//! `--set`. The policy itself is chosen with `--policy` (see [`super::LayerArgs`]).
+
+use clap::Args;
+
+use crate::config::Sugar;
+
+/// LLM backend flags.
+#[derive(Clone, Debug, Default, Args)]
+pub struct LlmArgs {
+    /// LLM backend (llm.backend): rules (built in, offline), openai (any OpenAI-compatible
+    /// server), replay (recorded decisions) [config default: rules].
+    #[arg(long = "llm", value_name = "BACKEND", value_parser = ["rules", "openai", "replay"])]
+    pub backend: Option<String>,
+    /// Model name sent to the server (llm.model).
+    #[arg(long, value_name = "NAME")]
+    pub model: Option<String>,
+    /// Server base URL up to /v1 (llm.endpoints); repeatable: agent i uses endpoint i mod count.
+    #[arg(long = "endpoint", value_name = "URL")]
+    pub endpoints: Vec<String>,
+    /// Response cache (llm.cache): off, read or readwrite [config default: readwrite].
+    #[arg(long = "llm-cache", value_name = "MODE", value_parser = ["off", "read", "readwrite"])]
+    pub cache: Option<String>,
+    /// Number of roles (policy.roles): 1 Executor, 2 + Commander, 3 + Coordinator, 4 + Decoy
+    /// [config default: 3].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
+    pub roles: Option<u8>,
+}
+
+impl LlmArgs {
+    /// The sugar layers these flags describe, in flag order.
+    pub fn sugar(&self) -> Vec<Sugar> {
+        let mut out = Vec::new();
+        let mut push = |flag: &str, key: &str, value: toml::Value| {
+            out.push(Sugar { flag: flag.to_string(), key: key.to_string(), value });
+        };
+        if let Some(b) = &self.backend {
+            push("--llm", "llm.backend", toml::Value::String(b.clone()));
+        }
+        if let Some(m) = &self.model {
+            push("--model", "llm.model", toml::Value::String(m.clone()));
+        }
+        if !self.endpoints.is_empty() {
+            let list = self.endpoints.iter().map(|e| toml::Value::String(e.clone())).collect();
+            push("--endpoint", "llm.endpoints", toml::Value::Array(list));
+        }
+        if let Some(c) = &self.cache {
+            push("--llm-cache", "llm.cache", toml::Value::String(c.clone()));
+        }
+        if let Some(r) = self.roles {
+            push("--roles", "policy.roles", toml::Value::Integer(i64::from(r)));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Probe {
+        #[command(flatten)]
+        llm: LlmArgs,
+    }
+
+    #[test]
+    fn flags_become_sugar_layers_for_their_keys() {
+        let p = Probe::try_parse_from([
+            "x",
+            "--llm",
+            "openai",
+            "--model",
+            "smollm2",
+            "--endpoint",
+            "http://127.0.0.1:8001/v1",
+            "--endpoint",
+            "http://127.0.0.1:8002/v1",
+            "--llm-cache",
+            "off",
+            "--roles",
+            "4",
+        ])
+        .unwrap();
+        let sugar = p.llm.sugar();
+        let keys: Vec<&str> = sugar.iter().map(|s| s.key.as_str()).collect();
+        assert_eq!(keys, ["llm.backend", "llm.model", "llm.endpoints", "llm.cache", "policy.roles"]);
+        let toml::Value::Array(list) = &sugar[2].value else { panic!("not a list") };
+        assert_eq!(list.len(), 2);
+        assert_eq!(sugar[4].value, toml::Value::Integer(4));
+        let layers = crate::config::Layers { sugar, ..Default::default() };
+        let cfg = crate::config::resolve(&layers).unwrap();
+        assert_eq!(cfg.llm.endpoints[1], "http://127.0.0.1:8002/v1");
+        assert_eq!(cfg.policy.roles, 4);
+    }
+
+    #[test]
+    fn bad_values_are_usage_errors() {
+        assert!(Probe::try_parse_from(["x", "--llm", "gpt"]).is_err());
+        assert!(Probe::try_parse_from(["x", "--roles", "5"]).is_err());
+        assert!(Probe::try_parse_from(["x", "--llm-cache", "write"]).is_err());
+        assert!(Probe::try_parse_from(["x"]).unwrap().llm.sugar().is_empty());
+    }
+}

@@ -1,0 +1,173 @@
+//! The LLM flags of the real `rally eval` binary: offline LLM policies, a server on 127.0.0.1
+//! with the cache and an API key that must never show, replay from recorded episode logs, and
+//! one-line errors for bad flags.
+
+use std::fs;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+use super::mock_server::{Behaviour, MockServer, smart_answer};
+
+const SHORT: &[&str] = &["--agents", "4", "--episodes", "2", "--set", "episode.steps=100", "--quiet"];
+
+fn rally(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rally"));
+    c.args(args).args(SHORT).current_dir(dir).stdin(Stdio::null());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().expect("cannot start the rally binary")
+}
+
+fn ok(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> (String, String) {
+    let out = rally(dir, args, env);
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(out.status.success(), "rally {args:?} failed\n--- stdout\n{stdout}\n--- stderr\n{stderr}");
+    (stdout, stderr)
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn rally_eval_runs_the_llm_policies_offline_and_reports_llm_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (policy, calls) in [("rally", 16), ("one-stage", 8), ("ditto", 8), ("conavgpt", 2)] {
+        let out = format!("run-{policy}");
+        let (stdout, _) = ok(tmp.path(), &["eval", "--policy", policy, "--roles", "4", "--out", &out], &[]);
+        assert!(stdout.contains(&format!("policy {policy}")), "{stdout}");
+        assert!(
+            stdout.contains(&format!("llm calls {}", 2 * calls)) && stdout.contains("llm fallbacks:"),
+            "{stdout}"
+        );
+        assert!(stdout.lines().any(|l| l.starts_with("llm_calls ")), "{stdout}");
+        let results = json(&tmp.path().join(&out).join("results.json"));
+        assert_eq!(results["episodes"][0]["llm"]["calls"], calls, "{policy}");
+        let llm = json(&tmp.path().join(&out).join("llm.json"));
+        assert_eq!(llm["total"]["calls"], 2 * calls);
+        assert!(llm["round_mean_ms"].is_number());
+    }
+    // The rules policy writes no llm.json and prints no LLM lines.
+    let (stdout, _) = ok(tmp.path(), &["eval", "--out", "run-rules"], &[]);
+    assert!(!stdout.contains("llm calls") && !tmp.path().join("run-rules/llm.json").exists());
+}
+
+#[test]
+fn rally_eval_against_a_server_caches_and_never_shows_the_key() {
+    const KEY: &str = "sk-rally-test-0123456789";
+    let server = MockServer::start(|_, req| Behaviour::Reply(smart_answer(&req.body)));
+    let tmp = tempfile::tempdir().unwrap();
+    let url = server.url();
+    let run = |out: &str| {
+        let args = [
+            "eval",
+            "--policy",
+            "rally",
+            "--llm",
+            "openai",
+            "--endpoint",
+            url.as_str(),
+            "--model",
+            "mock",
+            "--set",
+            "llm.api_key_env=RALLY_TEST_KEY",
+            "--set",
+            "llm.cache_path=cache/llm.sqlite",
+            "--out",
+            out,
+        ];
+        ok(tmp.path(), &args, &[("RALLY_TEST_KEY", KEY)])
+    };
+    let (first, err1) = run("a");
+    assert_eq!(server.hits(), 32);
+    assert!(first.contains("llm calls 32 | cache hits 0"), "{first}");
+    let (second, err2) = run("b");
+    assert_eq!(server.hits(), 32, "the cached re-run called the server");
+    assert!(second.contains("llm calls 32 | cache hits 32"), "{second}");
+    let results = |d: &str| fs::read_to_string(tmp.path().join(d).join("results.json")).unwrap();
+    assert_eq!(results("a"), results("b"), "a cached re-run changed results.json");
+    assert!(
+        server.seen().iter().all(|s| s.headers.contains(&("authorization".into(), format!("Bearer {KEY}"))))
+    );
+    let mut shown = format!("{first}{err1}{second}{err2}");
+    for d in ["a", "b"] {
+        for f in ["config.toml", "results.json", "llm.json"] {
+            shown.push_str(&fs::read_to_string(tmp.path().join(d).join(f)).unwrap());
+        }
+    }
+    shown.push_str(&String::from_utf8_lossy(&fs::read(tmp.path().join("cache/llm.sqlite")).unwrap()));
+    assert!(!shown.contains(KEY), "the API key was printed or stored");
+}
+
+#[test]
+fn a_recorded_llm_run_replays_without_a_server() {
+    let tmp = tempfile::tempdir().unwrap();
+    let results = {
+        let server = MockServer::start(|k, req| {
+            if k % 3 == 0 {
+                Behaviour::Reply("region 8".into())
+            } else {
+                Behaviour::Reply(smart_answer(&req.body))
+            }
+        });
+        let url = server.url();
+        let a = [
+            "eval",
+            "--policy",
+            "rally",
+            "--llm",
+            "openai",
+            "--endpoint",
+            url.as_str(),
+            "--llm-cache",
+            "off",
+        ];
+        ok(tmp.path(), &[&a[..], &["--record", "logs", "--out", "live"]].concat(), &[]);
+        json(&tmp.path().join("live/results.json"))
+    };
+    let (stdout, _) = ok(
+        tmp.path(),
+        &["eval", "--policy", "rally", "--llm", "replay", "--set", "llm.replay=logs", "--out", "re"],
+        &[],
+    );
+    assert!(stdout.contains("llm calls 32"), "{stdout}");
+    let mut replayed = json(&tmp.path().join("re/results.json"));
+    // Decision logs hold the replies, not the token counts: compare everything else.
+    let mut results = results;
+    for r in [&mut results, &mut replayed] {
+        for e in r["episodes"].as_array_mut().unwrap() {
+            let llm = e["llm"].as_object_mut().unwrap();
+            llm.remove("prompt_tokens");
+            llm.remove("completion_tokens");
+        }
+    }
+    assert_eq!(results["episodes"], replayed["episodes"], "the replay differs from the recorded run");
+    assert!(
+        results["episodes"][0]["llm"]["illegal"].as_u64().unwrap() > 0,
+        "the run had no illegal answers to replay"
+    );
+}
+
+#[test]
+fn bad_llm_flags_are_one_line_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    for args in [
+        &["eval", "--llm", "gpt"][..],
+        &["eval", "--roles", "5"],
+        &["eval", "--llm-cache", "write"],
+        &["eval", "--policy", "rally", "--llm", "openai", "--endpoint", "127.0.0.1:8000"],
+        &["eval", "--policy", "rally", "--llm", "replay"],
+        &["eval", "--policy", "rally", "--llm", "replay", "--set", "llm.replay=nowhere"],
+    ] {
+        let out = rally(tmp.path(), args, &[]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "rally {args:?}: {stderr}");
+        assert!(stderr.lines().count() == 1 && stderr.starts_with("rally: "), "rally {args:?}: {stderr}");
+    }
+}

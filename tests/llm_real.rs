@@ -1,0 +1,184 @@
+//! RALLY's two-stage consensus against a real local LLM: a llama.cpp server (llama-cpp-python)
+//! with SmolLM2-135M-Instruct on 127.0.0.1, which `tests/run.sh` prepares and names in
+//! `RALLY_LLM_URL`. A model this small often answers illegally: the test asserts that every call
+//! got an answer, that every answer was parsed or fell back by its role, and that the run
+//! finished; with constrained decoding (a GBNF grammar) every answer must parse.
+//!
+//! Without `RALLY_LLM_URL` the tests print a loud line saying how to run them, and pass.
+
+use rally::config::Config;
+use rally::env::{Role, SwarmEnv};
+use rally::llm::{
+    BackendKind, CacheMode, Constrained, LlmConfig, LlmSummary, Reading, Stage, read_recommendation,
+};
+use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind};
+use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
+
+/// The server URL, or `None` (after saying how to get one).
+fn server(test: &str) -> Option<String> {
+    match std::env::var("RALLY_LLM_URL").ok().filter(|u| !u.trim().is_empty()) {
+        Some(url) => {
+            assert!(
+                url.starts_with("http://127.0.0.1:"),
+                "RALLY_LLM_URL must be a server on 127.0.0.1, not {url}"
+            );
+            Some(url)
+        }
+        None => {
+            eprintln!(
+                "\n!!!! SKIPPED {test}: RALLY_LLM_URL is not set, so no real LLM was called. \
+                 Run `bash tests/run.sh` (it builds a llama.cpp server with SmolLM2-135M, \
+                 starts it on 127.0.0.1 and sets RALLY_LLM_URL) to run this test. !!!!\n"
+            );
+            None
+        }
+    }
+}
+
+#[derive(Default)]
+struct Rounds(Vec<Vec<Decision>>);
+
+impl EpisodeObserver for Rounds {
+    fn on_decision(&mut self, _env: &SwarmEnv, d: &[Decision]) {
+        self.0.push(d.to_vec());
+    }
+}
+
+/// One rally episode of 4 agents and 2 decision rounds against `url`.
+fn play(url: &str, constrained: Constrained) -> (Config, EpisodeResult, Vec<Vec<Decision>>) {
+    let mut cfg = Config { seed: 1, ..Config::default() };
+    cfg.uav.count = 4;
+    cfg.episode.steps = 100;
+    cfg.policy.kind = PolicyKind::Rally;
+    let llm = LlmConfig {
+        backend: BackendKind::Openai,
+        model: "smollm2-135m-instruct".into(),
+        endpoints: vec![url.to_string()],
+        api_key_env: String::new(),
+        cache: CacheMode::Off,
+        request_timeout: 300.0,
+        retries: 1,
+        max_tokens: 64,
+        constrained,
+        ..LlmConfig::default()
+    };
+    let factory = PolicyFactory::new(&cfg.policy, &llm, &cfg.env()).unwrap();
+    let mut policy = factory.make();
+    let mut rounds = Rounds::default();
+    let r = run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 1, &mut rounds);
+    (cfg, r, rounds.0)
+}
+
+/// What the run did (`tests/run.sh` runs these tests with `--nocapture`, so it shows).
+fn report(name: &str, r: &EpisodeResult, rounds: &[Vec<Decision>]) {
+    let s = LlmSummary::of([&r.llm]);
+    let mut text = format!("real LLM ({name}): {} decision rounds\n{}", r.decisions, s.render());
+    for (k, d) in rounds.iter().enumerate() {
+        for (i, d) in d.iter().enumerate() {
+            text.push_str(&format!(
+                "round {k} agent {i} {:<11} intent {} goal {} fallback {:?}\n    stage 1: {:?}\n    stage 2: {:?}\n",
+                d.role.name(),
+                d.intent,
+                d.goal,
+                d.fallback,
+                d.initial_text,
+                d.consensus_text
+            ));
+        }
+    }
+    eprintln!("{text}");
+}
+
+/// Every answer was parsed, or the decision took the fallback of its role.
+fn check_fallbacks(cfg: &Config, r: &EpisodeResult, rounds: &[Vec<Decision>]) {
+    let grid = SwarmEnv::new(cfg.env(), cfg.seed).goal_points().to_vec();
+    let mut by_role = [0u64; 4];
+    for d in rounds.iter().flatten() {
+        let legal = Reading::of(read_recommendation(&d.consensus_text), &grid, cfg.llm.goal_tolerance).goal();
+        match legal {
+            Some(g) => assert_eq!((d.goal, d.fallback), (g, None), "{d:?}"),
+            None => {
+                by_role[d.role.index()] += 1;
+                let ok = match d.role {
+                    Role::Commander | Role::Decoy => {
+                        d.fallback == Some(Fallback::OwnIntent) && d.goal == d.intent
+                    }
+                    Role::Coordinator => {
+                        matches!(d.fallback, Some(Fallback::Commander | Fallback::OwnIntent))
+                    }
+                    Role::Executor => matches!(d.fallback, Some(Fallback::Leader | Fallback::OwnIntent)),
+                };
+                assert!(ok, "wrong fallback for {d:?}");
+            }
+        }
+    }
+    let f = &r.llm.fallbacks;
+    assert_eq!([f.commander, f.coordinator, f.executor, f.decoy], by_role);
+}
+
+#[test]
+fn a_real_llm_plays_a_short_rally_episode() {
+    let Some(url) = server("a_real_llm_plays_a_short_rally_episode") else { return };
+    let (cfg, r, rounds) = play(&url, Constrained::Off);
+    report("free text", &r, &rounds);
+    assert_eq!(r.decisions, 2, "the run did not finish");
+    assert_eq!(r.llm.calls, 16);
+    assert_eq!(r.llm.failed, 0, "calls without an answer: {:?}", r.llm.errors);
+    assert_eq!(r.llm.parsed + r.llm.illegal, 16);
+    assert_eq!(r.llm.stages[&Stage::Init].calls + r.llm.stages[&Stage::Cons].calls, 16);
+    assert!(r.llm.prompt_tokens > 16 * 200, "the server reported no usage");
+    check_fallbacks(&cfg, &r, &rounds);
+}
+
+#[test]
+fn a_real_llm_under_a_grammar_only_answers_legally() {
+    let Some(url) = server("a_real_llm_under_a_grammar_only_answers_legally") else { return };
+    let (cfg, r, rounds) = play(&url, Constrained::LlamaGrammar);
+    report("llama grammar", &r, &rounds);
+    assert_eq!((r.decisions, r.llm.calls, r.llm.failed), (2, 16, 0));
+    assert_eq!((r.llm.parsed, r.llm.illegal), (16, 0), "a grammar-constrained answer did not parse");
+    assert_eq!(r.llm.total_fallbacks(), 0);
+    check_fallbacks(&cfg, &r, &rounds);
+}
+
+#[test]
+fn rally_eval_plays_a_short_episode_through_llm_openai() {
+    let Some(url) = server("rally_eval_plays_a_short_episode_through_llm_openai") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rally"))
+        .args(["eval", "--policy", "rally", "--llm", "openai", "--endpoint", &url, "--model", "smollm2"])
+        .args(["--agents", "3", "--episodes", "1", "--llm-cache", "off", "--out", "run", "--quiet"])
+        .args([
+            "--set",
+            "episode.steps=100",
+            "--set",
+            "llm.max_tokens=64",
+            "--set",
+            "llm.request_timeout=300",
+        ])
+        .args(["--set", "llm.api_key_env=\"\""])
+        .current_dir(tmp.path())
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!(
+        "rally eval --llm openai against the real LLM:\n{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "rally eval failed");
+    let llm: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("run/llm.json")).unwrap()).unwrap();
+    let t = &llm["total"];
+    assert_eq!((t["calls"].as_u64(), t["failed"].as_u64()), (Some(12), Some(0)), "{llm}");
+    assert_eq!(t["parsed"].as_u64().unwrap() + t["illegal"].as_u64().unwrap(), 12);
+    let f = &t["fallbacks"];
+    let fallbacks: u64 =
+        ["commander", "coordinator", "executor", "decoy"].iter().map(|r| f[r].as_u64().unwrap()).sum();
+    assert_eq!(
+        fallbacks,
+        6 - t["stages"]["cons"]["parsed"].as_u64().unwrap(),
+        "one fallback per unusable stage-2 answer"
+    );
+    assert!(llm["latency_p50_ms"].as_f64().unwrap() > 0.0);
+}
