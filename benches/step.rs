@@ -9,8 +9,8 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rally::config::Config;
 use rally::control::{Qp, SafetyFilter};
-use rally::math::vec2;
 use rally::env::{GreedyPursuer, SwarmEnv};
+use rally::math::vec2;
 use rally::policy::make_policy;
 use rally::runner::{make_pursuer, run_episode};
 

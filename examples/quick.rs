@@ -23,7 +23,10 @@ fn main() {
             "range" => cfg.safety.range = v,
             "rows" => cfg.safety.max_rows = v as usize,
             "safety" => cfg.safety.enabled = v > 0.0,
-            "k" => { cfg.safety.k0 = v * v; cfg.safety.k1 = 2.0 * v; }
+            "k" => {
+                cfg.safety.k0 = v * v;
+                cfg.safety.k1 = 2.0 * v;
+            }
             _ => panic!("{k}"),
         }
     }

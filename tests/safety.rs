@@ -155,7 +155,10 @@ fn dense_eval(agents: usize, safety: bool) -> (usize, usize) {
 fn a_hundred_dense_episodes_of_8_and_11_agents_have_zero_collisions() {
     for agents in [8, 11] {
         let (collisions, infeasible) = dense_eval(agents, true);
-        assert_eq!(collisions, 0, "{agents} agents: {collisions} collisions ({infeasible} infeasible solves)");
+        assert_eq!(
+            collisions, 0,
+            "{agents} agents: {collisions} collisions ({infeasible} infeasible solves)"
+        );
     }
     // The same scenes without the filter do collide, so the assertion above can fail.
     let (collisions, _) = dense_eval(8, false);

@@ -149,7 +149,8 @@ impl Config {
             fail(key, value, rule)?;
         }
         let d = &self.dynamics;
-        for (section, check) in [("dynamics.quadrotor", d.quadrotor.check()), ("dynamics.px4", d.px4.check())] {
+        for (section, check) in [("dynamics.quadrotor", d.quadrotor.check()), ("dynamics.px4", d.px4.check())]
+        {
             if let Err(e) = check {
                 fail(&format!("{section}.{}", e.key), e.value, e.rule)?;
             }

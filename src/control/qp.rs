@@ -53,7 +53,15 @@ impl Qp {
     /// A QP with room for `capacity` rows besides the four box rows.
     pub fn new(capacity: usize) -> Self {
         let m = capacity + 4;
-        Self { capacity, rows: 0, a: vec![0.0; 2 * m], b: vec![1.0; m], q: vec![0.0; 2], bound: 1.0, solver: None }
+        Self {
+            capacity,
+            rows: 0,
+            a: vec![0.0; 2 * m],
+            b: vec![1.0; m],
+            q: vec![0.0; 2],
+            bound: 1.0,
+            solver: None,
+        }
     }
 
     /// Row capacity (box rows not counted).
@@ -111,9 +119,8 @@ impl Qp {
         self.bound = bound;
         let solver = match self.solver.as_mut() {
             Some(s) => {
-                let ok = s.update_q(&self.q).is_ok()
-                    && s.update_A(&self.a).is_ok()
-                    && s.update_b(&self.b).is_ok();
+                let ok =
+                    s.update_q(&self.q).is_ok() && s.update_A(&self.a).is_ok() && s.update_b(&self.b).is_ok();
                 if !ok {
                     return Err(QpError::Failed("data update refused".into()));
                 }
@@ -126,7 +133,9 @@ impl Qp {
         let x = &solver.solution.x;
         let iterations = solver.solution.iterations;
         match status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved if x.len() == 2 && x.iter().all(|v| v.is_finite()) => {
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+                if x.len() == 2 && x.iter().all(|v| v.is_finite()) =>
+            {
                 Ok(QpSolution { u: vec2(x[0], x[1]), iterations })
             }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
@@ -149,7 +158,8 @@ impl Qp {
             ..DefaultSettings::default()
         };
         let cones = [SupportedConeT::NonnegativeConeT(m)];
-        DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, settings).map_err(|e| QpError::Failed(e.to_string()))
+        DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, settings)
+            .map_err(|e| QpError::Failed(e.to_string()))
     }
 }
 

@@ -118,7 +118,14 @@ impl SafetyFilter {
 
     /// The safe command of agent `i` for nominal `u_nom`; `neighbours` are the agents it sees and
     /// `pursuer_visible` whether it sees the pursuer.
-    pub fn filter(&mut self, world: &World, i: usize, u_nom: Vec2, neighbours: &[usize], pursuer_visible: bool) -> Vec2 {
+    pub fn filter(
+        &mut self,
+        world: &World,
+        i: usize,
+        u_nom: Vec2,
+        neighbours: &[usize],
+        pursuer_visible: bool,
+    ) -> Vec2 {
         self.stats.calls += 1;
         let a_max = world.config().uav.max_accel;
         let v = world.velocities()[i];
@@ -134,10 +141,14 @@ impl SafetyFilter {
         }
         // If the projection onto the most violated row is feasible for every row and the box, it is
         // the optimum: it minimises over a superset of the feasible set and lies inside it.
-        if let Some(worst) = self.rows.iter().min_by(|a, b| (a.n.dot(&u_nom) - a.rhs).total_cmp(&(b.n.dot(&u_nom) - b.rhs)))
+        if let Some(worst) =
+            self.rows.iter().min_by(|a, b| (a.n.dot(&u_nom) - a.rhs).total_cmp(&(b.n.dot(&u_nom) - b.rhs)))
         {
             let u = u_nom + worst.n * (worst.rhs - worst.n.dot(&u_nom)).max(0.0);
-            if u.x.abs() <= a_max && u.y.abs() <= a_max && self.rows.iter().all(|r| r.n.dot(&u) >= r.rhs - 1e-9) {
+            if u.x.abs() <= a_max
+                && u.y.abs() <= a_max
+                && self.rows.iter().all(|r| r.n.dot(&u) >= r.rhs - 1e-9)
+            {
                 self.stats.projections += 1;
                 if (u - u_nom).norm() > self.cfg.intervention_eps {
                     self.stats.interventions += 1;

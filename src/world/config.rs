@@ -121,7 +121,14 @@ pub struct ObstacleConfig {
 
 impl Default for ObstacleConfig {
     fn default() -> Self {
-        Self { density: 0.03, radius: 0.4, target_clearance: 1.0, spawn_clearance: 1.0, min_gap: 0.5, extra: Vec::new() }
+        Self {
+            density: 0.03,
+            radius: 0.4,
+            target_clearance: 1.0,
+            spawn_clearance: 1.0,
+            min_gap: 0.5,
+            extra: Vec::new(),
+        }
     }
 }
 

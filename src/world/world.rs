@@ -361,7 +361,8 @@ impl World {
     /// infinite without obstacles).
     pub fn obstacle_gap(&self, i: usize) -> Real {
         let Some(&p) = self.positions.get(i) else { return Real::INFINITY };
-        let d = self.obstacles.iter().map(|o| (p - o.center).norm() - o.radius).fold(Real::INFINITY, Real::min);
+        let d =
+            self.obstacles.iter().map(|o| (p - o.center).norm() - o.radius).fold(Real::INFINITY, Real::min);
         (d - self.cfg.uav.radius).max(0.0)
     }
 
