@@ -428,3 +428,31 @@ fn the_concurrency_and_rate_limits_hold() {
     assert_eq!(r.llm.parsed, 6);
     assert!(start.elapsed() >= Duration::from_millis(500), "rate limit not applied: {:?}", start.elapsed());
 }
+
+#[test]
+fn observers_see_every_llm_call_with_prompt_reply_and_verdict() {
+    #[derive(Default)]
+    struct Calls(Vec<rally::llm::CallTrace>);
+    impl EpisodeObserver for Calls {
+        fn on_llm_calls(&mut self, _env: &SwarmEnv, calls: &[rally::llm::CallTrace]) {
+            self.0.extend_from_slice(calls);
+        }
+    }
+    let server = MockServer::start(|_, req| Behaviour::Reply(smart_answer(&req.body)));
+    let cfg = config(3, 2, PolicyKind::Rally);
+    let factory = PolicyFactory::new(&cfg.policy, &openai(&server.url()), &cfg.env()).unwrap();
+    let mut policy = factory.make();
+    let mut calls = Calls::default();
+    run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 3, &mut calls);
+    assert_eq!(calls.0.len(), 12);
+    for c in &calls.0 {
+        assert_eq!((c.source, c.verdict, c.attempts), ("network", rally::llm::Verdict::Parsed, 1));
+        assert_eq!(c.messages.len(), 2);
+        assert!(
+            c.reply.as_deref().is_some_and(|r| r.contains("["))
+                && c.prompt_tokens == 100
+                && c.latency_ms > 0.0
+        );
+    }
+    assert_eq!(calls.0.iter().filter(|c| c.stage == Stage::Cons).count(), 6);
+}

@@ -17,7 +17,8 @@ use rally::record::{
     plot_rewards, read_messages, render_frames, render_gif, role_rgb, sim_nanos,
 };
 use rally::runner::{
-    EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, make_pursuer, run_episode,
+    EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, make_pursuer,
+    run_episode,
 };
 
 /// A small evaluation: `episodes` episodes of `steps` steps, a decision every 25 steps.
@@ -33,7 +34,11 @@ fn config(episodes: usize, steps: usize, scene_every: usize) -> Config {
 
 /// Runs `cfg` recording into `dir`.
 fn record(cfg: &Config, dir: &Path) -> EvalReport {
-    let rec = RecordOptions { dir: Some(dir.to_path_buf()), config: cfg.record.clone(), ..RecordOptions::default() };
+    let rec = RecordOptions {
+        dir: Some(dir.to_path_buf()),
+        config: cfg.record.clone(),
+        ..RecordOptions::default()
+    };
     evaluate_with(cfg, &EvalOptions { quiet: true }, &rec).expect("a recorded evaluation runs")
 }
 
@@ -42,20 +47,20 @@ fn expected_scenes(steps: usize, every: usize) -> usize {
     (0..=steps).filter(|s| s % every == 0 || *s == steps).count()
 }
 
-fn counts(path: &Path) -> BTreeMap<String, usize> {
-    let raw = read_messages(path, &fs::read(path).unwrap()).unwrap();
-    raw.channels.values().map(|c| (c.topic.clone(), c.messages)).collect()
-}
-
 #[test]
 fn an_episode_log_reads_back_with_its_topics_counts_and_schema_names() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = config(2, 110, 4);
     let report = record(&cfg, dir.path());
     assert_eq!(report.logs.len(), 2);
-    let names: Vec<String> = report.logs.iter().map(|p| p.file_name().unwrap().to_string_lossy().into()).collect();
+    let names: Vec<String> =
+        report.logs.iter().map(|p| p.file_name().unwrap().to_string_lossy().into()).collect();
     assert_eq!(names, vec!["episode-0000-seed-5.mcap", "episode-0001-seed-6.mcap"]);
-    let leftovers: Vec<_> = fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "partial")).collect();
+    let leftovers: Vec<_> = fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "partial"))
+        .collect();
     assert!(leftovers.is_empty(), "no .partial file is left behind");
 
     let raw = read_messages(&report.logs[0], &fs::read(&report.logs[0]).unwrap()).unwrap();
@@ -72,7 +77,11 @@ fn an_episode_log_reads_back_with_its_topics_counts_and_schema_names() {
     for (topic, n, schema, schema_encoding, encoding) in want {
         let c = &raw.channels[topic];
         assert_eq!((c.messages, c.schema_name.as_str()), (n, schema), "{topic}");
-        assert_eq!((c.schema_encoding.as_str(), c.message_encoding.as_str()), (schema_encoding, encoding), "{topic}");
+        assert_eq!(
+            (c.schema_encoding.as_str(), c.message_encoding.as_str()),
+            (schema_encoding, encoding),
+            "{topic}"
+        );
     }
     // Log times are simulated time: /state k at k dt, in order.
     let times: Vec<u64> = raw.messages.iter().filter(|m| m.topic == "/state").map(|m| m.log_time).collect();
@@ -196,7 +205,8 @@ fn the_same_seed_gives_byte_identical_logs_whatever_the_thread_count() {
 
 /// Cut points of a file of `len` bytes: the first bytes, a spread through it, and the end.
 fn cuts(len: usize) -> Vec<usize> {
-    let mut v: Vec<usize> = [0, 1, 4, 7, 8, 9, 17, 30, 64, 200, 1000].into_iter().filter(|&c| c < len).collect();
+    let mut v: Vec<usize> =
+        [0, 1, 4, 7, 8, 9, 17, 30, 64, 200, 1000].into_iter().filter(|&c| c < len).collect();
     v.extend((1..40).map(|k| len * k / 40));
     v.extend([len - 200, len - 30, len - 9, len - 1]);
     v
@@ -215,7 +225,11 @@ fn truncated_and_corrupted_copies_never_panic_and_replay_what_is_readable() {
     for cut in cuts(buf.len()) {
         match EpisodeLog::from_bytes(path, &buf[..cut]) {
             Ok(log) => {
-                assert_eq!(log.states[..], full.states[..log.states.len()], "cut {cut}: a prefix of the episode");
+                assert_eq!(
+                    log.states[..],
+                    full.states[..log.states.len()],
+                    "cut {cut}: a prefix of the episode"
+                );
                 assert!(log.stop.is_some(), "cut {cut}: the damage is noticed");
                 let replay = Replay::of(&log);
                 let text = replay.render_text(&log);
@@ -229,7 +243,9 @@ fn truncated_and_corrupted_copies_never_panic_and_replay_what_is_readable() {
                 readable += usize::from(!log.states.is_empty());
             }
             Err(ReadError::Empty { .. }) => assert_eq!(cut, 0),
-            Err(e @ ReadError::TooShort { .. }) => assert!(e.to_string().starts_with("cut.mcap: truncated at")),
+            Err(e @ ReadError::TooShort { .. }) => {
+                assert!(e.to_string().starts_with("cut.mcap: truncated at"))
+            }
             Err(e) => panic!("cut {cut}: unexpected {e}"),
         }
     }
@@ -261,7 +277,8 @@ fn rendering_writes_non_empty_images_of_the_asked_size() {
     let commander = role_rgb(Some(Role::Commander));
     while let Some(frame) = gif.read_next_frame().unwrap() {
         n += 1;
-        commander_seen |= frame.buffer.chunks(4).any(|p| p[..3].iter().zip(commander).all(|(&a, b)| a.abs_diff(b) < 12));
+        commander_seen |=
+            frame.buffer.chunks(4).any(|p| p[..3].iter().zip(commander).all(|(&a, b)| a.abs_diff(b) < 12));
     }
     assert_eq!(n, 6);
     assert!(commander_seen || log.decisions.iter().all(|d| d.role != Role::Commander));
@@ -278,7 +295,10 @@ fn rendering_writes_non_empty_images_of_the_asked_size() {
     let (size, white) = png_size(&plot);
     assert_eq!(size, (500, 300));
     assert!(white < 0.97);
-    let names: Vec<String> = fs::read_dir(dir.path().join("out")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+    let names: Vec<String> = fs::read_dir(dir.path().join("out"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into())
+        .collect();
     assert_eq!(names, vec!["episode.gif"], "written through a .partial file, renamed");
 }
 
@@ -328,7 +348,8 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
     let mut cfg = config(1, 30, 10);
     cfg.seed = 9;
     let feed = server.feed(sim_nanos(1000, cfg.episode.dt), 0.0);
-    let mut observer = RecordingObserver::new(Recorder::new(cfg.record.clone(), None, Some(feed)), episode_meta(&cfg, 9));
+    let mut observer =
+        RecordingObserver::new(Recorder::new(cfg.record.clone(), None, Some(feed)), episode_meta(&cfg, 9));
     let mut policy = rally::policy::make_policy(&cfg.policy);
     let mut pursuer = make_pursuer(cfg.pursuer.kind);
     run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), 9, &mut observer);
@@ -348,7 +369,11 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
             }
             _ => {
                 let s: StateMessage = serde_json::from_slice(&b[13..]).unwrap();
-                assert_eq!(time, sim_nanos(1000, cfg.episode.dt) + sim_nanos(s.step, cfg.episode.dt), "offset timeline");
+                assert_eq!(
+                    time,
+                    sim_nanos(1000, cfg.episode.dt) + sim_nanos(s.step, cfg.episode.dt),
+                    "offset timeline"
+                );
                 states.push(s.step);
             }
         }
@@ -378,10 +403,12 @@ fn text(b: &[u8]) -> String {
 /// A minimal MCAP file from "another program": one JSON channel of its own.
 fn foreign_mcap(path: &Path) {
     let file = fs::File::create(path).unwrap();
-    let mut w = mcap::WriteOptions::new().library("someone-else 1.0").create(std::io::BufWriter::new(file)).unwrap();
+    let mut w =
+        mcap::WriteOptions::new().library("someone-else 1.0").create(std::io::BufWriter::new(file)).unwrap();
     let schema = w.add_schema("pose", "jsonschema", br#"{"type":"object"}"#).unwrap();
     let channel = w.add_channel(schema, "/tf", "json", &BTreeMap::new()).unwrap();
-    let header = mcap::records::MessageHeader { channel_id: channel, sequence: 0, log_time: 1, publish_time: 1 };
+    let header =
+        mcap::records::MessageHeader { channel_id: channel, sequence: 0, log_time: 1, publish_time: 1 };
     w.write_to_known_channel(&header, br#"{"x":1}"#).unwrap();
     w.finish().unwrap();
 }
@@ -418,10 +445,23 @@ fn replay_of_bad_input_is_a_one_line_error_naming_the_file() {
 fn eval_record_and_replay_through_the_cli() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let args = ["eval", "--episodes", "2", "--set", "episode.steps=120", "--out", "run", "--record", "-q"];
+    let args = [
+        "eval",
+        "--episodes",
+        "2",
+        "--set",
+        "episode.steps=120",
+        "--set",
+        "record.chunk_kib=16",
+        "--out",
+        "run",
+        "--record",
+        "-q",
+    ];
     let out = rally(d, &args);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let logs: Vec<PathBuf> = fs::read_dir(d.join("run/episodes")).unwrap().map(|e| e.unwrap().path()).collect();
+    let logs: Vec<PathBuf> =
+        fs::read_dir(d.join("run/episodes")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(logs.len(), 2, "--record without DIR writes into the run directory");
     let log = d.join("run/episodes/episode-0001-seed-1.mcap");
     let out = rally(d, &["replay", log.to_str().unwrap()]);
@@ -429,17 +469,23 @@ fn eval_record_and_replay_through_the_cli() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(stdout.contains("seed 1 | policy rules | agents 8 | steps 120"), "{stdout}");
     assert!(stdout.contains("round 2  step 100"), "{stdout}");
-    assert!(stdout.contains("check: the totals recomputed from 120 /state and 24 /decision messages equal the recorded ones"), "{stdout}");
+    assert!(
+        stdout.contains(
+            "check: the totals recomputed from 120 /state and 24 /decision messages equal the recorded ones"
+        ),
+        "{stdout}"
+    );
     let out = rally(d, &["replay", "--json", log.to_str().unwrap()]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v[0]["check"]["mismatches"], serde_json::json!([]));
     assert_eq!(v[0]["rounds"].as_array().unwrap().len(), 3);
-    let results: serde_json::Value = serde_json::from_slice(&fs::read(d.join("run/results.json")).unwrap()).unwrap();
+    let results: serde_json::Value =
+        serde_json::from_slice(&fs::read(d.join("run/results.json")).unwrap()).unwrap();
     assert_eq!(v[0]["recorded"]["reward"], results["episodes"][1]["reward"]);
 
     // A truncated copy replays as far as it reads, says where it stops, and is not an error.
     let buf = fs::read(&log).unwrap();
-    fs::write(d.join("cut.mcap"), &buf[..buf.len() * 2 / 3]).unwrap();
+    fs::write(d.join("cut.mcap"), &buf[..buf.len() / 2]).unwrap();
     let out = rally(d, &["replay", "cut.mcap"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(text(&out.stdout).contains("truncated: cut.mcap stops after step"), "{}", text(&out.stdout));
@@ -474,10 +520,15 @@ fn a_killed_run_leaves_finished_logs_intact_and_the_partial_one_readable() {
         let deadline = Instant::now() + Duration::from_secs(60);
         let killed = loop {
             let entries: Vec<(PathBuf, u64)> = fs::read_dir(&logs)
-                .map(|r| r.filter_map(|e| e.ok()).map(|e| (e.path(), e.metadata().map_or(0, |m| m.len()))).collect())
+                .map(|r| {
+                    r.filter_map(|e| e.ok())
+                        .map(|e| (e.path(), e.metadata().map_or(0, |m| m.len())))
+                        .collect()
+                })
                 .unwrap_or_default();
             let finished = entries.iter().filter(|(p, _)| p.extension().is_some_and(|x| x == "mcap")).count();
-            let partial = entries.iter().any(|(p, n)| p.extension().is_some_and(|x| x == "partial") && *n > 60_000);
+            let partial =
+                entries.iter().any(|(p, n)| p.extension().is_some_and(|x| x == "partial") && *n > 60_000);
             if finished >= 2 && partial {
                 child.kill().unwrap();
                 break true;
@@ -528,8 +579,41 @@ fn a_killed_run_leaves_finished_logs_intact_and_the_partial_one_readable() {
 fn an_unwritable_log_directory_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("file"), b"x").unwrap();
-    let out = rally(dir.path(), &["eval", "--episodes", "1", "--set", "episode.steps=10", "--out", "run", "--record", "file/logs"]);
+    let out = rally(
+        dir.path(),
+        &["eval", "--episodes", "1", "--set", "episode.steps=10", "--out", "run", "--record", "file/logs"],
+    );
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
     assert!(err.starts_with("rally: ") && err.contains("file/logs") && err.lines().count() == 1, "{err}");
+}
+
+#[test]
+fn eval_live_streams_on_the_given_port_and_a_taken_port_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["eval", "--episodes", "1", "--set", "episode.steps=20", "--out", "run", "-q"];
+    let mut live = args.to_vec();
+    live.extend(["--live", "0", "--live-speed", "0"]);
+    let out = rally(dir.path(), &live);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("live: streaming /scene and /state on ws://127.0.0.1:"),
+        "{}",
+        text(&out.stderr)
+    );
+
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port().to_string();
+    let mut live = args.to_vec();
+    live.extend(["--live", &port]);
+    let out = rally(dir.path(), &live);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.starts_with("rally: cannot start the live view on 127.0.0.1:") && err.lines().count() == 1,
+        "{err}"
+    );
+    let out = rally(dir.path(), &["eval", "--live", "no:port:here"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("is not HOST:PORT or PORT"), "{}", text(&out.stderr));
 }

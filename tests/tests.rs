@@ -5,6 +5,8 @@ mod config;
 mod dynamics;
 mod env;
 mod llm;
+mod llm_cli;
 mod llm_real;
 mod mock_server;
 mod safety;
+mod record;

@@ -9,10 +9,14 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
+use crate::config::resolve;
+use crate::llm::LlmSummary;
 use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
-use crate::runner::{EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, default_run_dir, evaluate_with, to_json};
+use crate::runner::{
+    EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, default_run_dir, evaluate_with, to_json,
+};
 
-use super::LayerArgs;
+use super::{LayerArgs, LlmArgs};
 
 /// What `rally eval` prints on stdout.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
@@ -30,6 +34,9 @@ pub struct EvalArgs {
     /// The config layers.
     #[command(flatten)]
     pub layers: LayerArgs,
+    /// The LLM backend flags (sugar for [llm] keys and policy.roles).
+    #[command(flatten)]
+    pub llm: LlmArgs,
     /// Run directory for results.json and config.toml [default: runs/eval-<UTC timestamp>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -88,7 +95,9 @@ fn non_negative(s: &str) -> Result<f64, String> {
 
 /// Runs `rally eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let cfg = args.layers.resolve()?;
+    let mut layers = args.layers.layers();
+    layers.sugar.extend(args.llm.sugar());
+    let cfg = resolve(&layers)?;
     let dir = RunDir::create(args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval")))?;
     // The config goes first, so even an interrupted run leaves what it was running.
     dir.write_config(&cfg)?;
@@ -107,7 +116,12 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let rec = RecordOptions { dir: record.clone(), config: cfg.record.clone(), live: live.clone(), live_speed: args.live_speed };
+    let rec = RecordOptions {
+        dir: record.clone(),
+        config: cfg.record.clone(),
+        live: live.clone(),
+        live_speed: args.live_speed,
+    };
     let report = evaluate_with(&cfg, &EvalOptions { quiet: args.quiet }, &rec);
     drop(rec);
     if let Some(server) = live.and_then(|l| Arc::try_unwrap(l).ok()) {
@@ -116,6 +130,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let report = report?;
     let json = to_json(&report)?;
     dir.write(RunDir::RESULTS, json.as_bytes())?;
+    // LLM figures with the run-dependent ones (cache hits, latencies), apart from results.json.
+    let llm = cfg.policy.kind.uses_llm().then(|| LlmSummary::of(report.episodes.iter().map(|e| &e.llm)));
+    if let Some(s) = &llm {
+        dir.write("llm.json", to_json(s)?.as_bytes())?;
+    }
     if let (Some(logs), false) = (&record, args.quiet) {
         let _ = writeln!(io::stderr(), "eval: {} episode logs in {}", report.logs.len(), logs.display());
     }
@@ -131,7 +150,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let text = match args.format {
         Format::Json => json,
-        Format::Table => render_table(&report, dir.path()),
+        Format::Table => render_table(&report, dir.path()) + &llm.map(|s| s.render()).unwrap_or_default(),
     };
     let mut out = io::stdout().lock();
     out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("cannot write to stdout")?;

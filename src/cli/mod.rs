@@ -7,10 +7,12 @@
 
 mod config;
 mod eval;
+mod llm_args;
 mod replay;
 
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
+pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
 use std::io;
@@ -76,7 +78,7 @@ pub struct LayerArgs {
     /// Worker threads (eval.jobs), 0 = one per core [config default: 0].
     #[arg(long, value_name = "J", value_parser = whole)]
     pub jobs: Option<u64>,
-    /// High-level policy (policy.kind): rules [config default: rules].
+    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt [config default: rules].
     #[arg(long, value_name = "NAME")]
     pub policy: Option<String>,
 }

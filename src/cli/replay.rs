@@ -21,8 +21,10 @@ pub struct Size(pub u32, pub u32);
 
 /// Parses `WIDTHxHEIGHT` (e.g. `800x600`), each side within [`crate::record::SIZE_RANGE`].
 fn parse_size(s: &str) -> Result<Size, String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT, e.g. 800x800"))?;
-    let side = |v: &str| v.trim().parse::<u32>().map_err(|_| format!("`{s}` is not WIDTHxHEIGHT, e.g. 800x800"));
+    let (w, h) =
+        s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT, e.g. 800x800"))?;
+    let side =
+        |v: &str| v.trim().parse::<u32>().map_err(|_| format!("`{s}` is not WIDTHxHEIGHT, e.g. 800x800"));
     let size = (side(w)?, side(h)?);
     check_size(size)?;
     Ok(Size(size.0, size.1))
@@ -82,7 +84,10 @@ pub struct ReplayArgs {
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let drawing = args.render.is_some() || args.frames.is_some() || args.plot.is_some();
     if drawing && args.files.len() != 1 {
-        bail!("--render, --frames and --plot draw one episode: give exactly one FILE (got {})", args.files.len());
+        bail!(
+            "--render, --frames and --plot draw one episode: give exactly one FILE (got {})",
+            args.files.len()
+        );
     }
     let single = args.files.len() == 1;
     let mut out = io::stdout().lock();
@@ -95,7 +100,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             Err(e) if single => return Err(e.into()),
             Err(e) => {
                 let _ = writeln!(err, "rally: {}", super::one_line(&e.to_string()));
-                json_items.push(json!({ "file": file.display().to_string(), "error": super::one_line(&e.to_string()) }));
+                json_items.push(
+                    json!({ "file": file.display().to_string(), "error": super::one_line(&e.to_string()) }),
+                );
                 failed.push(file.display().to_string());
                 continue;
             }
@@ -142,10 +149,21 @@ fn flush_json(out: &mut impl Write, json: bool, items: &[serde_json::Value]) -> 
 }
 
 fn draw(args: &ReplayArgs, log: &EpisodeLog, err: &mut impl Write) -> anyhow::Result<()> {
-    let opts = FrameOptions { size: (args.size.0, args.size.1), trail: args.trail, every: args.every, speed: args.speed };
+    let opts = FrameOptions {
+        size: (args.size.0, args.size.1),
+        trail: args.trail,
+        every: args.every,
+        speed: args.speed,
+    };
     if let Some(path) = &args.render {
         let frames = render_gif(log, path, &opts)?;
-        let _ = writeln!(err, "replay: wrote {} ({frames} frames, {}x{})", path.display(), opts.size.0, opts.size.1);
+        let _ = writeln!(
+            err,
+            "replay: wrote {} ({frames} frames, {}x{})",
+            path.display(),
+            opts.size.0,
+            opts.size.1
+        );
     }
     if let Some(dir) = &args.frames {
         let files = render_frames(log, dir, &opts)?;

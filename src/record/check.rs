@@ -95,7 +95,11 @@ pub fn check(log: &EpisodeLog) -> Check {
     for s in &log.states {
         let total = s.reward.terms().total(&start.weights);
         if total.to_bits() != s.reward.total.to_bits() {
-            step_mismatches.push(Mismatch { what: format!("step {} R", s.step), recorded: s.reward.total, recomputed: total });
+            step_mismatches.push(Mismatch {
+                what: format!("step {} R", s.step),
+                recorded: s.reward.total,
+                recomputed: total,
+            });
         }
         if step_mismatches.len() >= 20 {
             break;

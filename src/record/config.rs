@@ -18,11 +18,15 @@ pub struct RecordConfig {
     /// Target uncompressed size of one chunk, in KiB: a run killed mid-episode loses at most
     /// the chunk being written. Default 256.
     pub chunk_kib: u64,
+    /// Fsync every finished log before its rename (on a background thread). Default false:
+    /// the rename alone already keeps a killed run's finished logs whole; fsync only adds safety
+    /// against a crash of the machine, and costs about 15% of an episode's time here.
+    pub fsync: bool,
 }
 
 impl Default for RecordConfig {
     fn default() -> Self {
-        Self { scene_every: 10, zstd_level: 1, chunk_kib: 256 }
+        Self { scene_every: 10, zstd_level: 1, chunk_kib: 256, fsync: false }
     }
 }
 

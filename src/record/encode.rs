@@ -121,7 +121,10 @@ impl EpisodeEncoder {
         self.goals = env.goals().to_vec();
         self.round = 0;
         self.static_proto.clear();
-        let fixed = SceneUpdate { deletions: Vec::new(), entities: static_entities(env, sim_nanos(env.step_index(), cfg.episode.dt)) };
+        let fixed = SceneUpdate {
+            deletions: Vec::new(),
+            entities: static_entities(env, sim_nanos(env.step_index(), cfg.episode.dt)),
+        };
         fixed.encode(&mut self.static_proto).map_err(|e| RecordError::Protobuf(e.to_string()))?;
         self.last = env.info().clone();
         let start = EpisodeStart {
@@ -143,7 +146,11 @@ impl EpisodeEncoder {
             comm_radius: cfg.world.comm.radius,
             weights: cfg.reward.weights.clone(),
             goal_points: env.goal_points().iter().map(|&p| p.into()).collect(),
-            obstacles: w.obstacles().iter().map(|o| ObstacleRecord { center: o.center.into(), radius: o.radius }).collect(),
+            obstacles: w
+                .obstacles()
+                .iter()
+                .map(|o| ObstacleRecord { center: o.center.into(), radius: o.radius })
+                .collect(),
             initial_agents: agents(env).collect(),
             initial_pursuer: pursuer(env),
             initial_targets: targets(env).collect(),
@@ -156,7 +163,12 @@ impl EpisodeEncoder {
     /// The `/decision` message of agent `agent` in the round about to take effect, taken before
     /// the environment applies the new goals (so `env.goals()` are the previous ones). Call
     /// [`EpisodeEncoder::end_round`] after the last agent of a round.
-    pub fn decision(&mut self, env: &SwarmEnv, agent: usize, d: &AgentDecision<'_>) -> Result<&[u8], RecordError> {
+    pub fn decision(
+        &mut self,
+        env: &SwarmEnv,
+        agent: usize,
+        d: &AgentDecision<'_>,
+    ) -> Result<&[u8], RecordError> {
         let step = env.step_index();
         let msg = DecisionMessage {
             round: self.round,
@@ -241,7 +253,10 @@ impl EpisodeEncoder {
     /// since [`EpisodeEncoder::start`], then the moving ones.
     pub fn scene(&mut self, env: &SwarmEnv) -> Result<&[u8], RecordError> {
         let nanos = sim_nanos(env.step_index(), env.config().episode.dt);
-        let update = SceneUpdate { deletions: Vec::new(), entities: dynamic_entities(env, &self.roles, &self.goals, nanos) };
+        let update = SceneUpdate {
+            deletions: Vec::new(),
+            entities: dynamic_entities(env, &self.roles, &self.goals, nanos),
+        };
         self.proto.clear();
         self.proto.extend_from_slice(&self.static_proto);
         update.encode(&mut self.proto).map_err(|e| RecordError::Protobuf(e.to_string()))?;
@@ -267,7 +282,11 @@ impl EpisodeEncoder {
 
 fn agents(env: &SwarmEnv) -> impl Iterator<Item = AgentState> + '_ {
     let w = env.world();
-    w.positions().iter().zip(w.velocities()).zip(env.goals()).map(|((&p, &v), &goal)| AgentState::new(p, v, goal))
+    w.positions()
+        .iter()
+        .zip(w.velocities())
+        .zip(env.goals())
+        .map(|((&p, &v), &goal)| AgentState::new(p, v, goal))
 }
 
 fn pursuer(env: &SwarmEnv) -> BodyState {

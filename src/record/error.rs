@@ -106,7 +106,12 @@ pub enum ReadError {
 }
 
 impl ReadError {
-    pub(crate) fn malformed(path: &std::path::Path, topic: &str, index: usize, reason: impl ToString) -> Self {
+    pub(crate) fn malformed(
+        path: &std::path::Path,
+        topic: &str,
+        index: usize,
+        reason: impl ToString,
+    ) -> Self {
         let reason = crate::record::one_line(&reason.to_string());
         ReadError::Malformed { path: path.to_path_buf(), topic: topic.to_string(), index, reason }
     }

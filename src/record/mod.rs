@@ -38,8 +38,8 @@ pub use encode::{AgentDecision, EpisodeEncoder, EpisodeMeta, EpisodeTotals, sim_
 pub use error::{ReadError, RecordError};
 pub use live::{DEFAULT_LIVE_ADDR, LiveFeed, LiveServer};
 pub use messages::{
-    AgentState, BodyState, DecisionMessage, EpisodeEnd, EpisodeMessage, EpisodeStart, KINEMATIC_DECIMALS, LOG_FORMAT,
-    ObstacleRecord, StateMessage, StepEvents, StepReward, TargetState, Xy, round_kinematic,
+    AgentState, BodyState, DecisionMessage, EpisodeEnd, EpisodeMessage, EpisodeStart, KINEMATIC_DECIMALS,
+    LOG_FORMAT, ObstacleRecord, StateMessage, StepEvents, StepReward, TargetState, Xy, round_kinematic,
 };
 pub use plot::plot_rewards;
 pub use reader::{ChannelInfo, EpisodeLog, LoggedMessage, RawLog, Stop, read_messages};

@@ -25,11 +25,31 @@ fn series(log: &EpisodeLog) -> Vec<Series> {
         log.states.iter().map(|s| k * f(&s.reward)).collect()
     };
     vec![
-        Series { name: format!("-{} x F (formation)", w.formation), color: RGBColor(45, 120, 220), values: pick(|r| r.formation, -w.formation) },
-        Series { name: format!("-{} x N (navigation)", w.navigation), color: RGBColor(235, 160, 30), values: pick(|r| r.navigation, -w.navigation) },
-        Series { name: format!("+{} x C (completion)", w.completion), color: RGBColor(40, 160, 80), values: pick(|r| r.completion, w.completion) },
-        Series { name: format!("-{} x E (enemy)", w.enemy), color: RGBColor(200, 40, 40), values: pick(|r| r.enemy, -w.enemy) },
-        Series { name: format!("-{} x K (collision)", w.collision), color: RGBColor(150, 80, 200), values: pick(|r| r.collision, -w.collision) },
+        Series {
+            name: format!("-{} x F (formation)", w.formation),
+            color: RGBColor(45, 120, 220),
+            values: pick(|r| r.formation, -w.formation),
+        },
+        Series {
+            name: format!("-{} x N (navigation)", w.navigation),
+            color: RGBColor(235, 160, 30),
+            values: pick(|r| r.navigation, -w.navigation),
+        },
+        Series {
+            name: format!("+{} x C (completion)", w.completion),
+            color: RGBColor(40, 160, 80),
+            values: pick(|r| r.completion, w.completion),
+        },
+        Series {
+            name: format!("-{} x E (enemy)", w.enemy),
+            color: RGBColor(200, 40, 40),
+            values: pick(|r| r.enemy, -w.enemy),
+        },
+        Series {
+            name: format!("-{} x K (collision)", w.collision),
+            color: RGBColor(150, 80, 200),
+            values: pick(|r| r.collision, -w.collision),
+        },
         Series { name: "R (total)".to_string(), color: RGBColor(20, 20, 20), values: pick(|r| r.total, 1.0) },
     ]
 }
@@ -50,7 +70,8 @@ fn compact(v: &Real) -> String {
 
 /// A y range that holds `values` with a little room, never empty.
 fn range(values: impl Iterator<Item = Real>) -> (Real, Real) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let pad = ((hi - lo) * 0.05).max(1e-6);
     (lo - pad, hi + pad)
 }
@@ -105,7 +126,9 @@ pub fn plot_rewards(log: &EpisodeLog, path: &Path, size: (u32, u32)) -> Result<(
             let color = s.color;
             let drawn = chart.draw_series(LineSeries::new(points, color.stroke_width(2))).map_err(e)?;
             if text {
-                drawn.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
+                drawn
+                    .label(s.name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
             }
         }
         if text {

@@ -9,13 +9,18 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use mcap::MessageStream;
 use mcap::read::Options;
+use mcap::sans_io::{LinearReaderOptions, MessageReadEvent, MessageReader};
 use serde::Serialize;
 
 use super::error::ReadError;
 use super::messages::{DecisionMessage, EpisodeEnd, EpisodeMessage, EpisodeStart, StateMessage};
 use super::schemas::Topic;
+
+/// The smallest bound on a record's length (bytes): the file's size is the bound for larger
+/// files, since a record inside a chunk can be larger than the file only if it compresses well,
+/// and no message of ours comes near this.
+const MIN_RECORD_LIMIT: usize = 16 << 20;
 
 /// One message as the file holds it.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,8 +54,8 @@ pub struct ChannelInfo {
 /// Where and why reading stopped before the end of a file.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Stop {
-    /// Offset of the first byte that could not be read (the start of the record cut short), when
-    /// the framing says so.
+    /// Offset of the top-level record (a chunk, usually) the reader stopped in, or of the one
+    /// cut short at the end of the file, from the framing.
     pub offset: Option<u64>,
     /// What the reader said.
     pub reason: String,
@@ -90,23 +95,37 @@ pub fn read_messages(path: &Path, buf: &[u8]) -> Result<RawLog, ReadError> {
         return Ok(log);
     }
     log.library = header_library(buf);
-    // Chunk CRCs are checked, so a damaged chunk ends the reading instead of yielding garbage.
-    let stream = match MessageStream::new_with_options(buf, Options::IgnoreEndMagic | Options::ValidateChunkCrcs) {
-        Ok(s) => s,
-        Err(e) => {
-            log.stop = Some(Stop { offset: Some(0), reason: super::one_line(&e.to_string()) });
-            return Ok(log);
-        }
-    };
-    for item in stream {
-        match item {
-            Ok(m) => {
+    // Driven by hand so that every record length is bounded: a corrupt length inside a chunk
+    // must not make the reader allocate what it says (mcap's `MessageStream` sets no bound on
+    // records inside chunks). Chunk CRCs are checked before a chunk's records are yielded, so a
+    // damaged chunk ends the reading instead of yielding garbage.
+    let options = LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_validate_chunk_crcs(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(buf.len().max(MIN_RECORD_LIMIT));
+    let mut reader = MessageReader::new_with_options(options);
+    let mut rest = buf;
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(MessageReadEvent::ReadRequest(need)) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            Ok(MessageReadEvent::Message(m)) => {
                 let topic = m.channel.topic.clone();
                 let info = log.channels.entry(topic.clone()).or_insert_with(|| ChannelInfo {
                     topic: topic.clone(),
                     message_encoding: m.channel.message_encoding.clone(),
                     schema_name: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-                    schema_encoding: m.channel.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+                    schema_encoding: m
+                        .channel
+                        .schema
+                        .as_ref()
+                        .map(|s| s.encoding.clone())
+                        .unwrap_or_default(),
                     schema_data: m.channel.schema.as_ref().map(|s| s.data.to_vec()).unwrap_or_default(),
                     messages: 0,
                 });
@@ -114,14 +133,19 @@ pub fn read_messages(path: &Path, buf: &[u8]) -> Result<RawLog, ReadError> {
                 log.messages.push(LoggedMessage { topic, log_time: m.log_time, data: m.data.into_owned() });
             }
             Err(e) => {
-                log.stop = Some(Stop { offset: cut_offset(buf), reason: super::one_line(&e.to_string()) });
+                let fed = buf.len() - rest.len();
+                log.stop =
+                    Some(Stop { offset: record_at(buf, fed), reason: super::one_line(&e.to_string()) });
                 break;
             }
         }
     }
-    if log.stop.is_none() && !buf.ends_with(magic) {
+    if log.stop.is_none() && mcap::read::footer(buf).is_err() {
         // With the end magic ignored, a file cut right after its data end record still reads.
-        log.stop = Some(Stop { offset: cut_offset(buf), reason: "the file ends before its summary and footer".into() });
+        log.stop = Some(Stop {
+            offset: record_at(buf, buf.len()),
+            reason: "the file ends before its summary and footer".into(),
+        });
     }
     Ok(log)
 }
@@ -135,19 +159,21 @@ fn header_library(buf: &[u8]) -> Option<String> {
     }
 }
 
-/// The offset of the first top-level record that runs past the end of `buf`, from the framing
-/// alone (opcode byte, little-endian u64 length, body).
-fn cut_offset(buf: &[u8]) -> Option<u64> {
+/// The start of the top-level record that holds the last of the first `fed` bytes (the record
+/// the reader was in when it stopped), or of the first record that runs past the end of `buf`,
+/// from the framing alone (opcode byte, little-endian u64 length, body).
+fn record_at(buf: &[u8], fed: usize) -> Option<u64> {
+    // At the end of the file, a record that ends exactly there is complete: look past it.
+    let limit = if fed >= buf.len() { fed as u64 + 1 } else { fed as u64 };
     let mut at = mcap::MAGIC.len();
     loop {
         let Some(head) = buf.get(at..at + 9) else {
-            return (at < buf.len()).then_some(at as u64);
+            return (at <= buf.len()).then_some(at as u64);
         };
         let mut len = [0u8; 8];
         len.copy_from_slice(&head[1..9]);
-        let next = (at as u64 + 9).checked_add(u64::from_le_bytes(len));
-        match next {
-            Some(next) if next <= buf.len() as u64 => at = next as usize,
+        match (at as u64 + 9).checked_add(u64::from_le_bytes(len)) {
+            Some(next) if next <= buf.len() as u64 && next < limit => at = next as usize,
             _ => return Some(at as u64),
         }
     }
@@ -191,8 +217,10 @@ impl EpisodeLog {
 
     /// Decodes our topics of `raw`.
     pub fn from_raw(path: &Path, raw: RawLog) -> Result<Self, ReadError> {
-        let is_ours =
-            raw.channels.get(Topic::Episode.name()).is_some_and(|c| c.schema_name == Topic::Episode.schema_name());
+        let is_ours = raw
+            .channels
+            .get(Topic::Episode.name())
+            .is_some_and(|c| c.schema_name == Topic::Episode.schema_name());
         if !is_ours {
             let writer = raw.library.as_deref();
             let by_other = writer.is_some_and(|l| !l.starts_with("rally"));
@@ -207,7 +235,11 @@ impl EpisodeLog {
             let found = if topics.is_empty() {
                 format!("written by {writer}, no messages")
             } else {
-                format!("written by {writer}, no {} channel; its topics: {}", Topic::Episode.name(), topics.join(", "))
+                format!(
+                    "written by {writer}, no {} channel; its topics: {}",
+                    Topic::Episode.name(),
+                    topics.join(", ")
+                )
             };
             return Err(ReadError::Foreign { path: path.to_path_buf(), found });
         }
@@ -225,21 +257,39 @@ impl EpisodeLog {
             match topic {
                 Topic::Scene => scenes += 1,
                 Topic::State => states.push(serde_json::from_slice::<StateMessage>(&m.data).map_err(bad)?),
-                Topic::Decision => decisions.push(serde_json::from_slice::<DecisionMessage>(&m.data).map_err(bad)?),
+                Topic::Decision => {
+                    decisions.push(serde_json::from_slice::<DecisionMessage>(&m.data).map_err(bad)?)
+                }
                 Topic::Episode => match serde_json::from_slice::<EpisodeMessage>(&m.data).map_err(bad)? {
                     EpisodeMessage::Start(s) if start.is_none() => start = Some(s),
                     EpisodeMessage::End(e) if start.is_some() && end.is_none() => end = Some(e),
-                    _ => return Err(ReadError::malformed(path, topic.name(), index, "an /episode message out of order (start first, end last, one each)")),
+                    _ => {
+                        return Err(ReadError::malformed(
+                            path,
+                            topic.name(),
+                            index,
+                            "an /episode message out of order (start first, end last, one each)",
+                        ));
+                    }
                 },
             }
         }
         let Some(start) = start else {
-            let reason = raw.stop.as_ref().map_or("the /episode start message is missing".to_string(), |s| s.reason.clone());
+            let reason = raw
+                .stop
+                .as_ref()
+                .map_or("the /episode start message is missing".to_string(), |s| s.reason.clone());
             return Err(ReadError::TooShort { path: path.to_path_buf(), size: raw.size, reason });
         };
         for (k, s) in states.iter().enumerate() {
             if s.step != k + 1 || s.agents.len() != start.agents {
-                let why = format!("expected step {} with {} agents, found step {} with {}", k + 1, start.agents, s.step, s.agents.len());
+                let why = format!(
+                    "expected step {} with {} agents, found step {} with {}",
+                    k + 1,
+                    start.agents,
+                    s.step,
+                    s.agents.len()
+                );
                 return Err(ReadError::malformed(path, Topic::State.name(), k, why));
             }
         }
@@ -264,5 +314,45 @@ impl EpisodeLog {
     /// The channel of `topic`, if the file has it.
     pub fn channel(&self, topic: &str) -> Option<&ChannelInfo> {
         self.channels.iter().find(|c| c.topic == topic)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Magic, then records of `(opcode, body length)`.
+    fn framed(records: &[(u8, usize)]) -> Vec<u8> {
+        let mut buf = mcap::MAGIC.to_vec();
+        for &(op, len) in records {
+            buf.push(op);
+            buf.extend_from_slice(&(len as u64).to_le_bytes());
+            buf.extend(std::iter::repeat_n(0u8, len));
+        }
+        buf
+    }
+
+    #[test]
+    fn the_record_at_a_position_comes_from_the_framing() {
+        let buf = framed(&[(1, 10), (6, 100), (6, 50)]);
+        // Records start at 8, 27 and 136; the file ends at 195.
+        assert_eq!(record_at(&buf, 30), Some(27), "inside the second record");
+        assert_eq!(record_at(&buf, 136), Some(27), "fed exactly to its end: the reader was in it");
+        assert_eq!(record_at(&buf, 140), Some(136));
+        assert_eq!(record_at(&buf, buf.len()), Some(195), "a clean end: the next record is missing");
+        assert_eq!(record_at(&buf[..150], 150), Some(136), "cut inside the third record");
+        let mut huge = framed(&[(1, 10)]);
+        huge.push(6);
+        huge.extend_from_slice(&u64::MAX.to_le_bytes());
+        assert_eq!(record_at(&huge, huge.len()), Some(27), "an absurd length does not overflow");
+    }
+
+    #[test]
+    fn empty_and_foreign_bytes_are_told_apart() {
+        let p = Path::new("x.mcap");
+        assert!(matches!(read_messages(p, b""), Err(ReadError::Empty { .. })));
+        assert!(matches!(read_messages(p, b"PK\x03\x04 zip"), Err(ReadError::NotMcap { .. })));
+        let cut = read_messages(p, &mcap::MAGIC[..3]).unwrap();
+        assert!(cut.stop.is_some() && cut.messages.is_empty());
     }
 }

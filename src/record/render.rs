@@ -27,7 +27,9 @@ pub(crate) const FONT: &str = "sans-serif";
 /// Registers the embedded font once; `false` if it could not be (text is then left out).
 pub(crate) fn font_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
-    *READY.get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok())
+    *READY.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
+    })
 }
 
 /// Smallest and largest image side accepted, in pixels.
@@ -110,7 +112,8 @@ fn draw_frame(
     let (w, h) = opts.size;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
     let start = &log.start;
-    let (agents, pursuer, targets) = snapshot(log, step).ok_or_else(|| format!("step {step} is not in the log"))?;
+    let (agents, pursuer, targets) =
+        snapshot(log, step).ok_or_else(|| format!("step {step} is not in the log"))?;
     let text = font_ready();
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -127,7 +130,8 @@ fn draw_frame(
         let px = |m: Real| (m * side as Real / (2.0 * hw)).round() as i32;
         let chart = ChartBuilder::on(&square).build_cartesian_2d(-hw..hw, -hw..hw).map_err(e)?;
         let plot = chart.plotting_area();
-        plot.draw(&Rectangle::new([(-hw, -hw), (hw, hw)], RGBColor(90, 90, 90).stroke_width(2))).map_err(e)?;
+        plot.draw(&Rectangle::new([(-hw, -hw), (hw, hw)], RGBColor(90, 90, 90).stroke_width(2)))
+            .map_err(e)?;
 
         let small = (side / 60).clamp(9, 16);
         for (g, p) in start.goal_points.iter().enumerate() {
@@ -145,19 +149,23 @@ fn draw_frame(
             plot.draw(&Circle::new((t.x, t.y), r, c.stroke_width(2))).map_err(e)?;
             if text {
                 let st = TextStyle::from((FONT, small + 2).into_font()).color(&c);
-                plot.draw(&Text::new(format!("{:.2}", t.urgency), (t.x - 0.5, t.y + 0.9), st))
-                    .map_err(e)?;
+                plot.draw(&Text::new(format!("{:.2}", t.urgency), (t.x - 0.5, t.y + 0.9), st)).map_err(e)?;
             }
         }
         for o in &start.obstacles {
-            plot.draw(&Circle::new((o.center.x, o.center.y), px(o.radius).max(2), RGBColor(100, 100, 100).filled()))
-                .map_err(e)?;
+            plot.draw(&Circle::new(
+                (o.center.x, o.center.y),
+                px(o.radius).max(2),
+                RGBColor(100, 100, 100).filled(),
+            ))
+            .map_err(e)?;
         }
         if start.pursuer_active {
             let p = pursuer;
             let er = px(start.enemy_radius).max(2);
             plot.draw(&Circle::new((p.x, p.y), er, RGBColor(200, 40, 40).mix(0.08).filled())).map_err(e)?;
-            plot.draw(&Circle::new((p.x, p.y), er, RGBColor(200, 40, 40).mix(0.6).stroke_width(1))).map_err(e)?;
+            plot.draw(&Circle::new((p.x, p.y), er, RGBColor(200, 40, 40).mix(0.6).stroke_width(1)))
+                .map_err(e)?;
         }
         // Trails: the last `trail` positions of each UAV.
         let first = step.saturating_sub(opts.trail);
@@ -170,7 +178,8 @@ fn draw_frame(
                 plot.draw(&PathElement::new(pts, c.mix(0.55).stroke_width(2))).map_err(e)?;
             }
         }
-        let shown_goals: Vec<usize> = goals.map_or_else(|| agents.iter().map(|a| a.goal).collect(), <[usize]>::to_vec);
+        let shown_goals: Vec<usize> =
+            goals.map_or_else(|| agents.iter().map(|a| a.goal).collect(), <[usize]>::to_vec);
         for (i, a) in agents.iter().enumerate() {
             let c = rgb(role_rgb(roles.get(i).copied().flatten()));
             if let Some(g) = shown_goals.get(i).and_then(|&g| start.goal_points.get(g)) {
@@ -190,8 +199,12 @@ fn draw_frame(
         }
         if start.pursuer_active {
             let p = pursuer;
-            plot.draw(&Circle::new((p.x, p.y), px(start.pursuer_radius).max(5), RGBColor(25, 25, 25).filled()))
-                .map_err(e)?;
+            plot.draw(&Circle::new(
+                (p.x, p.y),
+                px(start.pursuer_radius).max(5),
+                RGBColor(25, 25, 25).filled(),
+            ))
+            .map_err(e)?;
         }
         if text {
             let reward: Real = log.states.iter().take(step).map(|s| s.reward.total).sum();
@@ -206,13 +219,19 @@ fn draw_frame(
             let ls = TextStyle::from((FONT, legend_h * 5 / 10).into_font()).color(&BLACK);
             let mut x = 8i32;
             let step_w = (w as i32 / 5).max(60);
-            for role in [Some(Role::Commander), Some(Role::Coordinator), Some(Role::Executor), Some(Role::Decoy)] {
+            for role in
+                [Some(Role::Commander), Some(Role::Coordinator), Some(Role::Executor), Some(Role::Decoy)]
+            {
                 let y = (legend_h / 2) as i32;
                 legend_area.draw(&Circle::new((x + 6, y), 6, rgb(role_rgb(role)).filled())).map_err(e)?;
-                legend_area.draw_text(role_name(role), &ls, (x + 16, y - (legend_h / 4) as i32)).map_err(e)?;
+                legend_area
+                    .draw_text(role_name(role), &ls, (x + 16, y - (legend_h / 4) as i32))
+                    .map_err(e)?;
                 x += step_w;
             }
-            legend_area.draw(&Circle::new((x + 6, (legend_h / 2) as i32), 6, RGBColor(25, 25, 25).filled())).map_err(e)?;
+            legend_area
+                .draw(&Circle::new((x + 6, (legend_h / 2) as i32), 6, RGBColor(25, 25, 25).filled()))
+                .map_err(e)?;
             legend_area.draw_text("pursuer", &ls, (x + 16, (legend_h / 4) as i32)).map_err(e)?;
         }
         root.present().map_err(e)?;
@@ -221,7 +240,10 @@ fn draw_frame(
 }
 
 /// Writes through `NAME.partial`, then renames to `path`.
-fn write_atomically(path: &Path, write: impl FnOnce(BufWriter<File>) -> Result<(), String>) -> Result<(), RecordError> {
+fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(BufWriter<File>) -> Result<(), String>,
+) -> Result<(), RecordError> {
     let partial = super::writer::partial_path(path);
     let io = |error| RecordError::Io { path: partial.clone(), error };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {

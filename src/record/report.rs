@@ -87,7 +87,11 @@ impl Replay {
             topics: log
                 .channels
                 .iter()
-                .map(|c| TopicCount { topic: c.topic.clone(), schema: c.schema_name.clone(), messages: c.messages })
+                .map(|c| TopicCount {
+                    topic: c.topic.clone(),
+                    schema: c.schema_name.clone(),
+                    messages: c.messages,
+                })
                 .collect(),
             complete: log.is_complete(),
             truncated,
@@ -102,7 +106,13 @@ impl Replay {
         let mut out = format!("{} ({} bytes)\n", self.file, self.size);
         out.push_str(&format!(
             "seed {} | policy {} | agents {} | steps {} x {} s, a decision every {} | config {}\n",
-            self.seed, self.policy, self.agents, self.steps, self.dt, log.start.decision_interval, self.config_hash
+            self.seed,
+            self.policy,
+            self.agents,
+            self.steps,
+            self.dt,
+            log.start.decision_interval,
+            self.config_hash
         ));
         let topics: Vec<String> = self.topics.iter().map(|t| format!("{} {}", t.topic, t.messages)).collect();
         out.push_str(&format!("topics: {}\n", topics.join(", ")));
@@ -139,24 +149,31 @@ impl Replay {
         let r = &c.recomputed;
         let from = format!("{} /state and {} /decision messages", r.steps, decisions_in(&self.topics));
         if !c.step_mismatches.is_empty() {
-            return format!("check: FAILED, steps disagree with their own components: {}", mismatch_list(&c.step_mismatches));
+            return format!(
+                "check: FAILED, steps disagree with their own components: {}",
+                mismatch_list(&c.step_mismatches)
+            );
         }
         if c.compared == 0 {
             return format!("check: {from} are consistent step by step; no recorded totals to compare with");
         }
         if c.mismatches.is_empty() {
-            format!("check: the totals recomputed from {from} equal the recorded ones ({} values, exact)", c.compared)
+            format!(
+                "check: the totals recomputed from {from} equal the recorded ones ({} values, exact)",
+                c.compared
+            )
         } else {
-            format!("check: FAILED, totals recomputed from {from} differ from the recorded ones: {}", mismatch_list(&c.mismatches))
+            format!(
+                "check: FAILED, totals recomputed from {from} differ from the recorded ones: {}",
+                mismatch_list(&c.mismatches)
+            )
         }
     }
 
     /// Where a truncated log stops, in one sentence.
     pub fn truncation_text(&self, t: &Truncation) -> String {
-        let mut s = format!(
-            "{} stops after step {} of {} (t {:.1} s)",
-            self.file, t.last_step, self.steps, t.time
-        );
+        let mut s =
+            format!("{} stops after step {} of {} (t {:.1} s)", self.file, t.last_step, self.steps, t.time);
         match &t.stop {
             Some(stop) => {
                 if let Some(at) = stop.offset {

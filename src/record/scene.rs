@@ -14,8 +14,8 @@
 //! grid and the arena walls are drawn thin and grey.
 
 use foxglove::messages::{
-    Color, CylinderPrimitive, LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
-    TextPrimitive, Timestamp, Vector3, line_primitive,
+    Color, CylinderPrimitive, LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
+    SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive,
 };
 
 use crate::env::{Role, SwarmEnv};
@@ -96,7 +96,11 @@ fn cylinder(p: Vec2, diameter: f64, height: f64, rgb: [u8; 3], a: f64) -> Cylind
 }
 
 fn sphere(p: Vec2, diameter: f64, z: f64, rgb: [u8; 3]) -> SpherePrimitive {
-    SpherePrimitive { pose: pose(p.x, p.y, z), size: size(diameter, diameter, diameter), color: color(rgb, 1.0) }
+    SpherePrimitive {
+        pose: pose(p.x, p.y, z),
+        size: size(diameter, diameter, diameter),
+        color: color(rgb, 1.0),
+    }
 }
 
 /// Converts a log time in ns to Foxglove's timestamp.
@@ -137,9 +141,9 @@ pub fn static_entities(env: &SwarmEnv, nanos: u64) -> Vec<SceneEntity> {
         arena.texts.push(text(p, 0.05, grey, format!("g{g}")));
     }
     let mut obstacles = entity("obstacles".into(), nanos);
-    obstacles
-        .cylinders
-        .extend(env.world().obstacles().iter().map(|o| cylinder(o.center, 2.0 * o.radius, 1.0, [95, 95, 95], 1.0)));
+    obstacles.cylinders.extend(
+        env.world().obstacles().iter().map(|o| cylinder(o.center, 2.0 * o.radius, 1.0, [95, 95, 95], 1.0)),
+    );
     vec![arena, obstacles]
 }
 
@@ -147,7 +151,12 @@ pub fn static_entities(env: &SwarmEnv, nanos: u64) -> Vec<SceneEntity> {
 /// (`uav/I`) with their current `roles` and `goals` (the goals of a decision round not yet
 /// applied to `env`), their lines to their goals (`goal_lines`), and the pursuer (`pursuer`,
 /// when there is one).
-pub fn dynamic_entities(env: &SwarmEnv, roles: &[Option<Role>], goals: &[GoalId], nanos: u64) -> Vec<SceneEntity> {
+pub fn dynamic_entities(
+    env: &SwarmEnv,
+    roles: &[Option<Role>],
+    goals: &[GoalId],
+    nanos: u64,
+) -> Vec<SceneEntity> {
     let cfg = env.config();
     let world = env.world();
     let mut entities = Vec::with_capacity(world.num_uavs() + 4);

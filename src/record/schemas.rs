@@ -92,7 +92,8 @@ impl Topic {
 fn scene_schema() -> foxglove::Schema {
     // The SDK always has a schema for its well-known types; the fallback keeps the core from
     // failing should that ever change (the tests check the name and encoding).
-    SceneUpdate::get_schema().unwrap_or_else(|| foxglove::Schema::new("foxglove.SceneUpdate", "protobuf", &[][..]))
+    SceneUpdate::get_schema()
+        .unwrap_or_else(|| foxglove::Schema::new("foxglove.SceneUpdate", "protobuf", &[][..]))
 }
 
 #[cfg(test)]

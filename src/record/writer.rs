@@ -1,5 +1,8 @@
 //! [`McapSink`]: one episode's MCAP file, zstd-chunked, written as `NAME.mcap.partial` and
-//! renamed to `NAME.mcap` once finished and fsynced.
+//! renamed to `NAME.mcap` once finished.
+//!
+//! A finished log is fsynced before its rename only with `record.fsync`: the rename alone keeps
+//! the finished logs of a killed run whole, and the fsync costs a good part of an episode.
 //!
 //! The file holds no wall-clock time (log times are simulated time, the header names only the
 //! library), and zstd runs single-threaded, so the same episode gives byte-identical files on
@@ -36,6 +39,7 @@ pub fn partial_path(path: &Path) -> PathBuf {
 pub struct McapSink {
     path: PathBuf,
     partial: PathBuf,
+    fsync: bool,
     writer: Option<Writer<BufWriter<File>>>,
     channels: [u16; 4],
     sequence: [u32; 4],
@@ -85,6 +89,7 @@ impl McapSink {
         Ok(Self {
             path: path.to_path_buf(),
             partial,
+            fsync: cfg.fsync,
             writer: Some(writer),
             channels,
             sequence: [0; 4],
@@ -110,7 +115,10 @@ impl McapSink {
     /// Writes one message of `topic` at simulated time `log_time` (ns).
     pub fn write(&mut self, topic: Topic, log_time: u64, data: &[u8]) -> Result<(), RecordError> {
         let Some(writer) = self.writer.as_mut() else {
-            return Err(RecordError::Io { path: self.partial.clone(), error: std::io::Error::other("already finished") });
+            return Err(RecordError::Io {
+                path: self.partial.clone(),
+                error: std::io::Error::other("already finished"),
+            });
         };
         let k = slot(topic);
         let header = MessageHeader {
@@ -126,7 +134,8 @@ impl McapSink {
             .map_err(|error| RecordError::Mcap { path: self.partial.clone(), error })
     }
 
-    /// Writes the summary and footer, fsyncs, and renames the `.partial` file to its final name.
+    /// Writes the summary and footer, fsyncs (with `record.fsync`), and renames the `.partial`
+    /// file to its final name.
     pub fn finish(self) -> Result<PathBuf, RecordError> {
         self.close()?.commit()
     }
@@ -143,7 +152,7 @@ impl McapSink {
         let mut buffered = writer.into_inner();
         buffered.flush().map_err(io)?;
         let file = buffered.into_inner().map_err(|e| io(e.into_error()))?;
-        Ok(ClosedLog { file, partial: self.partial.clone(), path: self.path.clone() })
+        Ok(ClosedLog { file, partial: self.partial.clone(), path: self.path.clone(), fsync: self.fsync })
     }
 }
 
@@ -153,6 +162,7 @@ pub struct ClosedLog {
     file: File,
     partial: PathBuf,
     path: PathBuf,
+    fsync: bool,
 }
 
 impl ClosedLog {
@@ -161,12 +171,17 @@ impl ClosedLog {
         &self.path
     }
 
-    /// Fsyncs the file, renames it to its final name, and fsyncs the directory (best effort).
+    /// Renames the file to its final name; with `record.fsync`, fsyncs it first and the
+    /// directory after (best effort).
     pub fn commit(self) -> Result<PathBuf, RecordError> {
-        self.file.sync_all().map_err(|error| RecordError::Io { path: self.partial.clone(), error })?;
+        if self.fsync {
+            self.file.sync_all().map_err(|error| RecordError::Io { path: self.partial.clone(), error })?;
+        }
         drop(self.file);
-        fs::rename(&self.partial, &self.path).map_err(|error| RecordError::Io { path: self.path.clone(), error })?;
-        if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty())
+        fs::rename(&self.partial, &self.path)
+            .map_err(|error| RecordError::Io { path: self.path.clone(), error })?;
+        if self.fsync
+            && let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty())
             && let Ok(d) = File::open(dir)
         {
             // Makes the rename survive a crash where directories can be fsynced.
@@ -177,8 +192,8 @@ impl ClosedLog {
 }
 
 /// Commits closed logs on a background thread, so the simulation does not wait for the disk:
-/// an fsync costs milliseconds, a good fraction of an episode. [`Finisher::wait`] returns once
-/// every log handed over is durable and renamed.
+/// with `record.fsync` a commit costs milliseconds, a good fraction of an episode.
+/// [`Finisher::wait`] returns once every log handed over is committed.
 #[derive(Debug)]
 pub struct Finisher {
     tx: mpsc::Sender<ClosedLog>,

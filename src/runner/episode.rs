@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::env::{
     EnvConfig, EpisodeInfo, GreedyPursuer, IdlePursuer, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv,
 };
-use crate::llm::LlmStats;
+use crate::llm::{CallTrace, LlmStats};
 use crate::math::Real;
 use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
 use crate::world::PursuerKind;
@@ -16,6 +16,9 @@ pub trait EpisodeObserver {
     fn on_start(&mut self, _env: &SwarmEnv) {}
     /// After a decision round, before the goals take effect on the next step.
     fn on_decision(&mut self, _env: &SwarmEnv, _decisions: &[Decision]) {}
+    /// Right after [`EpisodeObserver::on_decision`], with the round's LLM calls (prompts, raw
+    /// replies, how they read, latency, tokens); empty for policies that ask no LLM.
+    fn on_llm_calls(&mut self, _env: &SwarmEnv, _calls: &[CallTrace]) {}
     /// After every step.
     fn on_step(&mut self, _env: &SwarmEnv, _outcome: &StepOutcome) {}
     /// Once, after the last step, with the episode's result.
@@ -91,6 +94,7 @@ pub fn run_episode(
             result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
             result.decisions += 1;
             observer.on_decision(&env, &decisions);
+            observer.on_llm_calls(&env, policy.last_calls());
             env.set_goals(&goals);
         }
         let out = env.step(pursuer);

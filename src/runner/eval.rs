@@ -21,10 +21,11 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Config;
-use crate::policy::make_policy;
+use crate::policy::PolicyFactory;
 use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
 use super::episode::{EpisodeResult, make_pursuer, run_episode};
+use super::policies::policy_factory;
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
 use super::stats::{MetricSummary, summarize};
 
@@ -101,10 +102,11 @@ fn run_recorded(
     cfg: &Config,
     opts: &RecordOptions,
     finisher: Option<&Finisher>,
+    factory: &PolicyFactory,
     k: usize,
 ) -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
     let env_cfg = cfg.env();
-    let mut policy = make_policy(&cfg.policy);
+    let mut policy = factory.make();
     let mut pursuer = make_pursuer(cfg.pursuer.kind);
     let seed = cfg.seed.wrapping_add(k as u64);
     let file = match &opts.dir {
@@ -123,7 +125,8 @@ fn run_recorded(
 /// Runs `cfg.eval.episodes` episodes of `cfg` on `cfg.eval.jobs` threads (0 = rayon's default:
 /// `RAYON_NUM_THREADS`, else one per core) and summarises them.
 ///
-/// Fails only when there is nothing to run or the thread pool cannot be built.
+/// Fails only when there is nothing to run, the thread pool cannot be built, or the LLM backend
+/// cannot be set up (its cache, its replay logs).
 pub fn evaluate(cfg: &Config, opts: &EvalOptions) -> anyhow::Result<EvalReport> {
     evaluate_with(cfg, opts, &RecordOptions::default())
 }
@@ -150,15 +153,17 @@ pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> a
         }
         None => None,
     };
+    // One factory per run: LLM policies share one client (its limits) and one cache.
+    let factory = policy_factory(cfg)?;
     let env_cfg = cfg.env();
     let progress = progress_bar(n as u64, opts.quiet);
     let start = Instant::now();
     let recording = rec.dir.is_some() || rec.live.is_some();
     let one = |k: usize| -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
         let out = if recording {
-            run_recorded(cfg, rec, finisher.as_ref(), k)?
+            run_recorded(cfg, rec, finisher.as_ref(), &factory, k)?
         } else {
-            let mut policy = make_policy(&cfg.policy);
+            let mut policy = factory.make();
             let mut pursuer = make_pursuer(cfg.pursuer.kind);
             let seed = cfg.seed.wrapping_add(k as u64);
             (run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut ()), None)
