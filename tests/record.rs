@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 use rally::config::Config;
 use rally::env::Role;
 use rally::record::{
-    EpisodeLog, FrameOptions, LiveServer, ReadError, Recorder, Replay, StateMessage, check, decode_scene,
-    plot_rewards, read_messages, render_frames, render_gif, role_rgb, sim_nanos,
+    EpisodeLog, FrameOptions, LiveServer, ReadError, Recorder, Replay, StateMessage, Topic, check,
+    decode_scene, plot_rewards, read_messages, render_frames, render_gif, role_rgb, sim_nanos,
 };
 use rally::runner::{
     EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, make_pursuer,
@@ -343,7 +343,16 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
     let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": [
         {"id": 1, "channelId": channels["/scene"].0}, {"id": 2, "channelId": channels["/state"].0}]});
     ws.send(tungstenite::Message::Text(subscribe.to_string().into())).unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    // The server takes the subscription in its own time: probe until a message comes through
+    // (a probe is a /state message at log time 0, which the episode below never sends).
+    ws.get_mut().set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    let mut probe = server.feed(0, 0.0);
+    let subscribed = (0..100).any(|_| {
+        probe.publish(Topic::State, 0, b"{}");
+        matches!(next_message(&mut ws), Some(tungstenite::Message::Binary(_)))
+    });
+    assert!(subscribed, "the subscription never took effect");
+    ws.get_mut().set_read_timeout(Some(Duration::from_secs(5))).unwrap();
 
     let mut cfg = config(1, 30, 10);
     cfg.seed = 9;
@@ -362,6 +371,9 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
         assert_eq!(b[0], 1, "message data");
         let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
         let time = u64::from_le_bytes(b[5..13].try_into().unwrap());
+        if time == 0 {
+            continue; // a late probe
+        }
         match sub {
             1 => {
                 decode_scene(&b[13..]).unwrap();
@@ -616,4 +628,37 @@ fn eval_live_streams_on_the_given_port_and_a_taken_port_is_an_error() {
     let out = rally(dir.path(), &["eval", "--live", "no:port:here"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("is not HOST:PORT or PORT"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn an_llm_policy_logs_every_call_behind_each_decision_and_stays_reproducible() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let mut cfg = config(1, 60, 20);
+    cfg.policy.kind = rally::policy::PolicyKind::Rally;
+    let one = record(&cfg, a.path());
+    let two = record(&cfg, b.path());
+    assert_eq!(
+        fs::read(&one.logs[0]).unwrap(),
+        fs::read(&two.logs[0]).unwrap(),
+        "no wall-clock time in the log"
+    );
+    let log = EpisodeLog::read(&one.logs[0]).unwrap();
+    assert_eq!(log.start.policy, "rally");
+    assert_eq!(log.decisions.len(), 8 * 3);
+    for d in &log.decisions {
+        let stages: Vec<&str> = d.calls.iter().map(|c| c.stage.as_str()).collect();
+        assert_eq!(stages, ["init", "cons"], "agent {} round {}", d.agent, d.round);
+        assert_eq!(d.calls[0].reply.as_deref(), Some(d.initial_text.as_str()));
+        assert_eq!(d.calls[1].reply.as_deref(), Some(d.consensus_text.as_str()));
+        assert!(d.calls.iter().all(|c| c.source == "rules" && c.latency_ms.is_none()));
+        assert!(d.calls.iter().all(|c| ["parsed", "illegal", "failed"].contains(&c.verdict.as_str())));
+    }
+    let raw = read_messages(&one.logs[0], &fs::read(&one.logs[0]).unwrap()).unwrap();
+    let schema: serde_json::Value = serde_json::from_slice(&raw.channels["/decision"].schema_data).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    for m in raw.messages.iter().filter(|m| m.topic == "/decision") {
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        assert!(validator.is_valid(&v), "{v}");
+    }
+    assert!(check(&log).ok());
 }

@@ -108,8 +108,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             // Printed even with --quiet: without it there is nothing to connect to.
             let _ = writeln!(
                 io::stderr(),
-                "live: streaming /scene and /state on {}: in Foxglove, Open connection > Foxglove WebSocket > {}",
-                server.url(),
+                "live: streaming /scene and /state on {} (in Foxglove: Open connection > Foxglove WebSocket)",
                 server.url()
             );
             Some(Arc::new(server))

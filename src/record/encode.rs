@@ -161,14 +161,9 @@ impl EpisodeEncoder {
     }
 
     /// The `/decision` message of agent `agent` in the round about to take effect, taken before
-    /// the environment applies the new goals (so `env.goals()` are the previous ones). Call
-    /// [`EpisodeEncoder::end_round`] after the last agent of a round.
-    pub fn decision(
-        &mut self,
-        env: &SwarmEnv,
-        agent: usize,
-        d: &AgentDecision<'_>,
-    ) -> Result<&[u8], RecordError> {
+    /// the environment applies the new goals (so `env.goals()` are the previous ones), without
+    /// its LLM calls yet. Call [`EpisodeEncoder::end_round`] after the last agent of a round.
+    pub fn decision(&mut self, env: &SwarmEnv, agent: usize, d: &AgentDecision<'_>) -> DecisionMessage {
         let step = env.step_index();
         let msg = DecisionMessage {
             round: self.round,
@@ -184,6 +179,7 @@ impl EpisodeEncoder {
             initial_text: d.initial_text.to_string(),
             consensus_text: d.consensus_text.to_string(),
             fallback: d.fallback.to_string(),
+            calls: Vec::new(),
         };
         if let Some(r) = self.roles.get_mut(agent) {
             *r = Some(d.role);
@@ -194,8 +190,13 @@ impl EpisodeEncoder {
         {
             *g = d.goal;
         }
+        msg
+    }
+
+    /// The JSON of a `/decision` message.
+    pub fn encode_decision(&mut self, msg: &DecisionMessage) -> Result<&[u8], RecordError> {
         self.json.clear();
-        serde_json::to_writer(&mut self.json, &msg)?;
+        serde_json::to_writer(&mut self.json, msg)?;
         Ok(&self.json)
     }
 

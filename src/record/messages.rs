@@ -195,6 +195,45 @@ pub struct StateMessage {
     pub events: StepEvents,
 }
 
+/// One message of a prompt sent to an LLM.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PromptMessage {
+    /// `system` or `user`.
+    pub role: String,
+    /// The text.
+    pub content: String,
+}
+
+/// One LLM call an agent made in a decision round (stage 1 and stage 2 for RALLY; the central
+/// CoNavGPT call is agent 0's).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LlmCall {
+    /// `init`, `cons`, `one-stage`, `ditto` or `central`.
+    pub stage: String,
+    /// Who answered: `rules`, `cache`, `network` or `replay`.
+    pub source: String,
+    /// The messages sent (none for the `rules` and `replay` backends).
+    pub prompts: Vec<PromptMessage>,
+    /// The raw reply, if there was one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reply: Option<String>,
+    /// Why there was none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// How the reply read: `parsed`, `illegal` or `failed`.
+    pub verdict: String,
+    /// Wall time of a call that went to the network, in ms (absent otherwise, so that offline
+    /// logs stay byte-identical from run to run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency_ms: Option<Real>,
+    /// Prompt tokens.
+    pub prompt_tokens: u32,
+    /// Completion tokens.
+    pub completion_tokens: u32,
+    /// HTTP attempts (0 when no request was made).
+    pub attempts: u32,
+}
+
 /// A `/decision` message: one agent's decision in one round.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DecisionMessage {
@@ -225,6 +264,10 @@ pub struct DecisionMessage {
     /// The fallback rule that set the goal when the consensus answer was unusable: `none`,
     /// `own-intent`, `commander` or `leader`.
     pub fallback: String,
+    /// The LLM calls behind this decision: prompts, raw replies, how they read, latency and
+    /// tokens (empty for policies that ask no LLM).
+    #[serde(default)]
+    pub calls: Vec<LlmCall>,
 }
 
 /// The scene and parameters of an episode, in the `/episode` start message.

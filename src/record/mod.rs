@@ -39,7 +39,8 @@ pub use error::{ReadError, RecordError};
 pub use live::{DEFAULT_LIVE_ADDR, LiveFeed, LiveServer};
 pub use messages::{
     AgentState, BodyState, DecisionMessage, EpisodeEnd, EpisodeMessage, EpisodeStart, KINEMATIC_DECIMALS,
-    LOG_FORMAT, ObstacleRecord, StateMessage, StepEvents, StepReward, TargetState, Xy, round_kinematic,
+    LOG_FORMAT, LlmCall, ObstacleRecord, PromptMessage, StateMessage, StepEvents, StepReward, TargetState,
+    Xy, round_kinematic,
 };
 pub use plot::plot_rewards;
 pub use reader::{ChannelInfo, EpisodeLog, LoggedMessage, RawLog, Stop, read_messages};

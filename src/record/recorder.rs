@@ -5,7 +5,9 @@
 //! from then on, and [`Recorder::finish`] reports it.
 //!
 //! A `/scene` update that falls on a decision step is sent after the decisions, so it already
-//! shows the new roles and goals.
+//! shows the new roles and goals. The `/decision` messages of a round wait for the round's LLM
+//! calls ([`Recorder::llm_calls`]), which come right after the decisions, and go out with them
+//! (or, if none come, before the next step's state).
 
 use std::path::PathBuf;
 
@@ -16,6 +18,7 @@ use super::config::RecordConfig;
 use super::encode::{AgentDecision, EpisodeEncoder, EpisodeMeta, EpisodeTotals, sim_nanos};
 use super::error::RecordError;
 use super::live::LiveFeed;
+use super::messages::{DecisionMessage, LlmCall};
 use super::schemas::Topic;
 use super::writer::{Finisher, McapSink};
 
@@ -25,6 +28,8 @@ pub struct Recorder {
     enc: EpisodeEncoder,
     out: Outputs,
     pending_scene: bool,
+    pending_decisions: Vec<DecisionMessage>,
+    decision_time: u64,
     dt: Real,
 }
 
@@ -66,6 +71,8 @@ impl Recorder {
             enc: EpisodeEncoder::new(cfg),
             out: Outputs { file, live, error: None },
             pending_scene: false,
+            pending_decisions: Vec::new(),
+            decision_time: 0,
             dt: 0.0,
         }
     }
@@ -84,10 +91,11 @@ impl Recorder {
 
     /// A decision round, before its goals take effect.
     pub fn decisions(&mut self, env: &SwarmEnv, decisions: &[AgentDecision<'_>]) {
+        self.flush_decisions();
         let t = sim_nanos(env.step_index(), self.dt);
-        for (i, d) in decisions.iter().enumerate() {
-            self.out.emit(Topic::Decision, t, self.enc.decision(env, i, d));
-        }
+        self.decision_time = t;
+        self.pending_decisions =
+            decisions.iter().enumerate().map(|(i, d)| self.enc.decision(env, i, d)).collect();
         self.enc.end_round();
         if self.pending_scene {
             self.pending_scene = false;
@@ -95,8 +103,27 @@ impl Recorder {
         }
     }
 
+    /// The LLM calls of the round just decided, as `(agent, call)`; writes the round's
+    /// `/decision` messages with them.
+    pub fn llm_calls(&mut self, calls: Vec<(usize, LlmCall)>) {
+        for (agent, call) in calls {
+            if let Some(d) = self.pending_decisions.get_mut(agent) {
+                d.calls.push(call);
+            }
+        }
+        self.flush_decisions();
+    }
+
+    fn flush_decisions(&mut self) {
+        let t = self.decision_time;
+        for d in std::mem::take(&mut self.pending_decisions) {
+            self.out.emit(Topic::Decision, t, self.enc.encode_decision(&d));
+        }
+    }
+
     /// After every step.
     pub fn step(&mut self, env: &SwarmEnv, out: &StepOutcome) {
+        self.flush_decisions();
         let t = sim_nanos(env.step_index(), self.dt);
         self.out.emit(Topic::State, t, self.enc.state(env, out));
         self.scene_or_defer(env);
@@ -116,6 +143,7 @@ impl Recorder {
 
     /// After the last step: the `/episode` end message with the totals.
     pub fn end(&mut self, env: &SwarmEnv, totals: &EpisodeTotals) {
+        self.flush_decisions();
         let t = sim_nanos(env.step_index(), self.dt);
         self.out.emit(Topic::Episode, t, self.enc.end(totals));
     }

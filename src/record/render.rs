@@ -207,7 +207,8 @@ fn draw_frame(
             .map_err(e)?;
         }
         if text {
-            let reward: Real = log.states.iter().take(step).map(|s| s.reward.total).sum();
+            // + 0.0 turns the empty sum, -0.0, into 0.
+            let reward: Real = log.states.iter().take(step).map(|s| s.reward.total).sum::<Real>() + 0.0;
             let title = format!(
                 "seed {}  step {step}/{}  t {:.1} s  reward {reward:.1}",
                 start.seed,

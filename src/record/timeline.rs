@@ -28,6 +28,8 @@ pub struct Move {
     pub goal: GoalId,
     /// The fallback rule used (`none` if the consensus answer was used).
     pub fallback: String,
+    /// The LLM calls whose answer was unusable, as `stage verdict` (e.g. `cons illegal`).
+    pub unusable: Vec<String>,
 }
 
 /// What the steps after a round (until the next one) brought.
@@ -108,6 +110,12 @@ pub fn timeline(log: &EpisodeLog) -> Vec<Round> {
             intent: d.intent,
             goal: d.goal,
             fallback: d.fallback.clone(),
+            unusable: d
+                .calls
+                .iter()
+                .filter(|c| c.verdict != "parsed")
+                .map(|c| format!("{} {}", c.stage, c.verdict))
+                .collect(),
         });
     }
     let last_step = log.states.last().map_or(0, |s| s.step);
@@ -185,6 +193,7 @@ fn move_label(m: &Move) -> String {
     if m.fallback != "none" {
         notes.push(format!("fallback {}", m.fallback));
     }
+    notes.extend(m.unusable.iter().map(|u| format!("{u} reply")));
     let role = m.role.name().to_lowercase();
     if notes.is_empty() {
         format!("uav {} {role}", m.agent)

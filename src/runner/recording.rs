@@ -11,8 +11,9 @@ use anyhow::Context;
 
 use crate::config::Config;
 use crate::env::{StepOutcome, SwarmEnv};
+use crate::llm::CallTrace;
 use crate::policy::{Decision, Fallback};
-use crate::record::{AgentDecision, EpisodeMeta, EpisodeTotals, Finisher, Recorder};
+use crate::record::{AgentDecision, EpisodeMeta, EpisodeTotals, Finisher, LlmCall, PromptMessage, Recorder};
 
 use super::episode::{EpisodeObserver, EpisodeResult};
 use super::eval::results_hash;
@@ -44,6 +45,32 @@ pub fn fallback_name(f: Option<Fallback>) -> &'static str {
         Some(Fallback::OwnIntent) => "own-intent",
         Some(Fallback::Commander) => "commander",
         Some(Fallback::Leader) => "leader",
+    }
+}
+
+/// The serde name of a unit enum variant (`init`, `parsed`, ...).
+fn name_of(v: &impl serde::Serialize) -> String {
+    serde_json::to_value(v).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+/// A call as the log holds it; the latency only for calls that went to the network, the one
+/// place a log may differ from run to run.
+pub fn llm_call(c: &CallTrace) -> LlmCall {
+    LlmCall {
+        stage: name_of(&c.stage),
+        source: c.source.to_string(),
+        prompts: c
+            .messages
+            .iter()
+            .map(|m| PromptMessage { role: m.role.to_string(), content: m.content.clone() })
+            .collect(),
+        reply: c.reply.clone(),
+        error: c.error.clone(),
+        verdict: name_of(&c.verdict),
+        latency_ms: (c.source == "network").then_some(c.latency_ms),
+        prompt_tokens: c.prompt_tokens,
+        completion_tokens: c.completion_tokens,
+        attempts: c.attempts,
     }
 }
 
@@ -86,6 +113,10 @@ impl EpisodeObserver for RecordingObserver {
             })
             .collect();
         self.recorder.decisions(env, &plain);
+    }
+
+    fn on_llm_calls(&mut self, _env: &SwarmEnv, calls: &[CallTrace]) {
+        self.recorder.llm_calls(calls.iter().map(|c| (c.agent, llm_call(c))).collect());
     }
 
     fn on_step(&mut self, env: &SwarmEnv, outcome: &StepOutcome) {
