@@ -39,7 +39,6 @@ pub struct Qp {
     a: Vec<Real>,
     b: Vec<Real>,
     q: Vec<Real>,
-    bound: Real,
     solver: Option<DefaultSolver<Real>>,
 }
 
@@ -53,15 +52,7 @@ impl Qp {
     /// A QP with room for `capacity` rows besides the four box rows.
     pub fn new(capacity: usize) -> Self {
         let m = capacity + 4;
-        Self {
-            capacity,
-            rows: 0,
-            a: vec![0.0; 2 * m],
-            b: vec![1.0; m],
-            q: vec![0.0; 2],
-            bound: 1.0,
-            solver: None,
-        }
+        Self { capacity, rows: 0, a: vec![0.0; 2 * m], b: vec![1.0; m], q: vec![0.0; 2], solver: None }
     }
 
     /// Row capacity (box rows not counted).
@@ -116,7 +107,6 @@ impl Qp {
         // 1/2 u' P u + q' u with P = 2 I, q = -2 u_ref is |u - u_ref|^2 up to a constant.
         self.q[0] = -2.0 * reference.x;
         self.q[1] = -2.0 * reference.y;
-        self.bound = bound;
         let solver = match self.solver.as_mut() {
             Some(s) => {
                 let ok =

@@ -76,7 +76,7 @@ impl Answer {
         }
     }
 
-    fn failed(error: CallError, source: Source) -> Self {
+    pub(crate) fn failed(error: CallError, source: Source) -> Self {
         Self { text: None, error: Some(error), ..Self::text(String::new(), source) }
     }
 }
@@ -355,7 +355,7 @@ fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
                 })
                 .collect();
             let role = ask.role.unwrap_or(Role::Executor);
-            r.consensus(o, &own, role, &msgs, grid, round.min_formation).1
+            r.consensus(&own, role, &msgs, grid, round.min_formation).1
         }
         Stage::Central => central_plan(r, round),
     }

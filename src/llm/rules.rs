@@ -165,7 +165,6 @@ impl RulesReasoner {
     /// `msgs`, and its sentence.
     pub fn consensus(
         &self,
-        o: &Observation,
         own: &Intent,
         role: Role,
         msgs: &[Message],
@@ -208,7 +207,6 @@ impl RulesReasoner {
                 goal = g;
             }
         }
-        let _ = o;
         (goal, recommend_sentence(grid[goal]))
     }
 }
@@ -264,7 +262,6 @@ mod tests {
     fn followers_adopt_leaders_and_commanders_keep() {
         let r = RulesReasoner::default();
         let g = grid();
-        let o = obs(vec2(0.0, 0.0), &[(8, 1.0), (0, 1.0)]);
         let own = Intent { goal: 0, score: 0.1, priority: "x", text: String::new() };
         let msg = |agent, intent, role, score| Message {
             agent,
@@ -275,13 +272,13 @@ mod tests {
             score,
         };
         let msgs = [msg(1, 8, Role::Commander, 0.9), msg(2, 8, Role::Executor, 0.2)];
-        assert_eq!(r.consensus(&o, &own, Role::Commander, &msgs, &g, 3).0, 0);
-        let (goal, text) = r.consensus(&o, &own, Role::Coordinator, &msgs, &g, 3);
+        assert_eq!(r.consensus(&own, Role::Commander, &msgs, &g, 3).0, 0);
+        let (goal, text) = r.consensus(&own, Role::Coordinator, &msgs, &g, 3);
         assert_eq!(goal, 8);
         assert_eq!(text, "I recommend going to target [8, 8]");
-        assert_eq!(r.consensus(&o, &own, Role::Executor, &msgs, &g, 3).0, 8);
+        assert_eq!(r.consensus(&own, Role::Executor, &msgs, &g, 3).0, 8);
         // No leader in reach and no cluster possible: keep the own intent.
         let lone = [msg(3, 2, Role::Executor, 0.0)];
-        assert_eq!(r.consensus(&o, &own, Role::Executor, &lone, &g, 3).0, 0);
+        assert_eq!(r.consensus(&own, Role::Executor, &lone, &g, 3).0, 0);
     }
 }

@@ -274,17 +274,7 @@ impl LlmPolicy {
 
 /// The answer of a call that `answer_all` did not return (it always returns one per ask).
 fn unreachable_answer() -> Answer {
-    Answer {
-        text: None,
-        error: Some(crate::llm::CallError::NotRecorded),
-        source: Source::Rules,
-        messages: Vec::new(),
-        prompt_tokens: 0,
-        completion_tokens: 0,
-        finish_reason: None,
-        latency_ms: 0.0,
-        attempts: 0,
-    }
+    Answer::failed(crate::llm::CallError::NotRecorded, Source::Rules)
 }
 
 impl HighLevelPolicy for LlmPolicy {

@@ -49,14 +49,8 @@ impl HighLevelPolicy for RulesPolicy {
                         score: intents[j].score,
                     })
                     .collect();
-                let (goal, text) = self.reasoner.consensus(
-                    &obs[i],
-                    &intents[i],
-                    roles[i],
-                    &msgs,
-                    ctx.goal_points,
-                    ctx.min_formation,
-                );
+                let (goal, text) =
+                    self.reasoner.consensus(&intents[i], roles[i], &msgs, ctx.goal_points, ctx.min_formation);
                 Decision {
                     goal,
                     role: roles[i],
