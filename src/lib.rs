@@ -1,16 +1,18 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy`/`record` -> `runner` -> `cli`,
+//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` -> `policy`/`record` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
 pub mod math;
 pub mod rng;
+pub mod fsio;
 pub mod world;
 pub mod dynamics;
 pub mod control;
 pub mod env;
 pub mod llm;
+pub mod nn;
 pub mod policy;
 pub mod record;
 pub mod runner;
