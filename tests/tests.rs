@@ -4,6 +4,7 @@ mod cli;
 mod config;
 mod dynamics;
 mod env;
+mod experiment;
 mod llm;
 mod llm_cli;
 mod llm_real;

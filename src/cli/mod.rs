@@ -1,17 +1,19 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`).
+//! `replay.rs`, `experiment.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
 
 mod config;
 mod eval;
+mod experiment;
 mod llm_args;
 mod replay;
 
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
+pub use experiment::{ExperimentArgs, run as run_experiment};
 pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
@@ -40,6 +42,8 @@ pub enum Command {
     Config(ConfigArgs),
     /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
     Replay(ReplayArgs),
+    /// Run a declared sweep of arms on shared seeds; write results.json, report.md and figures.
+    Experiment(ExperimentArgs),
 }
 
 /// Runs the parsed command line.
@@ -48,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Experiment(args) => experiment::run(args),
     }
 }
 

@@ -21,6 +21,7 @@ mod encode;
 mod error;
 mod live;
 mod messages;
+mod figures;
 mod plot;
 mod reader;
 mod recorder;
@@ -36,6 +37,7 @@ pub use check::{Check, Mismatch, Recomputed, check, recompute};
 pub use config::RecordConfig;
 pub use encode::{AgentDecision, EpisodeEncoder, EpisodeMeta, EpisodeTotals, sim_nanos};
 pub use error::{ReadError, RecordError};
+pub use figures::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};
 pub use live::{DEFAULT_LIVE_ADDR, LiveFeed, LiveServer};
 pub use messages::{
     AgentState, BodyState, DecisionMessage, EpisodeEnd, EpisodeMessage, EpisodeStart, KINEMATIC_DECIMALS,

@@ -55,7 +55,7 @@ fn series(log: &EpisodeLog) -> Vec<Series> {
 }
 
 /// A short axis label: `-250k`, `1.5M`, `-400`, `0.25`.
-fn compact(v: &Real) -> String {
+pub(crate) fn compact(v: &Real) -> String {
     let a = v.abs();
     if a >= 1e6 {
         format!("{:.1}M", v / 1e6)

@@ -5,6 +5,7 @@
 
 mod config;
 mod episode;
+pub mod experiment;
 mod eval;
 mod policies;
 mod recording;

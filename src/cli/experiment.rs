@@ -1,0 +1,91 @@
+//! `rally experiment FILE`: resolve every arm of a declared sweep, run the (arm, seed) pairs not yet
+//! finished in the run directory ([`crate::runner::experiment::run_experiment`]), and print the
+//! report's path and a one-line summary per arm.
+
+use std::io::{self, Write};
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::config::Sugar;
+use crate::runner::experiment::{CliLayers, ExperimentOptions, ExperimentSpec, run_experiment};
+
+use super::LlmArgs;
+
+/// `rally experiment`: run a declared sweep (configs/experiments/*.toml) and write its report.
+#[derive(Clone, Debug, Args)]
+pub struct ExperimentArgs {
+    /// The experiment file, e.g. configs/experiments/agents.toml.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Run directory; a half-finished sweep there is resumed [default: runs/experiment-NAME].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Episodes per arm, overriding the file's `episodes`.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub episodes: Option<u64>,
+    /// Base seed, overriding the file's `seed`.
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Worker threads, 0 = one per core.
+    #[arg(long, value_name = "J", default_value_t = 0)]
+    pub jobs: usize,
+    /// A config file layered over every arm; repeatable.
+    #[arg(long = "config", value_name = "FILE")]
+    pub configs: Vec<PathBuf>,
+    /// Set one key in every arm, e.g. `--set episode.steps=200`; repeatable, applied last but
+    /// for the LLM flags.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// The LLM backend flags, applied to every arm.
+    #[command(flatten)]
+    pub llm: LlmArgs,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Runs `rally experiment`.
+pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
+    let spec = ExperimentSpec::load(&args.file)?;
+    let text = std::fs::read_to_string(&args.file)
+        .with_context(|| format!("cannot read the experiment file {}", args.file.display()))?;
+    let sugar: Vec<Sugar> = args.llm.sugar();
+    let cli = CliLayers { files: args.configs.clone(), sets: args.sets.clone(), sugar };
+    let base = args.file.parent().map(PathBuf::from).unwrap_or_default();
+    let episodes = args.episodes.map(|e| e as usize);
+    let arms = spec
+        .resolve_arms(&base, &cli, episodes, args.seed)
+        .with_context(|| format!("experiment file {}", args.file.display()))?;
+    let out = args.out.unwrap_or_else(|| PathBuf::from("runs").join(format!("experiment-{}", spec.name)));
+    let opts = ExperimentOptions { out: out.clone(), jobs: args.jobs, quiet: args.quiet, spec_text: text };
+    let run = run_experiment(&spec, &arms, &opts)?;
+    let mut stdout = io::stdout().lock();
+    let mut say = |line: String| match writeln!(stdout, "{line}") {
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(()),
+        other => other,
+    };
+    say(format!(
+        "experiment {}: {} arms, {} episodes run, {} resumed from {}",
+        spec.name,
+        arms.len(),
+        run.ran,
+        run.resumed,
+        out.display()
+    ))?;
+    for arm in &run.report.arms {
+        if let Some(m) = arm.metrics.first() {
+            let ci = m.summary.ci95_half_width().map_or(String::new(), |h| format!(" +- {h:.4}"));
+            say(format!(
+                "  {:<16} {} = {:.4}{ci} (n = {})",
+                arm.name,
+                m.summary.metric,
+                m.summary.mean,
+                arm.seeds.len()
+            ))?;
+        }
+    }
+    say(format!("report: {}", out.join("report.md").display()))?;
+    Ok(())
+}

@@ -1,0 +1,15 @@
+//! `rally experiment FILE`: declared sweeps of arms on common random numbers, run in parallel and
+//! resumably, summarised into `results.json`, a markdown report with CIs and paired differences,
+//! and box plots / curves.
+//!
+//! - `spec`: the experiment file and how each arm's config is layered;
+//! - `run`: the (arm, seed) pairs, their on-disk store and resumption, the figures;
+//! - `report`: the statistics and the markdown.
+
+mod report;
+mod run;
+mod spec;
+
+pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff, quantile};
+pub use run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, pair_path, run_experiment};
+pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, config_number};

@@ -1,0 +1,238 @@
+//! Running a sweep: every (arm, seed) pair is one episode, all pairs of all arms run on one rayon
+//! pool, and each finished pair is written at once as `episodes/ARM/seed-S.json` (atomically), so
+//! an interrupted sweep resumes by skipping the pairs already on disk whose config hash matches.
+//!
+//! The run directory ends up with `experiment.toml` (the file as given), `arms/ARM.toml` (each
+//! arm's resolved config), `results.json`, `report.md` and `figures/*.png|svg`.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::fsio::write_atomic;
+use crate::record::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};
+use crate::runner::episode::{make_pursuer, run_episode};
+use crate::runner::policies::policy_factory;
+use crate::runner::stats::metric_values;
+use crate::runner::{METRICS, results_hash, to_json};
+
+use super::report::ExperimentReport;
+use super::spec::{Arm, ExperimentSpec, FigureKind, config_number};
+
+/// How to run a sweep (nothing here changes its results).
+#[derive(Clone, Debug, Default)]
+pub struct ExperimentOptions {
+    /// The run directory (created if needed; an earlier run of the same sweep there is resumed).
+    pub out: PathBuf,
+    /// Worker threads; 0 = one per core.
+    pub jobs: usize,
+    /// No progress bar.
+    pub quiet: bool,
+    /// The experiment file's text, copied into the run directory.
+    pub spec_text: String,
+}
+
+/// One finished (arm, seed) pair as stored on disk.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairRecord {
+    /// The arm.
+    pub arm: String,
+    /// The episode seed.
+    pub seed: u64,
+    /// [`arm_hash`] of the arm's config when it ran.
+    pub config_hash: String,
+    /// Every metric of [`METRICS`].
+    pub metrics: BTreeMap<String, f64>,
+}
+
+/// What the sweep did.
+#[derive(Clone, Debug)]
+pub struct ExperimentRun {
+    /// The report (also written as results.json and report.md).
+    pub report: ExperimentReport,
+    /// Pairs run now.
+    pub ran: usize,
+    /// Pairs found finished on disk and skipped.
+    pub resumed: usize,
+    /// Figure files written.
+    pub figures: Vec<PathBuf>,
+}
+
+/// What an arm computes per seed: the results hash with the seed and episode count left out, so
+/// a sweep resumed with more episodes keeps the pairs it has.
+pub fn arm_hash(cfg: &Config) -> String {
+    let mut c = cfg.clone();
+    c.seed = 0;
+    c.eval.episodes = 0;
+    results_hash(&c)
+}
+
+/// The file of one finished pair.
+pub fn pair_path(out: &Path, arm: &str, seed: u64) -> PathBuf {
+    out.join("episodes").join(arm).join(format!("seed-{seed}.json"))
+}
+
+/// Reads a finished pair if it is there, whole, and of this config.
+fn finished(path: &Path, hash: &str) -> Option<PairRecord> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let rec: PairRecord = serde_json::from_str(&text).ok()?;
+    (rec.config_hash == hash && METRICS.iter().all(|(m, _)| rec.metrics.contains_key(*m))).then_some(rec)
+}
+
+/// Runs every (arm, seed) pair not yet finished in `opts.out`, then writes the report and figures.
+pub fn run_experiment(
+    spec: &ExperimentSpec,
+    arms: &[Arm],
+    opts: &ExperimentOptions,
+) -> anyhow::Result<ExperimentRun> {
+    let out = &opts.out;
+    std::fs::create_dir_all(out.join("arms")).with_context(|| format!("cannot create {}", out.display()))?;
+    write_atomic(&out.join("experiment.toml"), opts.spec_text.as_bytes())
+        .with_context(|| format!("cannot write {}", out.join("experiment.toml").display()))?;
+    let mut todo = Vec::new();
+    let mut done: Vec<Vec<Option<PairRecord>>> = Vec::new();
+    for (a, arm) in arms.iter().enumerate() {
+        let cfg = &arm.config;
+        let path = out.join("arms").join(format!("{}.toml", arm.name));
+        write_atomic(&path, cfg.to_toml_string().as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::create_dir_all(out.join("episodes").join(&arm.name))
+            .with_context(|| format!("cannot create the episode directory of arm `{}`", arm.name))?;
+        let hash = arm_hash(cfg);
+        let row: Vec<Option<PairRecord>> = (0..cfg.eval.episodes)
+            .map(|k| finished(&pair_path(out, &arm.name, cfg.seed.wrapping_add(k as u64)), &hash))
+            .collect();
+        todo.extend(row.iter().enumerate().filter(|(_, r)| r.is_none()).map(|(k, _)| (a, k)));
+        done.push(row);
+    }
+    let resumed = done.iter().flatten().filter(|r| r.is_some()).count();
+    // Policy factories are built up front so a bad LLM setup fails before any episode runs.
+    let factories = arms
+        .iter()
+        .map(|arm| policy_factory(&arm.config).with_context(|| format!("arm `{}`", arm.name)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs)
+        .thread_name(|i| format!("rally-exp-{i}"))
+        .build()
+        .context("cannot start the experiment threads")?;
+    let progress = progress_bar(todo.len() as u64, opts.quiet);
+    let ran: anyhow::Result<Vec<((usize, usize), PairRecord)>> = pool.install(|| {
+        todo.par_iter()
+            .map(|&(a, k)| {
+                let arm = &arms[a];
+                let cfg = &arm.config;
+                let seed = cfg.seed.wrapping_add(k as u64);
+                let mut policy = factories[a].make();
+                let mut pursuer = make_pursuer(cfg.pursuer.kind);
+                let result = run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut ());
+                let metrics =
+                    METRICS.iter().map(|(m, _)| m.to_string()).zip(metric_values(&result)).collect();
+                let rec = PairRecord { arm: arm.name.clone(), seed, config_hash: arm_hash(cfg), metrics };
+                let path = pair_path(out, &arm.name, seed);
+                let json = serde_json::to_vec(&rec).context("cannot encode an episode result")?;
+                write_atomic(&path, &json).with_context(|| format!("cannot write {}", path.display()))?;
+                progress.inc(1);
+                Ok(((a, k), rec))
+            })
+            .collect()
+    });
+    progress.finish_and_clear();
+    let ran = ran?;
+    let count = ran.len();
+    for ((a, k), rec) in ran {
+        done[a][k] = Some(rec);
+    }
+    let rows = arms
+        .iter()
+        .zip(done)
+        .map(|(arm, row)| {
+            let rows = row.into_iter().flatten().map(|r| (r.seed, r.metrics)).collect();
+            (arm.name.clone(), arm_hash(&arm.config), rows)
+        })
+        .collect();
+    let report = ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows);
+    write_atomic(&out.join("results.json"), to_json(&report)?.as_bytes())
+        .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
+    write_atomic(&out.join("report.md"), report.markdown().as_bytes())
+        .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
+    let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
+    Ok(ExperimentRun { report, ran: count, resumed, figures })
+}
+
+/// Draws the declared figures as PNG and SVG; returns the files written.
+fn draw_figures(
+    spec: &ExperimentSpec,
+    arms: &[Arm],
+    report: &ExperimentReport,
+    dir: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    if spec.figures.is_empty() {
+        return Ok(Vec::new());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut files = Vec::new();
+    for fig in &spec.figures {
+        let metrics = if fig.metrics.is_empty() { &spec.metrics } else { &fig.metrics };
+        for metric in metrics {
+            let values = |a: &super::report::ArmReport| a.values.get(metric).cloned().unwrap_or_default();
+            let stem = match (fig.kind, &fig.x) {
+                (FigureKind::Box, _) => format!("box-{metric}"),
+                (FigureKind::Curve, Some(x)) => format!("curve-{metric}-vs-{x}"),
+                (FigureKind::Curve, None) => bail!("a curve figure needs `x`"),
+            };
+            let title = format!("{}: {metric}", spec.name);
+            for ext in ["png", "svg"] {
+                let path = dir.join(format!("{stem}.{ext}"));
+                match (fig.kind, &fig.x) {
+                    (FigureKind::Curve, Some(x)) => {
+                        let points = arms
+                            .iter()
+                            .zip(&report.arms)
+                            .filter_map(|(arm, r)| {
+                                let m = r.metrics.iter().find(|m| &m.summary.metric == metric)?;
+                                let s = &m.summary;
+                                Some(CurvePoint {
+                                    x: config_number(&arm.config, x)?,
+                                    mean: s.mean,
+                                    low: s.ci95_low.unwrap_or(s.mean),
+                                    high: s.ci95_high.unwrap_or(s.mean),
+                                })
+                            })
+                            .collect();
+                        let series = [CurveSeries { name: metric.clone(), points }];
+                        draw_curves(&path, &title, x, metric, &series)?;
+                    }
+                    _ => {
+                        let series: Vec<BoxSeries> = report
+                            .arms
+                            .iter()
+                            .map(|a| BoxSeries { name: a.name.clone(), values: values(a) })
+                            .collect();
+                        draw_boxplot(&path, &title, metric, &series)?;
+                    }
+                }
+                files.push(path);
+            }
+        }
+    }
+    Ok(files)
+}
+
+fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden());
+    }
+    let bar = ProgressBar::new(len);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {elapsed} (eta {eta})") {
+        bar.set_style(style);
+    }
+    bar
+}

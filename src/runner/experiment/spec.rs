@@ -1,0 +1,336 @@
+//! The experiment file (`configs/experiments/*.toml`): a declared sweep of arms, each a config
+//! (policy, backend, roles, agents, scenario, dynamics, any `--set`) run on the same seeds, and the
+//! figures to draw.
+//!
+//! ```toml
+//! name = "agents"
+//! description = "swarm size 8 .. 24 under the rally policy"
+//! episodes = 30                 # per arm; `--episodes` overrides
+//! seed = 0                      # episode k of every arm runs seed + k (common random numbers)
+//! baseline = "n8"               # paired differences are taken against this arm (default: the first)
+//! metrics = ["reward", "threat_time"]   # rows of the report (default: every metric)
+//! set = ["policy.kind=rally"]   # applied to every arm, before the arm's own keys
+//!
+//! [[arms]]
+//! name = "n8"
+//! agents = 8                    # sugar for uav.count; also policy, backend, roles, dynamics, scenario
+//! set = ["safety.enabled=false"]
+//!
+//! [[figures]]
+//! kind = "box"                  # one box plot per metric, one box per arm
+//! metrics = ["reward"]
+//! [[figures]]
+//! kind = "curve"                # metric mean (95% CI bars) against a config key of the arms
+//! x = "uav.count"
+//! metrics = ["reward"]
+//! ```
+//!
+//! An arm's layers, later wins: defaults <- its scenario <- the experiment's `config` files <- the
+//! arm's `config` files <- the experiment's `set` <- the arm's sugar and `set` <- the command
+//! line's `--config`, `--set` and LLM flags.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::Deserialize;
+
+use crate::config::{Config, Layers, Sugar, resolve};
+use crate::runner::METRICS;
+
+/// One arm of a sweep.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmSpec {
+    /// Name in tables, figures and file names (letters, digits, `-`, `_`, `.`).
+    pub name: String,
+    /// Scenario: built-in name or path.
+    pub scenario: Option<String>,
+    /// `policy.kind`.
+    pub policy: Option<String>,
+    /// `llm.backend`.
+    pub backend: Option<String>,
+    /// `policy.roles`.
+    pub roles: Option<i64>,
+    /// `uav.count`.
+    pub agents: Option<i64>,
+    /// `dynamics.kind`.
+    pub dynamics: Option<String>,
+    /// Config files layered for this arm (relative to the experiment file).
+    #[serde(default)]
+    pub config: Vec<PathBuf>,
+    /// `key=value` overrides, as `--set` takes them.
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+/// What a figure shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FigureKind {
+    /// Per metric, one box (median, quartiles, 1.5 IQR whiskers) per arm.
+    Box,
+    /// Per metric, the mean with its 95% CI against the arms' value of config key `x`.
+    Curve,
+}
+
+/// One declared figure.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FigureSpec {
+    /// Box or curve.
+    pub kind: FigureKind,
+    /// Metrics drawn (one file each); default: the experiment's metrics.
+    #[serde(default)]
+    pub metrics: Vec<String>,
+    /// For curves: the dotted config key on the x axis (a number in every arm's config).
+    pub x: Option<String>,
+}
+
+/// A parsed experiment file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    /// Short name (the default output directory is `runs/experiment-NAME`).
+    pub name: String,
+    /// One line on what is measured.
+    #[serde(default)]
+    pub description: String,
+    /// Episodes per arm. Default 30.
+    #[serde(default = "default_episodes")]
+    pub episodes: usize,
+    /// Base seed shared by every arm. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// The arm others are compared against. Default: the first.
+    pub baseline: Option<String>,
+    /// Metrics in the report. Default: all of [`METRICS`].
+    #[serde(default)]
+    pub metrics: Vec<String>,
+    /// Config files layered under every arm (relative to the experiment file).
+    #[serde(default)]
+    pub config: Vec<PathBuf>,
+    /// `key=value` overrides for every arm.
+    #[serde(default)]
+    pub set: Vec<String>,
+    /// The arms, in report order.
+    pub arms: Vec<ArmSpec>,
+    /// The figures.
+    #[serde(default)]
+    pub figures: Vec<FigureSpec>,
+}
+
+fn default_episodes() -> usize {
+    30
+}
+
+/// The command line's share of every arm's layers.
+#[derive(Clone, Debug, Default)]
+pub struct CliLayers {
+    /// `--config` files.
+    pub files: Vec<PathBuf>,
+    /// `--set` overrides.
+    pub sets: Vec<String>,
+    /// LLM flags and the like, applied last.
+    pub sugar: Vec<Sugar>,
+}
+
+/// An arm resolved: its name, layers and validated config.
+#[derive(Clone, Debug)]
+pub struct Arm {
+    /// The arm's name.
+    pub name: String,
+    /// The resolved config (with `seed` and `eval.episodes` of the experiment).
+    pub config: Config,
+}
+
+impl ExperimentSpec {
+    /// Reads and checks an experiment file; errors name the file.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the experiment file {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("experiment file {}", path.display()))
+    }
+
+    /// Parses and checks an experiment's text.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let mut spec: ExperimentSpec = toml::from_str(text).map_err(|e| {
+            anyhow::anyhow!("{}", e.message().lines().next().unwrap_or("invalid TOML").trim())
+        })?;
+        if spec.arms.is_empty() {
+            bail!("no [[arms]]: nothing to run");
+        }
+        if spec.episodes == 0 {
+            bail!("episodes is 0: nothing to run");
+        }
+        for (k, arm) in spec.arms.iter().enumerate() {
+            if !valid_name(&arm.name) {
+                bail!(
+                    "arm {}: name `{}` must be non-empty letters, digits, `-`, `_` or `.`",
+                    k + 1,
+                    arm.name
+                );
+            }
+            if spec.arms[..k].iter().any(|a| a.name == arm.name) {
+                bail!("arm `{}` is declared twice", arm.name);
+            }
+        }
+        if let Some(b) = &spec.baseline
+            && !spec.arms.iter().any(|a| &a.name == b)
+        {
+            bail!("baseline `{b}` is not one of the arms");
+        }
+        if spec.metrics.is_empty() {
+            spec.metrics = METRICS.iter().map(|(m, _)| m.to_string()).collect();
+        }
+        for m in spec.metrics.iter().chain(spec.figures.iter().flat_map(|f| &f.metrics)) {
+            if !METRICS.iter().any(|(name, _)| name == m) {
+                let known: Vec<&str> = METRICS.iter().map(|(n, _)| *n).collect();
+                bail!("unknown metric `{m}` (known: {})", known.join(", "));
+            }
+        }
+        for f in &spec.figures {
+            if f.kind == FigureKind::Curve && f.x.is_none() {
+                bail!("a curve figure needs `x`, the config key on its x axis (e.g. \"uav.count\")");
+            }
+        }
+        Ok(spec)
+    }
+
+    /// The name of the baseline arm.
+    pub fn baseline(&self) -> &str {
+        self.baseline.as_deref().unwrap_or(&self.arms[0].name)
+    }
+
+    /// Resolves every arm's config; `base_dir` anchors relative config paths, `episodes` and
+    /// `seed` override the file's when given.
+    pub fn resolve_arms(
+        &self,
+        base_dir: &Path,
+        cli: &CliLayers,
+        episodes: Option<usize>,
+        seed: Option<u64>,
+    ) -> anyhow::Result<Vec<Arm>> {
+        let anchor = |p: &PathBuf| if p.is_absolute() { p.clone() } else { base_dir.join(p) };
+        self.arms
+            .iter()
+            .map(|arm| {
+                let mut sets = self.set.clone();
+                let mut sugar = |key: &str, value: String| sets.push(format!("{key}={value}"));
+                if let Some(p) = &arm.policy {
+                    sugar("policy.kind", toml_str(p));
+                }
+                if let Some(b) = &arm.backend {
+                    sugar("llm.backend", toml_str(b));
+                }
+                if let Some(r) = arm.roles {
+                    sugar("policy.roles", r.to_string());
+                }
+                if let Some(n) = arm.agents {
+                    sugar("uav.count", n.to_string());
+                }
+                if let Some(d) = &arm.dynamics {
+                    sugar("dynamics.kind", toml_str(d));
+                }
+                sets.extend(arm.set.iter().cloned());
+                sets.push(format!("seed={}", seed.unwrap_or(self.seed)));
+                sets.push(format!("eval.episodes={}", episodes.unwrap_or(self.episodes)));
+                sets.extend(cli.sets.iter().cloned());
+                let layers = Layers {
+                    scenario: arm.scenario.clone(),
+                    files: self
+                        .config
+                        .iter()
+                        .chain(&arm.config)
+                        .map(anchor)
+                        .chain(cli.files.clone())
+                        .collect(),
+                    sets,
+                    sugar: cli.sugar.clone(),
+                };
+                let config = resolve(&layers).with_context(|| format!("arm `{}`", arm.name))?;
+                Ok(Arm { name: arm.name.clone(), config })
+            })
+            .collect()
+    }
+}
+
+/// A TOML string literal.
+fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+fn valid_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+/// The value of dotted `key` in `config` as a number, if it is one.
+pub fn config_number(config: &Config, key: &str) -> Option<f64> {
+    let value = toml::Value::try_from(config).ok()?;
+    let leaf = key.split('.').try_fold(&value, |v, k| v.get(k))?;
+    match leaf {
+        toml::Value::Integer(i) => Some(*i as f64),
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Boolean(b) => Some(f64::from(u8::from(*b))),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO: &str = r#"
+name = "t"
+episodes = 2
+seed = 5
+set = ["episode.steps=100"]
+[[arms]]
+name = "a"
+agents = 9
+[[arms]]
+name = "b"
+policy = "rally"
+set = ["safety.enabled=false"]
+"#;
+
+    #[test]
+    fn arms_layer_in_the_documented_order() {
+        let spec = ExperimentSpec::parse(TWO).unwrap();
+        assert_eq!(spec.baseline(), "a");
+        assert_eq!(spec.metrics.len(), METRICS.len());
+        let cli = CliLayers { sets: vec!["uav.count=10".into()], ..CliLayers::default() };
+        let arms = spec.resolve_arms(Path::new("."), &cli, Some(3), None).unwrap();
+        let (a, b) = (&arms[0].config, &arms[1].config);
+        // The command line's --set wins over the arm's sugar.
+        assert_eq!((a.uav.count, b.uav.count), (10, 10));
+        assert_eq!((a.seed, a.eval.episodes, a.episode.steps), (5, 3, 100));
+        assert_eq!(b.policy.kind.name(), "rally");
+        assert!(a.safety.enabled && !b.safety.enabled);
+        assert_eq!(config_number(b, "uav.count"), Some(10.0));
+        assert_eq!(config_number(b, "safety.enabled"), Some(0.0));
+    }
+
+    #[test]
+    fn bad_files_say_what_is_wrong() {
+        let cases = [
+            ("name = \"x\"\narms = []", "no [[arms]]"),
+            ("name = \"x\"\n[[arms]]\nname = \"a b\"", "name `a b`"),
+            ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[arms]]\nname = \"a\"", "declared twice"),
+            ("name = \"x\"\nbaseline = \"z\"\n[[arms]]\nname = \"a\"", "baseline `z`"),
+            ("name = \"x\"\nmetrics = [\"speed\"]\n[[arms]]\nname = \"a\"", "unknown metric `speed`"),
+            ("name = \"x\"\n[[arms]]\nname = \"a\"\nagnets = 3", "unknown field `agnets`"),
+            ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[figures]]\nkind = \"curve\"", "needs `x`"),
+        ];
+        for (text, want) in cases {
+            let err = format!("{:#}", ExperimentSpec::parse(text).unwrap_err());
+            assert!(err.contains(want), "{text:?}: {err}");
+        }
+        let spec =
+            ExperimentSpec::parse("name = \"x\"\n[[arms]]\nname = \"a\"\nset = [\"uav.count=0\"]").unwrap();
+        let err = format!(
+            "{:#}",
+            spec.resolve_arms(Path::new("."), &CliLayers::default(), None, None).unwrap_err()
+        );
+        assert!(err.starts_with("arm `a`: ") && err.contains("uav.count"), "{err}");
+    }
+}

@@ -1,0 +1,163 @@
+//! `rally experiment`: a two-arm sweep end to end through the binary, common random numbers, and
+//! resumption that skips finished (arm, seed) pairs.
+
+use std::fs;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use rally::env::SwarmEnv;
+use rally::runner::experiment::{CliLayers, ExperimentSpec, PairRecord, pair_path};
+
+const SWEEP: &str = r#"
+name = "two"
+description = "rules vs rally on short episodes"
+episodes = 2
+seed = 40
+baseline = "rules"
+metrics = ["reward", "threat_time", "collisions"]
+set = ["episode.steps=100"]
+
+[[arms]]
+name = "rules"
+policy = "rules"
+
+[[arms]]
+name = "rally"
+policy = "rally"
+roles = 2
+
+[[figures]]
+kind = "box"
+metrics = ["reward"]
+
+[[figures]]
+kind = "curve"
+x = "policy.roles"
+metrics = ["reward"]
+"#;
+
+fn rally(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir).output().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn a_two_arm_sweep_writes_the_report_figures_and_resumes_only_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("two.toml"), SWEEP).unwrap();
+    let out = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "--jobs", "2", "-q"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("2 arms, 4 episodes run, 0 resumed"), "{}", text(&out));
+    let run = dir.path().join("run");
+    let results: serde_json::Value =
+        serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
+    let arms = results["arms"].as_array().unwrap();
+    let names: Vec<&str> = arms.iter().map(|a| a["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["rules", "rally"]);
+    // Common random numbers: both arms ran seeds 40 and 41.
+    for a in arms {
+        assert_eq!(a["seeds"], serde_json::json!([40, 41]));
+    }
+    let paired = results["paired"].as_array().unwrap();
+    assert_eq!(paired.len(), 3, "rally - rules on each of the three metrics");
+    let report = fs::read_to_string(run.join("report.md")).unwrap();
+    for want in ["## reward", "| rules | 2 |", "| rally | 2 |", "Paired difference (arm - rules)"] {
+        assert!(report.contains(want), "report lacks {want:?}:\n{report}");
+    }
+    for f in [
+        "box-reward.png",
+        "box-reward.svg",
+        "curve-reward-vs-policy.roles.png",
+        "curve-reward-vs-policy.roles.svg",
+    ] {
+        let bytes = fs::read(run.join("figures").join(f)).unwrap();
+        assert!(bytes.len() > 1000, "{f} is {} bytes", bytes.len());
+    }
+    assert!(fs::read_to_string(run.join("arms/rally.toml")).unwrap().contains("kind = \"rally\""));
+
+    // Resume: drop one pair, mark another so a re-run would be visible, re-run.
+    fs::remove_file(pair_path(&run, "rally", 41)).unwrap();
+    let marked = pair_path(&run, "rules", 40);
+    let mut rec: PairRecord = serde_json::from_slice(&fs::read(&marked).unwrap()).unwrap();
+    let original = rec.metrics["reward"];
+    rec.metrics.insert("reward".into(), 12345.0);
+    fs::write(&marked, serde_json::to_vec(&rec).unwrap()).unwrap();
+    let again = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "-q"]);
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("1 episodes run, 3 resumed"), "{}", text(&again));
+    let results: serde_json::Value =
+        serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["arms"][0]["values"]["reward"][0], 12345.0, "the finished pair was not re-run");
+
+    // A pair from another config (its hash differs) is re-run, not trusted.
+    rec.config_hash = "0000".into();
+    fs::write(&marked, serde_json::to_vec(&rec).unwrap()).unwrap();
+    let third = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "-q"]);
+    assert!(String::from_utf8_lossy(&third.stdout).contains("1 episodes run, 3 resumed"), "{}", text(&third));
+    let results: serde_json::Value =
+        serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["arms"][0]["values"]["reward"][0], original);
+}
+
+#[test]
+fn arms_that_differ_in_policy_start_from_identical_scenes() {
+    let spec = ExperimentSpec::parse(SWEEP).unwrap();
+    let arms = spec.resolve_arms(Path::new("."), &CliLayers::default(), None, None).unwrap();
+    for k in 0..2u64 {
+        let scene = |a: usize| {
+            let cfg = &arms[a].config;
+            let env = SwarmEnv::new(cfg.env(), cfg.seed + k);
+            let mut s = Vec::new();
+            env.state_vector(&mut s);
+            s
+        };
+        let (a, b) = (scene(0), scene(1));
+        assert!(!a.is_empty());
+        assert_eq!(a, b, "seed {}: the arms see different scenes", 40 + k);
+    }
+}
+
+#[test]
+fn a_bad_experiment_file_is_one_line_and_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("bad.toml"), "name = \"x\"\n[[arms]]\nname = \"a\"\nset = [\"uav.count=0\"]\n")
+        .unwrap();
+    let out = rally(dir.path(), &["experiment", "bad.toml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml") && err.contains("arm `a`") && err.contains("uav.count"), "{err}");
+    let missing = rally(dir.path(), &["experiment", "nope.toml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.toml"));
+}
+
+#[test]
+fn every_shipped_experiment_parses_and_resolves_offline() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/experiments");
+    let mut seen = 0;
+    for entry in fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let spec = ExperimentSpec::load(&path).unwrap();
+        let arms = spec.resolve_arms(&dir, &CliLayers::default(), None, None).unwrap();
+        assert!(arms.len() >= 2, "{}: a comparison needs two arms", path.display());
+        assert!(
+            arms.iter().all(|a| a.config.llm.backend.name() == "rules"),
+            "{}: offline by default",
+            path.display()
+        );
+        seen += 1;
+    }
+    assert!(seen >= 7, "{seen} experiment files");
+}
