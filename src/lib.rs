@@ -1,7 +1,7 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy`/`record` -> `runner` -> `cli`,
+//! `math`/`rng` -> `world` -> `dynamics` -> `control` -> `env` -> `llm` -> `policy`/`record` -> `sft` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
 pub mod math;
@@ -13,6 +13,7 @@ pub mod env;
 pub mod llm;
 pub mod policy;
 pub mod record;
+pub mod sft;
 pub mod runner;
 pub mod config;
 pub mod cli;

@@ -1,6 +1,7 @@
 //! The one integration-test binary: the library on small seeded scenes and the real `rally` binary.
 
 mod cli;
+mod collect;
 mod config;
 mod dynamics;
 mod env;

@@ -1,17 +1,21 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`).
+//! `replay.rs`, `collect_gpt.rs`, `export_sft.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
 
+mod collect_gpt;
 mod config;
 mod eval;
+mod export_sft;
 mod llm_args;
 mod replay;
 
+pub use collect_gpt::{CollectGptArgs, run as run_collect_gpt};
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
+pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
@@ -40,6 +44,10 @@ pub enum Command {
     Config(ConfigArgs),
     /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
     Replay(ReplayArgs),
+    /// Run episodes with a teacher model (GPT-4o) and record every call; resumable.
+    CollectGpt(CollectGptArgs),
+    /// Filter recorded calls with the Check score into a LLaMA-Factory ShareGPT dataset.
+    ExportSft(ExportSftArgs),
 }
 
 /// Runs the parsed command line.
@@ -48,6 +56,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::CollectGpt(args) => collect_gpt::run(args),
+        Command::ExportSft(args) => export_sft::run(args),
     }
 }
 

@@ -26,7 +26,8 @@ use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
-use crate::runner::EvalConfig;
+use crate::runner::{CollectConfig, EvalConfig};
+use crate::sft::SftConfig;
 use crate::world::{
     ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig,
     WorldConfig,
@@ -70,6 +71,10 @@ pub struct Config {
     pub eval: EvalConfig,
     /// Episode logs (MCAP).
     pub record: RecordConfig,
+    /// `rally collect-gpt`: the teacher's prices.
+    pub collect: CollectConfig,
+    /// `rally export-sft`: the Check score.
+    pub sft: SftConfig,
 }
 
 impl Config {

@@ -209,6 +209,13 @@ impl Config {
         }
 
         int_in("eval.episodes", self.eval.episodes, 1, 1_000_000)?;
-        int_in("eval.jobs", self.eval.jobs, 0, 1024)
+        int_in("eval.jobs", self.eval.jobs, 0, 1024)?;
+
+        non_negative("collect.price_prompt_per_mtok", self.collect.price_prompt_per_mtok)?;
+        non_negative("collect.price_completion_per_mtok", self.collect.price_completion_per_mtok)?;
+        if let Err((key, value, rule)) = self.sft.check() {
+            fail(&key, value, rule)?;
+        }
+        Ok(())
     }
 }

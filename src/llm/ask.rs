@@ -145,11 +145,14 @@ impl Ask {
 /// One chat message.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize)]
 pub struct ChatMessage {
-    /// `system` or `user`.
+    /// `system`, `user` or (a few-shot example's answer) `assistant`.
     pub role: &'static str,
     /// The text.
     pub content: String,
 }
+
+/// A few-shot example is shown only when its answer names a grid point this closely, in m.
+const FEW_SHOT_TOLERANCE: Real = 1e-3;
 
 fn num(x: Real) -> String {
     let r = (x * 10.0).round() / 10.0;
@@ -288,10 +291,16 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
         vars.insert("role_list", lines.join("\n"));
     }
     let user = prompts.render(ask.stage.template(), &vars)?;
-    Ok(vec![
-        ChatMessage { role: "system", content: system },
-        ChatMessage { role: "user", content: user.trim_end().to_string() },
-    ])
+    let mut messages = vec![ChatMessage { role: "system", content: system }];
+    // Few-shot examples (llm.few_shot) go between the static part and the question, so the
+    // system message stays a prefix shared by every request.
+    let step = if ask.stage == Stage::Central { 0 } else { r.step };
+    for e in prompts.few_shot().pick(ask.stage, ask.agent, step, r.grid, FEW_SHOT_TOLERANCE) {
+        messages.push(ChatMessage { role: "user", content: e.user.clone() });
+        messages.push(ChatMessage { role: "assistant", content: e.assistant.clone() });
+    }
+    messages.push(ChatMessage { role: "user", content: user.trim_end().to_string() });
+    Ok(messages)
 }
 
 fn central_vars(vars: &mut Vars, r: &Round<'_>) {

@@ -137,7 +137,8 @@ impl LlmService {
     }
 
     fn build(cfg: &LlmConfig, rules: &RulesConfig, book: Option<ReplayBook>) -> Result<Self, LlmError> {
-        let prompts = PromptSet::new(&cfg.prompt_dir)?;
+        let mut prompts = PromptSet::new(&cfg.prompt_dir)?;
+        prompts.set_few_shot(cfg.few_shot);
         let reasoner = RulesReasoner::new(rules.clone());
         let backend = match (book, cfg.backend) {
             (Some(book), _) => Backend::Replay(book),

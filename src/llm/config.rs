@@ -110,6 +110,9 @@ pub struct LlmConfig {
     pub goal_tolerance: f64,
     /// For backend `replay`: an episode log (.mcap) or a directory of them. Default `""`.
     pub replay: String,
+    /// Few-shot examples (the paper's rho) from `few_shot.md` shown before each stage-1 and
+    /// stage-2 question, in [0, 8]. Default 0; `rally collect-gpt` uses 1, as the paper does.
+    pub few_shot: usize,
 }
 
 impl Default for LlmConfig {
@@ -136,6 +139,7 @@ impl Default for LlmConfig {
             prompt_dir: String::new(),
             goal_tolerance: 0.5,
             replay: String::new(),
+            few_shot: 0,
         }
     }
 }
@@ -203,6 +207,9 @@ impl LlmConfig {
         if !(1..=32_768).contains(&self.max_tokens) {
             return bad("max_tokens", self.max_tokens.to_string(), "in [1, 32768]");
         }
+        if self.few_shot > 8 {
+            return bad("few_shot", self.few_shot.to_string(), "in [0, 8]");
+        }
         if self.seed < -1 {
             return bad("seed", self.seed.to_string(), "-1 (none) or >= 0");
         }
@@ -248,6 +255,7 @@ mod tests {
         assert_eq!(key(&|c| c.max_concurrency = 0), "llm.max_concurrency");
         assert_eq!(key(&|c| c.request_timeout = 0.0), "llm.request_timeout");
         assert_eq!(key(&|c| c.seed = -2), "llm.seed");
+        assert_eq!(key(&|c| c.few_shot = 9), "llm.few_shot");
         assert_eq!(key(&|c| c.backend = BackendKind::Replay), "llm.replay");
     }
 }

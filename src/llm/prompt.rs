@@ -9,6 +9,7 @@ use std::path::Path;
 use crate::env::Role;
 
 use super::error::LlmError;
+use super::few_shot::FewShotSet;
 
 /// Placeholders that are the same for every agent of a run: the only ones the static part (task
 /// and chain of thought) may use, so that its text is a prefix shared by every request.
@@ -49,6 +50,7 @@ const BUILT_IN: &[(&str, &str)] = &[
     ("ditto", include_str!("../../prompts/ditto.md")),
     ("conavgpt", include_str!("../../prompts/conavgpt.md")),
     ("roles", include_str!("../../prompts/roles.md")),
+    ("few_shot", include_str!("../../prompts/few_shot.md")),
 ];
 
 #[derive(Clone, Debug, PartialEq)]
@@ -158,6 +160,7 @@ impl Template {
 pub struct PromptSet {
     templates: BTreeMap<&'static str, Template>,
     strategies: [String; 4],
+    few_shot: FewShotSet,
 }
 
 impl PromptSet {
@@ -198,7 +201,8 @@ impl PromptSet {
         }
         let roles = read("roles")?.ok_or_else(|| bad("roles", "template missing".into()))?;
         let strategies = parse_roles(&roles)?;
-        Ok(Self { templates, strategies })
+        let few_shot = FewShotSet::parse(&read("few_shot")?.unwrap_or_default())?;
+        Ok(Self { templates, strategies, few_shot })
     }
 
     /// The template `name` (one of the `prompts/*.md` names without `.md`, except `roles`).
@@ -214,6 +218,16 @@ impl PromptSet {
     /// The strategy text of `role` (from `roles.md`).
     pub fn strategy(&self, role: Role) -> &str {
         &self.strategies[role.index()]
+    }
+
+    /// The few-shot examples (from `few_shot.md`).
+    pub fn few_shot(&self) -> &FewShotSet {
+        &self.few_shot
+    }
+
+    /// Shows `n` few-shot examples before each stage-1 / stage-2 question (`llm.few_shot`).
+    pub fn set_few_shot(&mut self, n: usize) {
+        self.few_shot.set_per_call(n);
     }
 }
 

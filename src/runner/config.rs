@@ -1,4 +1,5 @@
-//! The `[eval]` section: how many episodes, on how many threads.
+//! The `[eval]` section (how many episodes, on how many threads) and the `[collect]` section
+//! (what `rally collect-gpt`'s teacher calls cost).
 
 use serde::{Deserialize, Serialize};
 
@@ -15,5 +16,31 @@ pub struct EvalConfig {
 impl Default for EvalConfig {
     fn default() -> Self {
         Self { episodes: 30, jobs: 0 }
+    }
+}
+
+/// The `[collect]` section: prices of the teacher model, for the spend `rally collect-gpt` shows.
+/// Only calls that went to the network count (cache hits are free). Episodes and threads are
+/// `[eval]`'s.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CollectConfig {
+    /// Price of prompt tokens, in USD per million. Default 2.5 (GPT-4o's list price).
+    pub price_prompt_per_mtok: f64,
+    /// Price of completion tokens, in USD per million. Default 10 (GPT-4o's list price).
+    pub price_completion_per_mtok: f64,
+}
+
+impl Default for CollectConfig {
+    fn default() -> Self {
+        Self { price_prompt_per_mtok: 2.5, price_completion_per_mtok: 10.0 }
+    }
+}
+
+impl CollectConfig {
+    /// The cost of `prompt` and `completion` tokens, in USD.
+    pub fn spend(&self, prompt: u64, completion: u64) -> f64 {
+        (prompt as f64 * self.price_prompt_per_mtok + completion as f64 * self.price_completion_per_mtok)
+            / 1e6
     }
 }

@@ -23,6 +23,12 @@ pub trait EpisodeObserver {
     fn on_step(&mut self, _env: &SwarmEnv, _outcome: &StepOutcome) {}
     /// Once, after the last step, with the episode's result.
     fn on_finish(&mut self, _env: &SwarmEnv, _result: &EpisodeResult) {}
+    /// Asked before every step (and before the decision round due at it); `false` ends the
+    /// episode there, unfinished: [`EpisodeObserver::on_finish`] is not called. A round already
+    /// asked is always completed first, so a stop never cuts an LLM call short.
+    fn keep_going(&mut self) -> bool {
+        true
+    }
 }
 
 /// An observer that does nothing.
@@ -56,7 +62,8 @@ pub fn make_pursuer(kind: PursuerKind) -> Box<dyn PursuerPolicy> {
     }
 }
 
-/// Runs one episode of `seed` to its step limit.
+/// Runs one episode of `seed` to its step limit, or until the observer stops it (then the
+/// result holds the sums so far and `on_finish` is not called).
 pub fn run_episode(
     cfg: &EnvConfig,
     policy: &mut dyn HighLevelPolicy,
@@ -72,6 +79,9 @@ pub fn run_episode(
     let mut state = Vec::new();
     let mut goals = Vec::new();
     while !env.done() {
+        if !observer.keep_going() {
+            return result;
+        }
         if env.decision_due() {
             let observations = env.observations();
             let reach: Vec<Vec<usize>> =

@@ -89,11 +89,14 @@ impl EvalReport {
 }
 
 /// The hash that identifies what an evaluation computes: [`Config::hash`] with `eval.jobs` = 0
-/// and the `[record]` section at its defaults (neither changes a result).
+/// and the `[record]`, `[collect]` and `[sft]` sections at their defaults (none changes a result).
 pub fn results_hash(cfg: &Config) -> String {
     let mut c = cfg.clone();
     c.eval.jobs = 0;
     c.record = RecordConfig::default();
+    // Collection prices and the export's Check do not change what an episode computes either.
+    c.collect = crate::runner::CollectConfig::default();
+    c.sft = crate::sft::SftConfig::default();
     c.hash()
 }
 

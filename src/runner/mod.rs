@@ -1,19 +1,25 @@
-//! Runs episodes: the hierarchical loop, parallel evaluation, episode recording, statistics and
-//! run directories.
+//! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
+//! fine-tuning export, episode recording, statistics and run directories.
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
+mod collect;
 mod config;
 mod episode;
 mod eval;
+mod export;
 mod policies;
 mod recording;
 mod run_dir;
 mod stats;
 
-pub use config::EvalConfig;
+pub use collect::{
+    COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
+};
+pub use config::{CollectConfig, EvalConfig};
 pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
 pub use eval::{EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_with, results_hash};
+pub use export::{Export, check_dataset_name, export_sft, write_dataset};
 pub use policies::{load_replay_book, policy_factory};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
