@@ -1,7 +1,8 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` -> `policy`/`record` -> `runner` -> `cli`,
+//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` ->
+//! `policy`/`record` -> `sft` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
 pub mod math;
@@ -15,6 +16,7 @@ pub mod llm;
 pub mod nn;
 pub mod policy;
 pub mod record;
+pub mod sft;
 pub mod runner;
 pub mod config;
 pub mod cli;

@@ -1,19 +1,23 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`, `experiment.rs`).
+//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
 
+mod collect_gpt;
 mod config;
 mod eval;
 mod experiment;
+mod export_sft;
 mod llm_args;
 mod replay;
 
+pub use collect_gpt::{CollectGptArgs, run as run_collect_gpt};
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
 pub use experiment::{ExperimentArgs, run as run_experiment};
+pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
@@ -44,6 +48,10 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Run a declared sweep of arms on shared seeds; write results.json, report.md and figures.
     Experiment(ExperimentArgs),
+    /// Run episodes with a teacher model (GPT-4o) and record every call; resumable.
+    CollectGpt(CollectGptArgs),
+    /// Filter recorded calls with the Check score into a LLaMA-Factory ShareGPT dataset.
+    ExportSft(ExportSftArgs),
 }
 
 /// Runs the parsed command line.
@@ -53,6 +61,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::CollectGpt(args) => collect_gpt::run(args),
+        Command::ExportSft(args) => export_sft::run(args),
     }
 }
 
