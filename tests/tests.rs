@@ -8,5 +8,7 @@ mod llm;
 mod llm_cli;
 mod llm_real;
 mod mock_server;
+mod perf;
 mod safety;
+mod shard;
 mod record;

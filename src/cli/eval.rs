@@ -13,7 +13,8 @@ use crate::config::resolve;
 use crate::llm::LlmSummary;
 use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
 use crate::runner::{
-    EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, default_run_dir, evaluate_with, to_json,
+    EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, Shard, default_run_dir, evaluate_shard,
+    to_json,
 };
 
 use super::{LayerArgs, LlmArgs};
@@ -57,6 +58,14 @@ pub struct EvalArgs {
     /// Pace of the live view, in multiples of real time; 0 streams as fast as the episodes run.
     #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = non_negative)]
     pub live_speed: f64,
+    /// Run only shard K of N (0 <= K < N): the episodes k with k mod N = K, each with the seed it
+    /// has in the whole run; `rally merge` combines the shards' run directories.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub shard: Option<Shard>,
+}
+
+fn parse_shard(s: &str) -> Result<Shard, String> {
+    s.parse().map_err(|e: crate::runner::ShardError| e.to_string())
 }
 
 /// Where the live view listens.
@@ -98,6 +107,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut layers = args.layers.layers();
     layers.sugar.extend(args.llm.sugar());
     let cfg = resolve(&layers)?;
+    let shard = args.shard.unwrap_or_default();
+    if shard.indices(cfg.eval.episodes).next().is_none() {
+        anyhow::bail!("--shard {shard} owns no episode: eval.episodes is {}", cfg.eval.episodes);
+    }
     let dir = RunDir::create(args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval")))?;
     // The config goes first, so even an interrupted run leaves what it was running.
     dir.write_config(&cfg)?;
@@ -121,7 +134,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         live: live.clone(),
         live_speed: args.live_speed,
     };
-    let report = evaluate_with(&cfg, &EvalOptions { quiet: args.quiet }, &rec);
+    let report = evaluate_shard(&cfg, &EvalOptions { quiet: args.quiet }, &rec, shard);
     drop(rec);
     if let Some(server) = live.and_then(|l| Arc::try_unwrap(l).ok()) {
         server.stop();
@@ -141,8 +154,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         let rate = report.episode_count as f64 / report.wall_seconds.max(1e-9);
         let _ = writeln!(
             io::stderr(),
-            "eval: {} episodes in {:.2} s on {} threads ({rate:.2} episodes/s)",
+            "eval: {} episodes{} in {:.2} s on {} threads ({rate:.2} episodes/s)",
             report.episode_count,
+            if shard.is_all() { String::new() } else { format!(" (shard {shard})") },
             report.wall_seconds,
             report.threads,
         );

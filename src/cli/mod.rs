@@ -1,6 +1,6 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`).
+//! `replay.rs`, `merge.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -8,11 +8,13 @@
 mod config;
 mod eval;
 mod llm_args;
+mod merge;
 mod replay;
 
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
 pub use llm_args::LlmArgs;
+pub use merge::{MergeArgs, run as run_merge};
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
 use std::io;
@@ -40,6 +42,8 @@ pub enum Command {
     Config(ConfigArgs),
     /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
     Replay(ReplayArgs),
+    /// Combine the run directories of `rally eval --shard K/N` jobs into the unsharded run's results.
+    Merge(MergeArgs),
 }
 
 /// Runs the parsed command line.
@@ -48,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Merge(args) => merge::run(args),
     }
 }
 

@@ -21,6 +21,7 @@ const SCENARIOS: &[(&str, &str)] = &[
     ("grid3x3", include_str!("../../configs/scenarios/grid3x3.toml")),
     ("grid4x2", include_str!("../../configs/scenarios/grid4x2.toml")),
     ("no-pursuer", include_str!("../../configs/scenarios/no-pursuer.toml")),
+    ("scale256", include_str!("../../configs/scenarios/scale256.toml")),
 ];
 
 /// Provenance name of the built-in defaults.

@@ -5,12 +5,10 @@
 //! inner ring). Each group's members take the vertices of a regular polygon around the goal by an
 //! optimal (Hungarian, minimum total squared distance) assignment, recomputed every step.
 
-use pathfinding::kuhn_munkres::kuhn_munkres_min;
-use pathfinding::matrix::Matrix;
-
 use crate::math::{Real, Vec2, polygon_vertex};
 use crate::world::GoalId;
 
+use super::assign::Assignment;
 use super::config::ControlConfig;
 
 /// The ideal shape of an `m`-member group of ring radius `radius`, relative to its centre.
@@ -49,18 +47,35 @@ pub struct FormationPlan {
     pub group_of: Vec<usize>,
 }
 
-/// Builds [`FormationPlan`]s, keeping its scratch buffers between steps.
+/// Builds [`FormationPlan`]s, keeping its scratch buffers between steps: after the first few
+/// steps a plan costs no heap allocation.
 #[derive(Clone, Debug)]
 pub struct Planner {
     cfg: ControlConfig,
     plan: FormationPlan,
     parent: Vec<usize>,
+    /// Agents sorted by (component root, index): each component is one run.
+    order: Vec<(usize, usize)>,
+    members: Vec<usize>,
+    chunk: Vec<usize>,
+    /// Member lists of earlier plans' groups, reused for the next plan's groups.
+    spare: Vec<Vec<usize>>,
+    assignment: Assignment,
 }
 
 impl Planner {
     /// A planner with the given controller parameters.
     pub fn new(cfg: ControlConfig) -> Self {
-        Self { cfg, plan: FormationPlan::default(), parent: Vec::new() }
+        Self {
+            cfg,
+            plan: FormationPlan::default(),
+            parent: Vec::new(),
+            order: Vec::new(),
+            members: Vec::new(),
+            chunk: Vec::new(),
+            spare: Vec::new(),
+            assignment: Assignment::new(),
+        }
     }
 
     /// The controller parameters.
@@ -74,7 +89,8 @@ impl Planner {
     }
 
     /// Groups agents and assigns slots. `goals[i]` indexes `goal_points`; `neighbours[i]` lists
-    /// agent `i`'s neighbours (symmetric).
+    /// agent `i`'s neighbours (symmetric). Cost: near-linear in the neighbour pairs for grouping,
+    /// plus O(m^3) per formation of m <= `max_group` members for the slots.
     pub fn plan(
         &mut self,
         positions: &[Vec2],
@@ -93,23 +109,37 @@ impl Planner {
                 }
             }
         }
+        // A component's root is its smallest member (see `union`), so sorting by (root, index)
+        // lists components in order of their smallest member, members in index order.
+        self.order.clear();
+        for i in 0..n {
+            let root = find(&mut self.parent, i);
+            self.order.push((root, i));
+        }
+        self.order.sort_unstable();
         let plan = &mut self.plan;
-        plan.groups.clear();
+        for g in plan.groups.drain(..) {
+            self.spare.push(g.members);
+        }
         plan.slot.clear();
         plan.slot.resize(n, Vec2::zeros());
         plan.group_of.clear();
         plan.group_of.resize(n, usize::MAX);
-        // Components in order of their smallest member (the root search is deterministic).
-        let mut members = Vec::new();
-        for (i, &goal) in goals.iter().enumerate() {
-            if plan.group_of[i] != usize::MAX {
-                continue;
-            }
-            let root = find(&mut self.parent, i);
-            members.clear();
-            members.extend((i..n).filter(|&j| find(&mut self.parent, j) == root));
+        let mut start = 0;
+        while start < n {
+            let root = self.order[start].0;
+            let end = start + self.order[start..].iter().take_while(|&&(r, _)| r == root).count();
+            self.members.clear();
+            self.members.extend(self.order[start..end].iter().map(|&(_, i)| i));
+            start = end;
+            let goal = goals[root];
             let center = goal_points.get(goal).copied().unwrap_or_else(Vec2::zeros);
-            split_and_assign(&self.cfg, positions, goal, center, &mut members, plan);
+            let mut scratch = Scratch {
+                chunk: &mut self.chunk,
+                spare: &mut self.spare,
+                assignment: &mut self.assignment,
+            };
+            split_and_assign(&self.cfg, positions, goal, center, &mut self.members, plan, &mut scratch);
         }
         &self.plan
     }
@@ -132,6 +162,13 @@ fn union(parent: &mut [usize], a: usize, b: usize) {
     }
 }
 
+/// The planner's buffers that one component's split borrows.
+struct Scratch<'a> {
+    chunk: &'a mut Vec<usize>,
+    spare: &'a mut Vec<Vec<usize>>,
+    assignment: &'a mut Assignment,
+}
+
 /// Splits one connected component into rings of at most `max_group` and assigns slots.
 fn split_and_assign(
     cfg: &ControlConfig,
@@ -140,6 +177,7 @@ fn split_and_assign(
     center: Vec2,
     members: &mut [usize],
     plan: &mut FormationPlan,
+    scratch: &mut Scratch<'_>,
 ) {
     let m = members.len();
     let cap = cfg.max_group.max(1);
@@ -156,11 +194,14 @@ fn split_and_assign(
     let mut start = 0;
     for ring in 0..rings {
         let size = base + usize::from(ring < extra);
-        let mut chunk: Vec<usize> = members[start..start + size].to_vec();
+        let chunk = &mut *scratch.chunk;
+        chunk.clear();
+        chunk.extend_from_slice(&members[start..start + size]);
         chunk.sort_unstable();
         start += size;
         let radius = ring_radius(cfg, size) + ring as Real * cfg.ring_spacing;
-        let ordered = assign_slots(positions, &chunk, center, radius);
+        let mut ordered = scratch.spare.pop().unwrap_or_default();
+        assign_slots(positions, chunk, center, radius, scratch.assignment, &mut ordered);
         let g = plan.groups.len();
         let group = Group { goal, center, radius, members: ordered };
         for (k, &a) in group.members.iter().enumerate() {
@@ -181,23 +222,27 @@ pub fn ring_radius(cfg: &ControlConfig, m: usize) -> Real {
     cfg.formation_radius.max(cfg.min_slot_spacing / side)
 }
 
-/// Members reordered so that `result[k]` takes polygon vertex `k`, minimising the total squared
-/// distance (costs in um^2 as integers: kuhn_munkres needs an `Ord` weight).
-fn assign_slots(positions: &[Vec2], members: &[usize], center: Vec2, radius: Real) -> Vec<usize> {
+/// Writes into `out` the members reordered so that `out[k]` takes polygon vertex `k`, minimising
+/// the total squared distance (costs in um^2 as integers, so the optimum is exact).
+fn assign_slots(
+    positions: &[Vec2],
+    members: &[usize],
+    center: Vec2,
+    radius: Real,
+    assignment: &mut Assignment,
+    out: &mut Vec<usize>,
+) {
+    out.clear();
     let m = members.len();
     if m <= 1 {
-        return members.to_vec();
+        out.extend_from_slice(members);
+        return;
     }
-    let weights = Matrix::from_fn(m, m, |(r, c)| {
+    assignment.solve(m, |r, c| {
         let slot = center + polygon_vertex(m, c, radius);
         ((positions[members[r]] - slot).norm_squared() * 1e6).round() as i64
     });
-    let (_, col_of_row) = kuhn_munkres_min(&weights);
-    let mut out = vec![0; m];
-    for (r, &c) in col_of_row.iter().enumerate() {
-        out[c] = members[r];
-    }
-    out
+    out.extend((0..m).map(|c| members[assignment.row_of_col(c)]));
 }
 
 #[cfg(test)]
@@ -259,7 +304,8 @@ mod tests {
     fn slot_assignment_is_optimal_against_brute_force() {
         let pos = vec![vec2(0.3, 0.9), vec2(-1.0, 0.1), vec2(0.7, -0.8), vec2(-0.2, -1.2)];
         let center = Vec2::zeros();
-        let got = assign_slots(&pos, &[0, 1, 2, 3], center, 0.8);
+        let mut got = Vec::new();
+        assign_slots(&pos, &[0, 1, 2, 3], center, 0.8, &mut Assignment::new(), &mut got);
         let cost = |order: &[usize]| -> Real {
             order.iter().enumerate().map(|(k, &a)| (pos[a] - polygon_vertex(4, k, 0.8)).norm_squared()).sum()
         };

@@ -4,12 +4,14 @@
 //! Rank 3: uses `math`, `world` and `dynamics`. The CBF-QP safety filter sits after the nominal
 //! command (its own files, `qp.rs` the only clarabel user).
 
+mod assign;
 mod config;
 mod formation;
 mod nominal;
 mod qp;
 mod safety;
 
+pub use assign::Assignment;
 pub use config::ControlConfig;
 pub use formation::{FormationPlan, Group, Planner, ideal_shape, ring_radius};
 pub use nominal::nominal_command;

@@ -14,7 +14,7 @@ use super::prompt::{PromptSet, Vars};
 use super::sentence::format_point;
 
 /// Which call of a decision round.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Stage {
     /// RALLY stage 1, LLM_init(X_task, Y_init(o_i), M_CoT) -> g'_i.

@@ -8,14 +8,14 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::env::Role;
 
 use super::ask::{ChatMessage, Stage};
 
 /// A count per role.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RoleCounts {
     /// Commanders.
     pub commander: u64,
@@ -65,7 +65,7 @@ impl RoleCounts {
 }
 
 /// Answers of one stage.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct StageCounts {
     /// Calls made.
     pub calls: u64,
@@ -87,7 +87,7 @@ impl StageCounts {
 }
 
 /// One episode's LLM figures.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LlmStats {
     /// Calls made, all stages.
     pub calls: u64,

@@ -1,6 +1,6 @@
 //! The hierarchical episode loop: pi_H every `decision_interval` steps, pi_M and pi_L every step.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::env::{
     EnvConfig, EpisodeInfo, GreedyPursuer, IdlePursuer, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv,
@@ -29,7 +29,7 @@ pub trait EpisodeObserver {
 impl EpisodeObserver for () {}
 
 /// The outcome of one episode.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
     /// Episode seed.
     pub seed: u64,

@@ -18,7 +18,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::policy::PolicyFactory;
@@ -27,6 +27,7 @@ use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_
 use super::episode::{EpisodeResult, make_pursuer, run_episode};
 use super::policies::policy_factory;
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
+use super::shard::Shard;
 use super::stats::{MetricSummary, summarize};
 
 /// How to run an evaluation (what does not change its results).
@@ -51,7 +52,7 @@ pub struct RecordOptions {
 }
 
 /// The outcome of an evaluation: what `results.json` holds.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// High-level policy name (`policy.kind`).
     pub policy: String,
@@ -136,10 +137,30 @@ pub fn evaluate(cfg: &Config, opts: &EvalOptions) -> anyhow::Result<EvalReport> 
 /// Fails as [`evaluate`] does, or when an episode log cannot be written (the error names the
 /// file).
 pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> anyhow::Result<EvalReport> {
-    let n = cfg.eval.episodes;
-    if n == 0 {
+    evaluate_shard(cfg, opts, rec, Shard::ALL)
+}
+
+/// [`evaluate_with`] for one shard of the run: only the episodes `k` that `shard` owns (see
+/// [`Shard::owns`]), each with the seed and log it has in the whole run. The report lists just
+/// those episodes (`episode_count` is their number); [`super::merge_reports`] puts the shards back
+/// together into the whole run's report.
+///
+/// Fails as [`evaluate_with`] does, or when the shard owns no episode.
+pub fn evaluate_shard(
+    cfg: &Config,
+    opts: &EvalOptions,
+    rec: &RecordOptions,
+    shard: Shard,
+) -> anyhow::Result<EvalReport> {
+    let total = cfg.eval.episodes;
+    if total == 0 {
         bail!("eval.episodes is 0: nothing to evaluate");
     }
+    let owned: Vec<usize> = shard.indices(total).collect();
+    if owned.is_empty() {
+        bail!("shard {shard} owns no episode: eval.episodes is {total}");
+    }
+    let n = owned.len();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.eval.jobs)
         .thread_name(|i| format!("rally-eval-{i}"))
@@ -174,9 +195,9 @@ pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> a
     // An indexed parallel iterator collects in index order, so the list comes out in episode
     // order whatever the scheduling. The live view shows one episode at a time.
     let ran: anyhow::Result<Vec<(EpisodeResult, Option<PathBuf>)>> = if rec.live.is_some() {
-        (0..n).map(one).collect()
+        owned.iter().copied().map(one).collect()
     } else {
-        pool.install(|| (0..n).into_par_iter().map(one).collect())
+        pool.install(|| owned.par_iter().copied().map(one).collect())
     };
     progress.finish_and_clear();
     // Every log is durable and renamed before the report says it exists.

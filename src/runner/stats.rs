@@ -4,7 +4,7 @@
 //! The metrics are read from [`EpisodeResult`]s in a fixed order ([`METRICS`]), so a summary is a
 //! pure function of the results and identical for identical results.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use super::episode::EpisodeResult;
@@ -78,7 +78,7 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
 ///
 /// `std` and the confidence bounds are `None` (JSON `null`) when they are undefined, i.e. for a
 /// single episode.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MetricSummary {
     /// Metric name, one of [`METRICS`].
     pub metric: String,
