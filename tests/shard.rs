@@ -52,8 +52,10 @@ fn two_shards_merged_equal_the_unsharded_run_byte_for_byte() {
     eval(d, "whole", &[]);
     eval(d, "s0", &["--shard", "0/2", "--jobs", "1"]);
     eval(d, "s1", &["--shard", "1/2", "--jobs", "2"]);
-    let s0: serde_json::Value = serde_json::from_slice(&fs::read(d.join("s0/results.json")).unwrap()).unwrap();
-    let seeds: Vec<u64> = s0["episodes"].as_array().unwrap().iter().map(|e| e["seed"].as_u64().unwrap()).collect();
+    let s0: serde_json::Value =
+        serde_json::from_slice(&fs::read(d.join("s0/results.json")).unwrap()).unwrap();
+    let seeds: Vec<u64> =
+        s0["episodes"].as_array().unwrap().iter().map(|e| e["seed"].as_u64().unwrap()).collect();
     assert_eq!(seeds, vec![3, 5, 7], "shard 0/2 runs episodes 0, 2, 4 with their seeds");
     // Shards in any order.
     let table = ok(d, &["merge", "s1", "s0", "--out", "merged"]);

@@ -134,11 +134,8 @@ impl Planner {
             start = end;
             let goal = goals[root];
             let center = goal_points.get(goal).copied().unwrap_or_else(Vec2::zeros);
-            let mut scratch = Scratch {
-                chunk: &mut self.chunk,
-                spare: &mut self.spare,
-                assignment: &mut self.assignment,
-            };
+            let mut scratch =
+                Scratch { chunk: &mut self.chunk, spare: &mut self.spare, assignment: &mut self.assignment };
             split_and_assign(&self.cfg, positions, goal, center, &mut self.members, plan, &mut scratch);
         }
         &self.plan

@@ -9,6 +9,7 @@ mod config;
 mod formation;
 mod nominal;
 mod qp;
+mod qp2d;
 mod safety;
 
 pub use assign::Assignment;
@@ -16,4 +17,5 @@ pub use config::ControlConfig;
 pub use formation::{FormationPlan, Group, Planner, ideal_shape, ring_radius};
 pub use nominal::nominal_command;
 pub use qp::{Qp, QpError, QpSolution};
-pub use safety::{SafetyConfig, SafetyFilter, SafetyStats};
+pub use qp2d::project_2d;
+pub use safety::{QpSolver, SafetyConfig, SafetyFilter, SafetyStats};

@@ -6,9 +6,10 @@
 //! pursuer whose gap h is below `range`, and |u_x|, |u_y| <= a_max. A neighbour pair shares the
 //! required relative acceleration half and half. The nominal command is checked against the rows
 //! first; when one is violated, the projection onto the most violated row is tried (it is the
-//! optimum whenever it satisfies the rest), and clarabel solves the QP only when it does not. A
-//! failed or infeasible solve, or a non-finite nominal command, brakes (u = -k v, boxed) and is
-//! counted; nothing here panics.
+//! optimum whenever it satisfies the rest), and the QP is solved only when it does not: exactly
+//! by enumerating the polygon's edges and vertices (`qp2d.rs`, the default) or by clarabel
+//! (`safety.solver = "clarabel"`). A failed or infeasible solve, or a non-finite nominal command,
+//! brakes (u = -k v, boxed) and is counted; nothing here panics.
 
 use serde::{Deserialize, Serialize};
 
@@ -16,6 +17,18 @@ use crate::math::{Real, Vec2, vec2};
 use crate::world::World;
 
 use super::qp::Qp;
+use super::qp2d::project_2d;
+
+/// Which solver the safety filter's QP uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QpSolver {
+    /// Exact enumeration of the feasible polygon's edges and vertices (no allocation, ~10x faster).
+    #[default]
+    Exact,
+    /// clarabel's interior-point method (the reference; allocates a little per solve).
+    Clarabel,
+}
 
 /// The `[safety]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,6 +52,8 @@ pub struct SafetyConfig {
     pub max_rows: usize,
     /// |u - u_nom| above this counts as an intervention, in m/s^2. Default 1e-6.
     pub intervention_eps: Real,
+    /// The QP solver: `exact` (default) or `clarabel`; both give the same minimiser to ~1e-6.
+    pub solver: QpSolver,
 }
 
 impl Default for SafetyConfig {
@@ -53,6 +68,7 @@ impl Default for SafetyConfig {
             brake_gain: 3.0,
             max_rows: 24,
             intervention_eps: 1e-6,
+            solver: QpSolver::Exact,
         }
     }
 }
@@ -90,6 +106,7 @@ pub struct SafetyFilter {
     gamma: Real,
     qp: Qp,
     rows: Vec<Barrier>,
+    halfplanes: Vec<(Vec2, Real)>,
     stats: SafetyStats,
 }
 
@@ -98,7 +115,7 @@ impl SafetyFilter {
     pub fn new(cfg: SafetyConfig, damping: Real, dt: Real) -> Self {
         let gamma = if dt > 0.0 { damping / dt } else { 0.0 };
         let qp = Qp::new(cfg.max_rows.max(1));
-        Self { cfg, gamma, qp, rows: Vec::new(), stats: SafetyStats::default() }
+        Self { cfg, gamma, qp, rows: Vec::new(), halfplanes: Vec::new(), stats: SafetyStats::default() }
     }
 
     /// The parameters.
@@ -157,19 +174,28 @@ impl SafetyFilter {
             }
         }
         self.stats.solves += 1;
-        self.qp.clear();
-        if self.rows.len() > self.qp.capacity() {
+        let capacity = self.qp.capacity();
+        if self.rows.len() > capacity {
             self.rows.sort_by(|a, b| a.gap.total_cmp(&b.gap));
         }
-        for r in &self.rows {
-            // n . u >= rhs  <=>  (-n) . u <= -rhs
-            if !self.qp.push(-r.n, -r.rhs) {
-                break;
+        // n . u >= rhs  <=>  (-n) . u <= -rhs
+        let solved = match self.cfg.solver {
+            QpSolver::Exact => {
+                self.halfplanes.clear();
+                self.halfplanes.extend(self.rows.iter().take(capacity).map(|r| (-r.n, -r.rhs)));
+                project_2d(&self.halfplanes, u_nom, a_max)
             }
-        }
-        let u = match self.qp.solve(u_nom, a_max) {
-            Ok(s) => s.u,
-            Err(_) => {
+            QpSolver::Clarabel => {
+                self.qp.clear();
+                for r in self.rows.iter().take(capacity) {
+                    self.qp.push(-r.n, -r.rhs);
+                }
+                self.qp.solve(u_nom, a_max).ok().map(|s| s.u)
+            }
+        };
+        let u = match solved {
+            Some(u) => u,
+            None => {
                 self.stats.infeasible += 1;
                 self.brake(v, a_max)
             }

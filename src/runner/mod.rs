@@ -14,7 +14,9 @@ mod stats;
 
 pub use config::EvalConfig;
 pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
-pub use eval::{EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash};
+pub use eval::{
+    EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
+};
 pub use policies::{load_replay_book, policy_factory};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
