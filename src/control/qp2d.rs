@@ -38,7 +38,7 @@ pub fn project_2d(rows: &[(Vec2, Real)], reference: Vec2, bound: Real) -> Option
         return Some(reference);
     }
     let mut best: Option<(Real, Vec2)> = None;
-    let mut consider = |u: Vec2, best: &mut Option<(Real, Vec2)>| {
+    let consider = |u: Vec2, best: &mut Option<(Real, Vec2)>| {
         let d = (u - reference).norm_squared();
         if best.is_none_or(|(bd, _)| d < bd) && feasible(u) {
             *best = Some((d, u));
@@ -121,6 +121,6 @@ mod tests {
                 (a, b) => panic!("exact {a:?} vs clarabel {b:?} for {rows:?} from {r:?}"),
             }
         }
-        assert!(solved > 100 && infeasible > 10, "{solved} solved, {infeasible} infeasible");
+        assert!(solved > 50 && infeasible > 50, "{solved} solved, {infeasible} infeasible");
     }
 }

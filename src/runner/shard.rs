@@ -82,12 +82,12 @@ impl Shard {
     }
 
     /// The items of `0..total` that belong to this shard, in increasing order.
-    pub fn indices(&self, total: usize) -> impl Iterator<Item = usize> + '_ {
+    pub fn indices(self, total: usize) -> impl Iterator<Item = usize> {
         (self.index..total).step_by(self.count.max(1))
     }
 
     /// The items of `items` that belong to this shard, in their order.
-    pub fn select<'a, T>(&'a self, items: &'a [T]) -> impl Iterator<Item = &'a T> + 'a {
+    pub fn select<T>(self, items: &[T]) -> impl Iterator<Item = &T> {
         self.indices(items.len()).map(move |i| &items[i])
     }
 
