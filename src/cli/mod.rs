@@ -1,6 +1,6 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`).
+//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -11,6 +11,7 @@ mod eval;
 mod experiment;
 mod export_sft;
 mod llm_args;
+mod merge;
 mod replay;
 
 pub use collect_gpt::{CollectGptArgs, run as run_collect_gpt};
@@ -19,6 +20,7 @@ pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
 pub use experiment::{ExperimentArgs, run as run_experiment};
 pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
+pub use merge::{MergeArgs, run as run_merge};
 pub use replay::{ReplayArgs, Size, run as run_replay};
 
 use std::io;
@@ -52,6 +54,8 @@ pub enum Command {
     CollectGpt(CollectGptArgs),
     /// Filter recorded calls with the Check score into a LLaMA-Factory ShareGPT dataset.
     ExportSft(ExportSftArgs),
+    /// Combine the run directories of `rally eval --shard K/N` jobs into the unsharded run's results.
+    Merge(MergeArgs),
 }
 
 /// Runs the parsed command line.
@@ -63,6 +67,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(args),
         Command::CollectGpt(args) => collect_gpt::run(args),
         Command::ExportSft(args) => export_sft::run(args),
+        Command::Merge(args) => merge::run(args),
     }
 }
 

@@ -4,14 +4,18 @@
 //! Rank 3: uses `math`, `world` and `dynamics`. The CBF-QP safety filter sits after the nominal
 //! command (its own files, `qp.rs` the only clarabel user).
 
+mod assign;
 mod config;
 mod formation;
 mod nominal;
 mod qp;
+mod qp2d;
 mod safety;
 
+pub use assign::Assignment;
 pub use config::ControlConfig;
 pub use formation::{FormationPlan, Group, Planner, ideal_shape, ring_radius};
 pub use nominal::nominal_command;
 pub use qp::{Qp, QpError, QpSolution};
-pub use safety::{SafetyConfig, SafetyFilter, SafetyStats};
+pub use qp2d::project_2d;
+pub use safety::{QpSolver, SafetyConfig, SafetyFilter, SafetyStats};

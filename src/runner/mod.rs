@@ -1,5 +1,6 @@
 //! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
-//! fine-tuning export, episode recording, statistics and run directories.
+//! fine-tuning export, episode recording, statistics, run directories, and sharding a run over
+//! batch jobs (`--shard K/N`, `rally merge`).
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
@@ -12,6 +13,7 @@ mod export;
 mod policies;
 mod recording;
 mod run_dir;
+mod shard;
 mod stats;
 
 pub use collect::{
@@ -19,9 +21,12 @@ pub use collect::{
 };
 pub use config::{CollectConfig, EvalConfig};
 pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
-pub use eval::{EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_with, results_hash};
 pub use export::{Export, check_dataset_name, export_sft, write_dataset};
+pub use eval::{
+    EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
+};
 pub use policies::{load_replay_book, policy_factory};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
+pub use shard::{Shard, ShardError, merge_reports};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};
