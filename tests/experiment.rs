@@ -161,3 +161,31 @@ fn every_shipped_experiment_parses_and_resolves_offline() {
     }
     assert!(seen >= 7, "{seen} experiment files");
 }
+
+#[test]
+fn two_shards_then_an_unsharded_pass_give_the_unsharded_results_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("two.toml"), SWEEP).unwrap();
+    let whole = rally(dir.path(), &["experiment", "two.toml", "--out", "whole", "-q"]);
+    assert!(whole.status.success(), "{}", text(&whole));
+    for shard in ["0/2", "1/2"] {
+        let out = rally(dir.path(), &["experiment", "two.toml", "--out", "sharded", "--shard", shard, "-q"]);
+        assert!(out.status.success(), "{}", text(&out));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("2 episodes run"), "{shard}: {}", text(&out));
+        // The first shard alone cannot report; the second finds every pair on disk and does.
+        let first = shard == "0/2";
+        assert_eq!(stdout.contains("not here yet"), first, "{}", text(&out));
+        assert_eq!(dir.path().join("sharded/results.json").exists(), !first);
+    }
+    let last = rally(dir.path(), &["experiment", "two.toml", "--out", "sharded", "-q"]);
+    assert!(String::from_utf8_lossy(&last.stdout).contains("0 episodes run, 4 resumed"), "{}", text(&last));
+    let read = |d: &str| fs::read(dir.path().join(d).join("results.json")).unwrap();
+    assert_eq!(read("whole"), read("sharded"));
+    assert_eq!(
+        fs::read(dir.path().join("whole/report.md")).unwrap(),
+        fs::read(dir.path().join("sharded/report.md")).unwrap()
+    );
+    let bad = rally(dir.path(), &["experiment", "two.toml", "--shard", "2/2"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", text(&bad));
+}

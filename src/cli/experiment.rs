@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::config::Sugar;
+use crate::runner::Shard;
 use crate::runner::experiment::{CliLayers, ExperimentOptions, ExperimentSpec, run_experiment};
 
 use super::LlmArgs;
@@ -44,6 +45,15 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Run only shard K of N (0 <= K < N) of the (arm, seed) pairs, for batch job arrays; a
+    /// final run without --shard over the same --out (or the gathered episodes/ directories)
+    /// runs nothing and writes the report.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub shard: Option<Shard>,
+}
+
+fn parse_shard(s: &str) -> Result<Shard, String> {
+    s.parse::<Shard>().map_err(|e| e.to_string())
 }
 
 /// Runs `rally experiment`.
@@ -59,7 +69,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         .resolve_arms(&base, &cli, episodes, args.seed)
         .with_context(|| format!("experiment file {}", args.file.display()))?;
     let out = args.out.unwrap_or_else(|| PathBuf::from("runs").join(format!("experiment-{}", spec.name)));
-    let opts = ExperimentOptions { out: out.clone(), jobs: args.jobs, quiet: args.quiet, spec_text: text };
+    let shard = args.shard.unwrap_or_default();
+    let opts =
+        ExperimentOptions { out: out.clone(), jobs: args.jobs, quiet: args.quiet, spec_text: text, shard };
     let run = run_experiment(&spec, &arms, &opts)?;
     let mut stdout = io::stdout().lock();
     let mut say = |line: String| match writeln!(stdout, "{line}") {
@@ -74,6 +86,14 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         run.resumed,
         out.display()
     ))?;
+    if run.others > 0 {
+        say(format!(
+            "shard {shard}: {} pairs of other shards are not here yet; gather every shard's episodes/ into {} and run again without --shard for the report",
+            run.others,
+            out.display()
+        ))?;
+        return Ok(());
+    }
     for arm in &run.report.arms {
         if let Some(m) = arm.metrics.first() {
             let ci = m.summary.ci95_half_width().map_or(String::new(), |h| format!(" +- {h:.4}"));

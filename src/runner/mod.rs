@@ -21,10 +21,10 @@ pub use collect::{
 };
 pub use config::{CollectConfig, EvalConfig};
 pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
-pub use export::{Export, check_dataset_name, export_sft, write_dataset};
 pub use eval::{
     EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
 };
+pub use export::{Export, check_dataset_name, export_sft, write_dataset};
 pub use policies::{load_replay_book, policy_factory};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};

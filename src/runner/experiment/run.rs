@@ -20,7 +20,7 @@ use crate::record::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curve
 use crate::runner::episode::{make_pursuer, run_episode};
 use crate::runner::policies::policy_factory;
 use crate::runner::stats::metric_values;
-use crate::runner::{METRICS, results_hash, to_json};
+use crate::runner::{METRICS, Shard, results_hash, to_json};
 
 use super::report::ExperimentReport;
 use super::spec::{Arm, ExperimentSpec, FigureKind, config_number};
@@ -36,6 +36,10 @@ pub struct ExperimentOptions {
     pub quiet: bool,
     /// The experiment file's text, copied into the run directory.
     pub spec_text: String,
+    /// Run only this shard of the (arm, seed) pairs (canonical order: arm by arm, seed by seed).
+    /// A sharded run writes its pairs but no report; a later run without a shard over the
+    /// gathered `episodes/` assembles it (running nothing).
+    pub shard: Shard,
 }
 
 /// One finished (arm, seed) pair as stored on disk.
@@ -63,6 +67,8 @@ pub struct ExperimentRun {
     pub resumed: usize,
     /// Figure files written.
     pub figures: Vec<PathBuf>,
+    /// Pairs neither finished nor in this shard (0 unless sharded).
+    pub others: usize,
 }
 
 /// What an arm computes per seed: the results hash with the seed and episode count left out, so
@@ -109,7 +115,13 @@ pub fn run_experiment(
         let row: Vec<Option<PairRecord>> = (0..cfg.eval.episodes)
             .map(|k| finished(&pair_path(out, &arm.name, cfg.seed.wrapping_add(k as u64)), &hash))
             .collect();
-        todo.extend(row.iter().enumerate().filter(|(_, r)| r.is_none()).map(|(k, _)| (a, k)));
+        let first = done.iter().map(Vec::len).sum::<usize>();
+        todo.extend(
+            row.iter()
+                .enumerate()
+                .filter(|&(k, r)| r.is_none() && opts.shard.owns(first + k))
+                .map(|(k, _)| (a, k)),
+        );
         done.push(row);
     }
     let resumed = done.iter().flatten().filter(|r| r.is_some()).count();
@@ -150,6 +162,18 @@ pub fn run_experiment(
     for ((a, k), rec) in ran {
         done[a][k] = Some(rec);
     }
+    let others = done.iter().flatten().filter(|r| r.is_none()).count();
+    if others > 0 {
+        // Only a sharded run gets here: the other shards' pairs are not on disk yet.
+        let report = ExperimentReport::build(
+            &spec.name,
+            &spec.description,
+            spec.baseline(),
+            &spec.metrics,
+            Vec::new(),
+        );
+        return Ok(ExperimentRun { report, ran: count, resumed, figures: Vec::new(), others });
+    }
     let rows = arms
         .iter()
         .zip(done)
@@ -164,7 +188,7 @@ pub fn run_experiment(
     write_atomic(&out.join("report.md"), report.markdown().as_bytes())
         .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
     let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
-    Ok(ExperimentRun { report, ran: count, resumed, figures })
+    Ok(ExperimentRun { report, ran: count, resumed, figures, others })
 }
 
 /// Draws the declared figures as PNG and SVG; returns the files written.
