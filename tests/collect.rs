@@ -294,7 +294,7 @@ fn collect_gpt_sigterm_finishes_the_calls_in_flight_and_says_how_to_resume() {
     let (server, gate) = gated(4);
     let args = base_args(&server.url(), "2");
     let logs = tmp.path().join("col/episodes");
-    let mut child = spawn(tmp.path(), &args);
+    let child = spawn(tmp.path(), &args);
     wait_for("stage 2 of round 0 in flight", || server.hits() > 4);
     let pid = child.id().to_string();
     assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
