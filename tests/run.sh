@@ -6,7 +6,9 @@
 #      (the llama.cpp compile takes ~7 min on 2 cores);
 #   2. starts the server on 127.0.0.1 (one thread, no request interruption) and waits for it;
 #   3. runs the real-LLM tests with RALLY_LLM_URL pointing at it, showing what the model
-#      answered, then `cargo test --release` for everything else;
+#      answered; then the embedded-backend tests (`llm_local`, candle in-process) with RALLY_GGUF
+#      naming the same GGUF (the wheel's file, reused: no separate `pip download` step); then
+#      `cargo test --release` for everything else;
 #   4. stops the server by its PID, whatever happened.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -62,6 +64,9 @@ done
     || { echo "tests/run.sh: the LLM server did not come up; its log:" >&2; cat "$LOG" >&2; exit 1; }
 echo "tests/run.sh: LLM server (PID $SERVER_PID) at $URL with $(basename "$MODEL")" >&2
 
-# The real-LLM tests first, showing the model's answers; then the rest of the suite.
+# The real-LLM tests first, showing the model's answers; then the embedded backend on the same
+# GGUF (one candle thread: the server and the other tests share the cores); then the rest.
+export RALLY_GGUF="$MODEL"
 RALLY_LLM_URL="$URL" cargo test --release --test tests llm_real -- --nocapture --test-threads 1
-RALLY_LLM_URL="$URL" cargo test --release -- --skip llm_real
+CANDLE_NUM_THREADS=1 RAYON_NUM_THREADS=1 cargo test --release --test tests llm_local -- --nocapture --test-threads 1
+RALLY_LLM_URL="$URL" cargo test --release -- --skip llm_real --skip llm_local

@@ -6,6 +6,7 @@ mod dynamics;
 mod env;
 mod llm;
 mod llm_cli;
+mod llm_local;
 mod llm_real;
 mod mock_server;
 mod safety;

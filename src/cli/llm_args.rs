@@ -10,12 +10,17 @@ use crate::config::Sugar;
 #[derive(Clone, Debug, Default, Args)]
 pub struct LlmArgs {
     /// LLM backend (llm.backend): rules (built in, offline), openai (any OpenAI-compatible
-    /// server), replay (recorded decisions) [config default: rules].
-    #[arg(long = "llm", value_name = "BACKEND", value_parser = ["rules", "openai", "replay"])]
+    /// server), replay (recorded decisions), local (a GGUF model run in-process; --model FILE.gguf)
+    /// [config default: rules].
+    #[arg(long = "llm", value_name = "BACKEND", value_parser = ["rules", "openai", "replay", "local"])]
     pub backend: Option<String>,
-    /// Model name sent to the server (llm.model).
+    /// Model name sent to the server, or the .gguf file for --llm local (llm.model).
     #[arg(long, value_name = "NAME")]
     pub model: Option<String>,
+    /// With --llm local: sample free text instead of masking the logits to the legal answers
+    /// (llm.local.constrain = false), to study illegal outputs.
+    #[arg(long)]
+    pub unconstrained: bool,
     /// Server base URL up to /v1 (llm.endpoints); repeatable: agent i uses endpoint i mod count.
     #[arg(long = "endpoint", value_name = "URL")]
     pub endpoints: Vec<String>,
@@ -40,6 +45,9 @@ impl LlmArgs {
         }
         if let Some(m) = &self.model {
             push("--model", "llm.model", toml::Value::String(m.clone()));
+        }
+        if self.unconstrained {
+            push("--unconstrained", "llm.local.constrain", toml::Value::Boolean(false));
         }
         if !self.endpoints.is_empty() {
             let list = self.endpoints.iter().map(|e| toml::Value::String(e.clone())).collect();
@@ -82,18 +90,23 @@ mod tests {
             "off",
             "--roles",
             "4",
+            "--unconstrained",
         ])
         .unwrap();
         let sugar = p.llm.sugar();
         let keys: Vec<&str> = sugar.iter().map(|s| s.key.as_str()).collect();
-        assert_eq!(keys, ["llm.backend", "llm.model", "llm.endpoints", "llm.cache", "policy.roles"]);
-        let toml::Value::Array(list) = &sugar[2].value else { panic!("not a list") };
+        assert_eq!(
+            keys,
+            ["llm.backend", "llm.model", "llm.local.constrain", "llm.endpoints", "llm.cache", "policy.roles"]
+        );
+        let toml::Value::Array(list) = &sugar[3].value else { panic!("not a list") };
         assert_eq!(list.len(), 2);
-        assert_eq!(sugar[4].value, toml::Value::Integer(4));
+        assert_eq!(sugar[5].value, toml::Value::Integer(4));
         let layers = crate::config::Layers { sugar, ..Default::default() };
         let cfg = crate::config::resolve(&layers).unwrap();
         assert_eq!(cfg.llm.endpoints[1], "http://127.0.0.1:8002/v1");
         assert_eq!(cfg.policy.roles, 4);
+        assert!(!cfg.llm.local.constrain);
     }
 
     #[test]

@@ -36,6 +36,8 @@ pub enum Source {
     Network,
     /// A recorded decision.
     Replay,
+    /// The in-process GGUF model.
+    Local,
 }
 
 /// One call's answer.
@@ -62,7 +64,7 @@ pub struct Answer {
 }
 
 impl Answer {
-    fn text(text: String, source: Source) -> Self {
+    pub(crate) fn text(text: String, source: Source) -> Self {
         Self {
             text: Some(text),
             error: None,
@@ -85,6 +87,8 @@ enum Backend {
     Rules(RulesReasoner),
     Openai(Box<Servers>),
     Replay(ReplayBook),
+    #[cfg(feature = "local-llm")]
+    Local(Box<super::local::LocalEngine>),
 }
 
 /// The `openai` backend's client and cache.
@@ -148,6 +152,7 @@ impl LlmService {
                 };
                 Backend::Openai(Box::new(Servers { client: ChatClient::new(cfg)?, cache }))
             }
+            (None, BackendKind::Local) => local_backend(cfg)?,
             (None, _) => Backend::Rules(reasoner.clone()),
         };
         let mut cfg = cfg.clone();
@@ -187,6 +192,8 @@ impl LlmService {
                 })
                 .collect(),
             Backend::Openai(s) => self.ask_servers(&s.client, &s.cache, round, asks, stats),
+            #[cfg(feature = "local-llm")]
+            Backend::Local(e) => super::local::answer_local(e, &self.cfg, &self.prompts, round, asks, stats),
         }
     }
 
@@ -286,6 +293,21 @@ impl LlmService {
     pub fn reasoner(&self) -> &RulesReasoner {
         &self.rules
     }
+}
+
+/// The `local` backend: the GGUF file `cfg.model` loaded once.
+#[cfg(feature = "local-llm")]
+fn local_backend(cfg: &LlmConfig) -> Result<Backend, LlmError> {
+    let engine = super::local::LocalEngine::load(std::path::Path::new(&cfg.model), &cfg.local)
+        .map_err(|e| LlmError::Local(format!("{}: {e}", cfg.model)))?;
+    Ok(Backend::Local(Box::new(engine)))
+}
+
+#[cfg(not(feature = "local-llm"))]
+fn local_backend(_cfg: &LlmConfig) -> Result<Backend, LlmError> {
+    Err(LlmError::Local(
+        "this build has no local backend (rebuild with the cargo feature `local-llm`)".into(),
+    ))
 }
 
 /// Runs `call(0..n)` on up to `limit` scoped threads and returns the results in index order.

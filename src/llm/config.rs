@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::local::LocalConfig;
+
 /// Which backend answers the prompts of the LLM policies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -13,6 +15,8 @@ pub enum BackendKind {
     Openai,
     /// Answers from decisions recorded in episode logs (exact re-runs without a server).
     Replay,
+    /// A GGUF model run in-process by candle (`llm.model` is the file; see `[llm.local]`).
+    Local,
 }
 
 impl BackendKind {
@@ -22,6 +26,7 @@ impl BackendKind {
             BackendKind::Rules => "rules",
             BackendKind::Openai => "openai",
             BackendKind::Replay => "replay",
+            BackendKind::Local => "local",
         }
     }
 }
@@ -67,7 +72,8 @@ pub enum Constrained {
 pub struct LlmConfig {
     /// Backend. Default `rules` (offline).
     pub backend: BackendKind,
-    /// Model name sent to the server. Default `qwen2.5-1.5b-instruct` (the paper's deployed model).
+    /// Model name sent to the server; for backend `local`, the GGUF file. Default
+    /// `qwen2.5-1.5b-instruct` (the paper's deployed model).
     pub model: String,
     /// Base URLs of the servers (up to and including `/v1`); agent i uses `endpoints[i mod k]`.
     /// Default `["http://127.0.0.1:8000/v1"]`.
@@ -110,6 +116,8 @@ pub struct LlmConfig {
     pub goal_tolerance: f64,
     /// For backend `replay`: an episode log (.mcap) or a directory of them. Default `""`.
     pub replay: String,
+    /// The embedded GGUF backend.
+    pub local: LocalConfig,
 }
 
 impl Default for LlmConfig {
@@ -136,6 +144,7 @@ impl Default for LlmConfig {
             prompt_dir: String::new(),
             goal_tolerance: 0.5,
             replay: String::new(),
+            local: LocalConfig::default(),
         }
     }
 }
@@ -209,6 +218,10 @@ impl LlmConfig {
         if self.cache != CacheMode::Off && self.cache_path.trim().is_empty() {
             return bad("cache_path", "\"\"".into(), "a file path when llm.cache is not \"off\"");
         }
+        if self.backend == BackendKind::Local && !self.model.to_ascii_lowercase().ends_with(".gguf") {
+            return bad("model", format!("{:?}", self.model), "a .gguf file when llm.backend = \"local\"");
+        }
+        self.local.check()?;
         if self.backend == BackendKind::Replay && self.replay.trim().is_empty() {
             return bad(
                 "replay",
@@ -249,5 +262,7 @@ mod tests {
         assert_eq!(key(&|c| c.request_timeout = 0.0), "llm.request_timeout");
         assert_eq!(key(&|c| c.seed = -2), "llm.seed");
         assert_eq!(key(&|c| c.backend = BackendKind::Replay), "llm.replay");
+        assert_eq!(key(&|c| c.backend = BackendKind::Local), "llm.model");
+        assert_eq!(key(&|c| c.local.context = 1), "llm.local.context");
     }
 }

@@ -37,6 +37,9 @@ pub enum LlmError {
     /// The `replay` backend has nothing to answer from.
     #[error("LLM replay: {0}")]
     Replay(String),
+    /// The `local` backend could not load its model (or this build lacks the backend).
+    #[error("local LLM: {0}")]
+    Local(String),
 }
 
 /// Why one call got no answer (after retries).
@@ -52,6 +55,8 @@ pub enum CallError {
     BadResponse(String),
     /// The replay book has no answer for this call.
     NotRecorded,
+    /// The in-process model failed (prompt past the context, tensor error).
+    Local(String),
 }
 
 impl CallError {
@@ -60,7 +65,7 @@ impl CallError {
         match self {
             CallError::Timeout | CallError::Connection(_) => true,
             CallError::Status(s) => *s == 429 || (500..600).contains(s),
-            CallError::BadResponse(_) | CallError::NotRecorded => false,
+            CallError::BadResponse(_) | CallError::NotRecorded | CallError::Local(_) => false,
         }
     }
 
@@ -72,6 +77,7 @@ impl CallError {
             CallError::Status(s) => format!("http-{s}"),
             CallError::BadResponse(_) => "bad-response".into(),
             CallError::NotRecorded => "not-recorded".into(),
+            CallError::Local(_) => "local".into(),
         }
     }
 }
@@ -84,6 +90,7 @@ impl fmt::Display for CallError {
             CallError::Status(s) => write!(f, "HTTP status {s}"),
             CallError::BadResponse(m) => write!(f, "bad response: {m}"),
             CallError::NotRecorded => f.write_str("no recorded answer"),
+            CallError::Local(m) => write!(f, "local model: {m}"),
         }
     }
 }

@@ -12,6 +12,7 @@ mod cache;
 mod client;
 mod config;
 mod error;
+pub mod local;
 mod parse;
 mod prompt;
 mod replay;

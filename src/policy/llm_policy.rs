@@ -105,6 +105,7 @@ impl LlmPolicy {
                 Source::Cache => "cache",
                 Source::Network => "network",
                 Source::Replay => "replay",
+                Source::Local => "local",
             },
             latency_ms: answer.latency_ms,
             prompt_tokens: answer.prompt_tokens,
