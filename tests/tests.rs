@@ -8,6 +8,7 @@ mod env;
 mod experiment;
 mod llm;
 mod llm_cli;
+mod llm_local;
 mod llm_real;
 mod mock_server;
 mod perf;

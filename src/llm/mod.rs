@@ -13,6 +13,7 @@ mod client;
 mod config;
 mod error;
 mod few_shot;
+pub mod local;
 mod parse;
 mod prompt;
 mod replay;
