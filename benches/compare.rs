@@ -1,7 +1,8 @@
 //! Env-steps per second of rally's step, for the side-by-side comparison with MPE2 and VMAS
 //! (`benches/compare/run.sh`), and the scale sweep (`-- scale`).
 //!
-//! `cargo bench --bench compare -- [compare|scale] [--agents N] [--obstacles M] [--seconds S]`
+//! `cargo bench --bench compare -- [compare|scale] [--agents N] [--obstacles M] [--seconds S]
+//! [--clarabel]`
 //! prints one JSON line per measurement. Like the peers' loops, every mode computes every
 //! agent's observation (neighbours, 8 range rays, pursuer sighting, targets) at every step:
 //! - `world`: random accelerations (seeded), point-mass update and the rapier step: what MPE2's
@@ -18,6 +19,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use rally::config::Config;
+use rally::control::QpSolver;
 use rally::dynamics::PointMass;
 use rally::env::{GreedyPursuer, Observation, SwarmEnv};
 use rally::math::{Real, vec2};
@@ -30,12 +32,15 @@ struct Opts {
     agents: usize,
     obstacles: usize,
     seconds: f64,
+    /// The safety filter's QP solver (`--clarabel` for the reference interior-point solver).
+    solver: QpSolver,
 }
 
 /// A config with `agents` UAVs and `obstacles` random obstacles on the default arena (or a larger
 /// 40 x 40 m one past 40 obstacles, with a spawn box that keeps the default swarm density).
-fn scene(agents: usize, obstacles: usize) -> Config {
+fn scene(agents: usize, obstacles: usize, solver: QpSolver) -> Config {
     let mut cfg = Config::default();
+    cfg.safety.solver = solver;
     cfg.uav.count = agents;
     if obstacles > 40 {
         cfg.arena.half_width = 20.0;
@@ -133,16 +138,17 @@ fn print(mode: &str, agents: usize, obstacles: usize, rate: f64) {
 }
 
 fn compare(o: &Opts) {
-    let cfg = scene(o.agents, o.obstacles);
+    let cfg = scene(o.agents, o.obstacles, o.solver);
     print("world", o.agents, o.obstacles, world_rate(&cfg, o.seconds));
     print("mid", o.agents, o.obstacles, env_rate(&cfg, false, o.seconds));
-    print("full", o.agents, o.obstacles, env_rate(&cfg, true, o.seconds));
+    let full = if o.solver == QpSolver::Clarabel { "full-clarabel" } else { "full" };
+    print(full, o.agents, o.obstacles, env_rate(&cfg, true, o.seconds));
 }
 
 /// The full step for growing swarms on the 40 x 40 m arena with 100 obstacles.
 fn scale(o: &Opts) {
     for n in [8usize, 16, 32, 64, 128, 256] {
-        let rate = env_rate(&scene(n, o.obstacles), true, o.seconds);
+        let rate = env_rate(&scene(n, o.obstacles, o.solver), true, o.seconds);
         print("full-scale", n, o.obstacles, rate);
     }
 }
@@ -150,13 +156,14 @@ fn scale(o: &Opts) {
 fn main() {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
     let mut what = "compare".to_string();
-    let mut o = Opts { agents: 8, obstacles: 12, seconds: 2.0 };
+    let mut o = Opts { agents: 8, obstacles: 12, seconds: 2.0, solver: QpSolver::Exact };
     while let Some(a) = args.next() {
         let mut val = || args.next().and_then(|v| v.parse::<f64>().ok()).expect("a number after the flag");
         match a.as_str() {
             "--agents" => o.agents = val() as usize,
             "--obstacles" => o.obstacles = val() as usize,
             "--seconds" => o.seconds = val(),
+            "--clarabel" => o.solver = QpSolver::Clarabel,
             "compare" | "scale" => what = a,
             _ => {}
         }

@@ -34,6 +34,8 @@ pub struct Cli {
 }
 
 /// The subcommands.
+// Parsed once per process: boxing the large `eval` arguments would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run episodes in parallel and print mean, std and 95% CI of every metric.

@@ -29,6 +29,8 @@ impl Assignment {
 
     /// Solves the `m x m` problem with `cost(row, col)`, minimising the total; afterwards
     /// [`Assignment::row_of_col`] gives the row matched to each column.
+    // The textbook form indexes five parallel arrays by column; iterators would hide that.
+    #[allow(clippy::needless_range_loop)]
     pub fn solve(&mut self, m: usize, mut cost: impl FnMut(usize, usize) -> i64) {
         self.m = m;
         self.cost.clear();
