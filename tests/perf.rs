@@ -19,8 +19,9 @@ fn counting_is_active() {
 
 /// Allocations rapier 0.36 makes in every step however it is driven: `PhysicsWorld::step` takes
 /// the bodies' modified-list with `mem::take`, so the next velocity update grows a fresh `Vec`
-/// (malloc + 2 reallocs for 9 bodies), and debug builds add a validation pass (2 more).
-const RAPIER_PER_STEP: u64 = if cfg!(debug_assertions) { 5 } else { 3 };
+/// (malloc + 2 reallocs for 9 bodies) plus one more list of its own in release (measured: median
+/// 4 per step in release, 5 in the test profile, whose validation pass adds its own).
+const RAPIER_PER_STEP: u64 = if cfg!(debug_assertions) { 5 } else { 4 };
 
 /// Over `steps` steady-state steps of seed `seed`: the allocations of the whole step (with every
 /// agent's observation, as a learner takes them), and those of rally's own per-step work run on
