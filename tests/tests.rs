@@ -9,4 +9,5 @@ mod llm_cli;
 mod llm_real;
 mod mock_server;
 mod safety;
+mod pursuer;
 mod record;

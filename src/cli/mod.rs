@@ -1,6 +1,6 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`).
+//! `replay.rs`, `train_pursuer.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -9,11 +9,13 @@ mod config;
 mod eval;
 mod llm_args;
 mod replay;
+mod train_pursuer;
 
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
 pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
+pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
 
 use std::io;
 use std::path::PathBuf;
@@ -40,6 +42,8 @@ pub enum Command {
     Config(ConfigArgs),
     /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
     Replay(ReplayArgs),
+    /// Train the PPO pursuer against the swarm; metrics.csv, curve.png and a checkpoint.
+    TrainPursuer(TrainPursuerArgs),
 }
 
 /// Runs the parsed command line.
@@ -48,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::TrainPursuer(args) => train_pursuer::run(args),
     }
 }
 

@@ -23,6 +23,7 @@ use sha2::{Digest, Sha256};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
+use crate::learn::PpoConfig;
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
@@ -70,6 +71,8 @@ pub struct Config {
     pub eval: EvalConfig,
     /// Episode logs (MCAP).
     pub record: RecordConfig,
+    /// PPO training of the pursuer (`rally train-pursuer`).
+    pub ppo: PpoConfig,
 }
 
 impl Config {

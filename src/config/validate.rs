@@ -209,6 +209,39 @@ impl Config {
         }
 
         int_in("eval.episodes", self.eval.episodes, 1, 1_000_000)?;
-        int_in("eval.jobs", self.eval.jobs, 0, 1024)
+        int_in("eval.jobs", self.eval.jobs, 0, 1024)?;
+
+        let pp = &self.ppo;
+        int_in("ppo.steps", pp.steps, 1, 1 << 40)?;
+        int_in("ppo.envs", pp.envs, 1, 4096)?;
+        int_in("ppo.jobs", pp.jobs, 0, 1024)?;
+        int_in("ppo.epochs", pp.epochs, 1, 1000)?;
+        int_in("ppo.minibatch", pp.minibatch, 1, 1 << 24)?;
+        positive("ppo.lr", pp.lr)?;
+        float_in("ppo.gamma", pp.gamma, 0.0, 1.0, false)?;
+        float_in("ppo.gae_lambda", pp.gae_lambda, 0.0, 1.0, false)?;
+        if !(pp.clip > 0.0 && pp.clip < 1.0) {
+            fail("ppo.clip", pp.clip, "in (0, 1)")?;
+        }
+        non_negative("ppo.value_clip", pp.value_clip)?;
+        non_negative("ppo.vf_coef", pp.vf_coef)?;
+        non_negative("ppo.ent_coef", pp.ent_coef)?;
+        non_negative("ppo.max_grad_norm", pp.max_grad_norm)?;
+        int_in("ppo.checkpoint_every", pp.checkpoint_every, 1, 1 << 30)?;
+        let n = &pp.net;
+        int_in("ppo.net.neighbours", n.neighbours, 0, 64)?;
+        int_in("ppo.net.rays", n.rays, 0, 64)?;
+        positive("ppo.net.ray_range", n.ray_range)?;
+        if n.hidden.is_empty() || n.hidden.iter().any(|&w| !(1..=4096).contains(&w)) {
+            let shown = format!("{:?}", n.hidden);
+            fail("ppo.net.hidden", shown, "a non-empty list of widths in [1, 4096]")?;
+        }
+        float_in("ppo.net.init_log_std", n.init_log_std as f64, -10.0, 2.0, false)?;
+        let rw = &pp.reward;
+        non_negative("ppo.reward.progress", rw.progress)?;
+        non_negative("ppo.reward.near_bonus", rw.near_bonus)?;
+        positive("ppo.reward.near_radius", rw.near_radius)?;
+        non_negative("ppo.reward.contact_penalty", rw.contact_penalty)?;
+        non_negative("ppo.reward.contact_gap", rw.contact_gap)
     }
 }

@@ -131,7 +131,17 @@ impl ParamStore {
     /// Reads `path` into this store; every tensor must be present with the same shape and the file
     /// may hold no other tensor.
     pub fn load(&self, path: &Path) -> NnResult<()> {
-        let mut tensors = load_tensors(path)?;
+        let bytes = std::fs::read(path).map_err(|e| NnError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        self.load_bytes(&bytes, path)
+    }
+
+    /// [`ParamStore::load`] from the bytes of a safetensors file (e.g. one embedded in the
+    /// binary); `path` names it in errors.
+    pub fn load_bytes(&self, bytes: &[u8], path: &Path) -> NnResult<()> {
+        let mut tensors = parse_tensors(bytes, path)?;
         let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
         for (name, var) in &self.vars {
             let value = tensors.remove(name).ok_or_else(|| {
@@ -165,8 +175,15 @@ pub(super) fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> N
 pub(super) fn load_tensors(path: &Path) -> NnResult<HashMap<String, Tensor>> {
     let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-    candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
-        .map_err(|e| bad(format!("is not a valid safetensors file: {e}")))
+    parse_tensors(&bytes, path)
+}
+
+/// Every tensor of the bytes of a safetensors file; `path` names it in errors.
+fn parse_tensors(bytes: &[u8], path: &Path) -> NnResult<HashMap<String, Tensor>> {
+    candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| NnError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: format!("is not a valid safetensors file: {e}"),
+    })
 }
 
 /// The config file that sits beside a checkpoint: `models/pursuer.safetensors` ->

@@ -1,19 +1,25 @@
 //! High-level policies pi_H behind one trait, [`HighLevelPolicy`]: every `decision_interval`
 //! steps each agent picks a goal in G (and, for role policies, a role) from what it may see.
 //!
-//! Rank 6: uses `env` and `llm`. Built in: `rules` (no LLM, the offline default); the LLM
+//! Rank 6: uses `env`, `llm` and `nn`. Built in: `rules` (no LLM, the offline default); the LLM
 //! policies `rally`, `one-stage`, `ditto` and `conavgpt` ([`LlmPolicy`]) ask the `[llm]` backend,
 //! which is the rules reasoner by default, so they too run offline unless told otherwise.
 
 mod config;
 mod factory;
 mod llm_policy;
+mod pursuer;
 mod roles;
 mod rules;
 
 pub use config::{PolicyConfig, PolicyKind};
 pub use factory::{PolicyFactory, task_facts};
 pub use llm_policy::LlmPolicy;
+pub use pursuer::{
+    ACTION_DIM, BUILTIN_CONFIG, BUILTIN_WEIGHTS, DenseMlp, DensePolicy, Features, PpoPursuer,
+    PursuerCheckpoint, PursuerNet, PursuerNetConfig, PursuerRewardConfig, action_to_accel, gaussian_log_prob,
+    net_config_of, pursuer_clearance, pursuer_reward, ray_cast,
+};
 pub use roles::{RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
 

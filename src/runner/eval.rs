@@ -24,7 +24,7 @@ use crate::config::Config;
 use crate::policy::PolicyFactory;
 use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
-use super::episode::{EpisodeResult, make_pursuer, run_episode};
+use super::episode::{EpisodeResult, PursuerFactory, run_episode};
 use super::policies::policy_factory;
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
 use super::stats::{MetricSummary, summarize};
@@ -103,11 +103,12 @@ fn run_recorded(
     opts: &RecordOptions,
     finisher: Option<&Finisher>,
     factory: &PolicyFactory,
+    pursuers: &PursuerFactory,
     k: usize,
 ) -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
     let env_cfg = cfg.env();
     let mut policy = factory.make();
-    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    let mut pursuer = pursuers.make();
     let seed = cfg.seed.wrapping_add(k as u64);
     let file = match &opts.dir {
         Some(dir) => Some(McapSink::create(&episode_log_path(dir, k, seed), &opts.config)?),
@@ -155,16 +156,17 @@ pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> a
     };
     // One factory per run: LLM policies share one client (its limits) and one cache.
     let factory = policy_factory(cfg)?;
+    let pursuers = PursuerFactory::new(&cfg.pursuer)?;
     let env_cfg = cfg.env();
     let progress = progress_bar(n as u64, opts.quiet);
     let start = Instant::now();
     let recording = rec.dir.is_some() || rec.live.is_some();
     let one = |k: usize| -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
         let out = if recording {
-            run_recorded(cfg, rec, finisher.as_ref(), &factory, k)?
+            run_recorded(cfg, rec, finisher.as_ref(), &factory, &pursuers, k)?
         } else {
             let mut policy = factory.make();
-            let mut pursuer = make_pursuer(cfg.pursuer.kind);
+            let mut pursuer = pursuers.make();
             let seed = cfg.seed.wrapping_add(k as u64);
             (run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut ()), None)
         };

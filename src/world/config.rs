@@ -51,6 +51,8 @@ impl Default for UavConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PursuerKind {
+    /// Learned: the PPO policy of `pursuer.checkpoint` (the shipped one by default), mean action.
+    Ppo,
     /// Scripted: chase the centroid of the nearest cluster of >= `cluster_size` UAVs, steer around obstacles.
     Greedy,
     /// No pursuer in the arena (ablation; parked outside and ignored by rewards).
@@ -61,8 +63,12 @@ pub enum PursuerKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PursuerConfig {
-    /// Policy of the pursuer. Default `greedy`.
+    /// Policy of the pursuer. Default `ppo` (the shipped checkpoint).
     pub kind: PursuerKind,
+    /// PPO pursuer: `"builtin"` (or `""`) for the checkpoint embedded in the binary (trained by
+    /// `rally train-pursuer`, `models/pursuer.safetensors`), else the path of a `.safetensors`
+    /// file with its `.toml` config beside it. Default `"builtin"`.
+    pub checkpoint: String,
     /// Body radius, in m. Default 0.15.
     pub radius: Real,
     /// Speed limit, in m/s. Default 0.75 (the paper's table; its text says "twice as fast").
@@ -86,7 +92,8 @@ pub struct PursuerConfig {
 impl Default for PursuerConfig {
     fn default() -> Self {
         Self {
-            kind: PursuerKind::Greedy,
+            kind: PursuerKind::Ppo,
+            checkpoint: "builtin".to_string(),
             radius: 0.15,
             max_speed: 0.75,
             max_accel: 3.0,

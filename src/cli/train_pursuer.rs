@@ -1,0 +1,86 @@
+//! `rally train-pursuer`: train the PPO pursuer against the swarm ([`crate::runner::train_pursuer`])
+//! and print what the run did: updates, steps, throughput, the last rollout's figures and the
+//! checkpoint written.
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+
+use crate::runner::{TrainOptions, default_run_dir, train_pursuer};
+
+use super::LayerArgs;
+
+/// `rally train-pursuer`: PPO for the pursuer; the swarm plays `policy.kind` (rules by default).
+#[derive(Clone, Debug, Args)]
+pub struct TrainPursuerArgs {
+    /// The config layers ([ppo] holds the hyper-parameters).
+    #[command(flatten)]
+    pub layers: LayerArgs,
+    /// Environment steps to train for (rounded up to whole updates of ppo.envs episodes) [config: ppo.steps].
+    #[arg(long, value_name = "N", value_parser = super::positive)]
+    pub steps: Option<u64>,
+    /// Run directory: config.toml, metrics.csv, curve.png, the checkpoint [default: runs/train-pursuer-<UTC timestamp>].
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in DIR from its last checkpoint, with its config.toml (then --set layers);
+    /// --steps may raise the budget.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// No progress bar and no timing line on stderr.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Runs `rally train-pursuer`.
+pub fn run(args: TrainPursuerArgs) -> anyhow::Result<()> {
+    let mut layers = args.layers.clone();
+    if let Some(dir) = &args.resume {
+        layers.configs.insert(0, dir.join("config.toml"));
+    }
+    let cfg = layers.resolve()?;
+    let out = match (&args.resume, &args.out) {
+        (Some(d), _) | (None, Some(d)) => d.clone(),
+        (None, None) => default_run_dir(Path::new("runs"), "train-pursuer"),
+    };
+    let opts = TrainOptions {
+        steps: args.steps.map(|s| s as usize),
+        out: out.clone(),
+        resume: args.resume.is_some(),
+        quiet: args.quiet,
+    };
+    let report = train_pursuer(&cfg, &opts)?;
+    let mut o = io::stdout().lock();
+    writeln!(
+        o,
+        "train-pursuer: {} updates, {} env steps, run directory {}",
+        report.updates,
+        report.env_steps,
+        out.display()
+    )?;
+    if let (Some(first), Some(last)) = (report.first, report.last) {
+        writeln!(
+            o,
+            "pursuer return {:.2} -> {:.2}, swarm time under threat {:.1} s -> {:.1} s, captures {:.2} -> {:.2} per episode",
+            first.episode_return,
+            last.episode_return,
+            first.threat_time,
+            last.threat_time,
+            first.captures,
+            last.captures
+        )?;
+    }
+    writeln!(o, "checkpoint {}", report.checkpoint.display())?;
+    if !args.quiet {
+        let ran = report.grad_steps;
+        eprintln!(
+            "train-pursuer: {:.1} s wall ({:.1} s rollouts, {:.1} s updates); {:.0} env-steps/s in rollouts, {:.1} gradient steps/s",
+            report.wall_seconds,
+            report.rollout_seconds,
+            report.update_seconds,
+            report.run_env_steps as f64 / report.rollout_seconds.max(1e-9),
+            ran as f64 / report.update_seconds.max(1e-9),
+        );
+    }
+    Ok(())
+}
