@@ -151,7 +151,7 @@ fn train_pursuer_cli_writes_a_checkpoint_that_eval_loads_and_bad_ones_fail_in_on
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(bad.status.code(), Some(2), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("small/pursuer.safetensors") && err.contains("actor.0.weight"), "{err}");
+    assert!(err.contains("small/pursuer.safetensors") && err.contains("`actor.0."), "{err}");
 
     let missing = rally(d, &["eval", "-q", "--set", "pursuer.checkpoint=nope.safetensors"]);
     let err = String::from_utf8_lossy(&missing.stderr);

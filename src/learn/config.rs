@@ -9,7 +9,7 @@ use crate::policy::{PursuerNetConfig, PursuerRewardConfig};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
-    /// Environment steps to train for (`--steps` overrides). Default 1_200_000.
+    /// Environment steps to train for (`--steps` overrides). Default 640_000 (the shipped checkpoint).
     pub steps: usize,
     /// Episodes per update, run in parallel; one update sees `envs x episode.steps` steps. Default 4.
     pub envs: usize,
@@ -49,7 +49,7 @@ pub struct PpoConfig {
 impl Default for PpoConfig {
     fn default() -> Self {
         Self {
-            steps: 1_200_000,
+            steps: 640_000,
             envs: 4,
             jobs: 0,
             epochs: 4,

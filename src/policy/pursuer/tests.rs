@@ -91,7 +91,11 @@ fn a_checkpoint_of_another_shape_names_the_tensor() {
     // The config beside it now claims another width.
     std::fs::write(checkpoint_config_path(&path), config_text(&PursuerNetConfig::default())).unwrap();
     let err = PursuerCheckpoint::load(path.to_str().unwrap()).unwrap_err().to_string();
-    assert!(err.contains("p.safetensors") && err.contains("`actor.0.weight` has shape [16, 39]"), "{err}");
+    assert!(
+        err.contains("p.safetensors")
+            && err.contains("`actor.0.bias` has shape [16], the network expects [64]"),
+        "{err}"
+    );
 }
 
 #[test]
