@@ -17,6 +17,7 @@ pub mod nn;
 pub mod policy;
 pub mod record;
 pub mod sft;
+pub mod learn;
 pub mod runner;
 pub mod config;
 pub mod cli;

@@ -14,4 +14,5 @@ mod mock_server;
 mod perf;
 mod safety;
 mod shard;
+mod pursuer;
 mod record;

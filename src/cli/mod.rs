@@ -1,6 +1,6 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`).
+//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `train_pursuer.rs`).
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -13,6 +13,7 @@ mod export_sft;
 mod llm_args;
 mod merge;
 mod replay;
+mod train_pursuer;
 
 pub use collect_gpt::{CollectGptArgs, run as run_collect_gpt};
 pub use config::{ConfigArgs, run as run_config};
@@ -22,6 +23,7 @@ pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
 pub use merge::{MergeArgs, run as run_merge};
 pub use replay::{ReplayArgs, Size, run as run_replay};
+pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
 
 use std::io;
 use std::path::PathBuf;
@@ -58,6 +60,8 @@ pub enum Command {
     ExportSft(ExportSftArgs),
     /// Combine the run directories of `rally eval --shard K/N` jobs into the unsharded run's results.
     Merge(MergeArgs),
+    /// Train the PPO pursuer against the swarm; metrics.csv, curve.png and a checkpoint.
+    TrainPursuer(TrainPursuerArgs),
 }
 
 /// Runs the parsed command line.
@@ -70,6 +74,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CollectGpt(args) => collect_gpt::run(args),
         Command::ExportSft(args) => export_sft::run(args),
         Command::Merge(args) => merge::run(args),
+        Command::TrainPursuer(args) => train_pursuer::run(args),
     }
 }
 

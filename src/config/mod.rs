@@ -23,6 +23,7 @@ use sha2::{Digest, Sha256};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
+use crate::learn::PpoConfig;
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
@@ -75,6 +76,8 @@ pub struct Config {
     pub collect: CollectConfig,
     /// `rally export-sft`: the Check score.
     pub sft: SftConfig,
+    /// PPO training of the pursuer (`rally train-pursuer`).
+    pub ppo: PpoConfig,
 }
 
 impl Config {

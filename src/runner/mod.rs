@@ -1,6 +1,6 @@
 //! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
 //! fine-tuning export, episode recording, statistics, run directories, and sharding a run over
-//! batch jobs (`--shard K/N`, `rally merge`).
+//! batch jobs (`--shard K/N`, `rally merge`), and the PPO pursuer's training loop.
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
@@ -11,22 +11,28 @@ pub mod experiment;
 mod eval;
 mod export;
 mod policies;
+mod pursuer_rollout;
 mod recording;
 mod run_dir;
 mod shard;
 mod stats;
+mod train_pursuer;
 
 pub use collect::{
     COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
 };
 pub use config::{CollectConfig, EvalConfig};
-pub use episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
 pub use eval::{
     EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
 };
 pub use export::{Export, check_dataset_name, export_sft, write_dataset};
+pub use episode::{EpisodeObserver, EpisodeResult, PursuerFactory, make_pursuer, run_episode};
 pub use policies::{load_replay_book, policy_factory};
+pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use shard::{Shard, ShardError, merge_reports};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};
+pub use train_pursuer::{
+    METRICS_HEADER, MetricsRow, PURSUER_CHECKPOINT, TrainOptions, TrainReport, train_pursuer,
+};
