@@ -118,7 +118,12 @@ impl LocalEngine {
         if rows == 1 {
             s.feed(prefix, self.model.device())?;
         } else {
-            s.feed_rows(&vec![prefix.to_vec(); rows], self.model.device())?;
+            // Candle 0.11's quantised llama cannot take a batched chunk (b > 1 rows of more than one
+            // token: the last-position slice it feeds the output matmul is not contiguous), so the
+            // rows' prefix goes in one position at a time; it is computed once and cached.
+            for &t in prefix {
+                s.feed_rows(&vec![vec![t]; rows], self.model.device())?;
+            }
         }
         self.prefixes.lock().unwrap_or_else(|e| e.into_inner()).insert(key, s.clone());
         Ok(s)
