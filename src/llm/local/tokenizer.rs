@@ -221,10 +221,11 @@ impl GgufTokenizer {
     /// last message (the system part and the user header, the same for every agent of a run).
     pub fn chat_prompt(&self, messages: &[ChatMessage]) -> (String, usize) {
         let mut text = String::new();
-        if self.add_bos && self.format == ChatFormat::ChatMl {
-            if let Some(b) = self.bos.and_then(|b| self.inner.id_to_token(b)) {
-                text.push_str(&b);
-            }
+        if self.add_bos
+            && self.format == ChatFormat::ChatMl
+            && let Some(b) = self.bos.and_then(|b| self.inner.id_to_token(b))
+        {
+            text.push_str(&b);
         }
         if self.format == ChatFormat::Llama3 {
             text.push_str("<|begin_of_text|>");
