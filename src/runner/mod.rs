@@ -22,11 +22,11 @@ pub use collect::{
     COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
 };
 pub use config::{CollectConfig, EvalConfig};
+pub use episode::{EpisodeObserver, EpisodeResult, PursuerFactory, make_pursuer, run_episode};
 pub use eval::{
     EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
 };
 pub use export::{Export, check_dataset_name, export_sft, write_dataset};
-pub use episode::{EpisodeObserver, EpisodeResult, PursuerFactory, make_pursuer, run_episode};
 pub use policies::{load_replay_book, policy_factory};
 pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
