@@ -165,7 +165,7 @@ impl ExperimentSpec {
         for (k, arm) in spec.arms.iter().enumerate() {
             if !valid_name(&arm.name) {
                 bail!(
-                    "arm {}: name `{}` must be non-empty letters, digits, `-`, `_` or `.`",
+                    "arm {}: name `{}` must be letters, digits, `-`, `_` or `.` (not only dots)",
                     k + 1,
                     arm.name
                 );
@@ -259,8 +259,11 @@ fn toml_str(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
 }
 
+/// A name that is safe as a file name: letters, digits, `-`, `_`, `.`, not only dots (`.`, `..`
+/// would name a directory outside the arm's own).
 fn valid_name(name: &str) -> bool {
-    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    name.chars().any(|c| c != '.')
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
 
 /// The value of dotted `key` in `config` as a number, if it is one.
@@ -315,6 +318,7 @@ set = ["safety.enabled=false"]
         let cases = [
             ("name = \"x\"\narms = []", "no [[arms]]"),
             ("name = \"x\"\n[[arms]]\nname = \"a b\"", "name `a b`"),
+            ("name = \"x\"\n[[arms]]\nname = \"..\"", "name `..`"),
             ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[arms]]\nname = \"a\"", "declared twice"),
             ("name = \"x\"\nbaseline = \"z\"\n[[arms]]\nname = \"a\"", "baseline `z`"),
             ("name = \"x\"\nmetrics = [\"speed\"]\n[[arms]]\nname = \"a\"", "unknown metric `speed`"),
