@@ -12,8 +12,8 @@ use serde_json::Value;
 /// Short episodes keep these tests fast in every profile.
 const SHORT: &[&str] = &["--set", "episode.steps=100"];
 
-/// Runs `rally ARGS` in `dir` with a closed stdin.
-fn rally(dir: &Path, args: &[&str]) -> Output {
+/// Runs `rally ARGS` in `dir` with a closed stdin (shared by the other binary tests).
+pub(crate) fn rally(dir: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_rally"))
         .args(args)
         .current_dir(dir)
@@ -23,7 +23,7 @@ fn rally(dir: &Path, args: &[&str]) -> Output {
 }
 
 /// Runs `rally ARGS`, asserts success, and returns stdout.
-fn ok(dir: &Path, args: &[&str]) -> String {
+pub(crate) fn ok(dir: &Path, args: &[&str]) -> String {
     let out = rally(dir, args);
     assert!(
         out.status.success(),

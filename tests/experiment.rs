@@ -3,7 +3,9 @@
 
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
+
+use crate::cli::rally;
 
 use rally::env::SwarmEnv;
 use rally::runner::experiment::{CliLayers, ExperimentSpec, PairRecord, pair_path};
@@ -35,10 +37,6 @@ kind = "curve"
 x = "policy.roles"
 metrics = ["reward"]
 "#;
-
-fn rally(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir).output().unwrap()
-}
 
 fn text(o: &Output) -> String {
     format!(

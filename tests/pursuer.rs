@@ -3,8 +3,8 @@
 //! directory, a bad `pursuer.checkpoint` is a one-line error, and the shipped checkpoint keeps the
 //! swarm under threat longer than the scripted greedy pursuer.
 
+use crate::cli::rally;
 use std::path::Path;
-use std::process::{Command, Stdio};
 
 use rally::config::Config;
 use rally::learn::PpoTrainer;
@@ -88,15 +88,6 @@ fn a_resumed_training_continues_bit_for_bit() {
     assert_eq!(csv.lines().count(), 4, "{csv}");
     assert!(csv.starts_with("update,env_steps,episode_return,threat_time,captures,"));
     assert!(a.path().join("curve.png").exists() && a.path().join("pursuer.toml").exists());
-}
-
-fn rally(dir: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::null())
-        .output()
-        .expect("cannot start the rally binary")
 }
 
 #[test]

@@ -2,33 +2,12 @@
 //! give byte-for-byte the unsharded run's results.json; gaps, overlaps and foreign runs are
 //! one-line errors.
 
+use crate::cli::{ok, rally};
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
 
 /// 5 episodes of 60 steps, seed 3: small, but enough to split unevenly.
 const RUN: &[&str] = &["eval", "--quiet", "--episodes", "5", "--seed", "3", "--set", "episode.steps=60"];
-
-fn rally(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::null())
-        .output()
-        .expect("cannot start the rally binary")
-}
-
-fn ok(dir: &Path, args: &[&str]) -> String {
-    let out = rally(dir, args);
-    assert!(
-        out.status.success(),
-        "rally {args:?} failed ({:?})\n--- stdout\n{}\n--- stderr\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
 
 fn eval(dir: &Path, out: &str, extra: &[&str]) {
     let mut args = RUN.to_vec();
