@@ -1,7 +1,7 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` -> `policy`/`record` -> `runner` -> `cli`,
+//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` -> `policy`/`record` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
 pub mod math;
@@ -15,6 +15,7 @@ pub mod llm;
 pub mod nn;
 pub mod policy;
 pub mod record;
+pub mod learn;
 pub mod runner;
 pub mod config;
 pub mod cli;

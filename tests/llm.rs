@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use rally::config::Config;
 use rally::env::{Role, SwarmEnv};
 use rally::llm::{BackendKind, CacheMode, Constrained, LlmConfig, LlmService, ReplayBook, Slot, Stage};
-use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, make_policy};
+use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, RoleSource, make_policy};
 use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
@@ -70,7 +70,8 @@ fn rally_with_the_rules_backend_decides_like_the_rules_policy() {
     // The rally pipeline with the built-in reasoner must reproduce the rules policy exactly:
     // the same sentences, parsed back through the tolerant readers, the same roles.
     let rules = config(8, 4, PolicyKind::Rules);
-    let rally = config(8, 4, PolicyKind::Rally);
+    let mut rally = config(8, 4, PolicyKind::Rally);
+    rally.policy.roles_from = RoleSource::Rules;
     let (_, a) = run(&rules, &LlmConfig::default());
     let (r, b) = run(&rally, &LlmConfig::default());
     assert_eq!(goals(&a), goals(&b));
@@ -368,7 +369,7 @@ fn replay_reproduces_a_recorded_run_without_a_server() {
     let replay =
         LlmConfig { backend: BackendKind::Replay, replay: "in-memory".into(), ..LlmConfig::default() };
     let service = Arc::new(LlmService::with_replay(&replay, &cfg.policy.rules, book).unwrap());
-    let factory = PolicyFactory::with_service(&cfg.policy, service, &cfg.env());
+    let factory = PolicyFactory::with_service(&cfg.policy, service, &cfg.env()).unwrap();
     let hits = server.hits();
     let (again, rounds2) = run_with(&cfg, &factory);
     assert_eq!(server.hits(), hits);

@@ -40,7 +40,9 @@ fn rally_eval_runs_the_llm_policies_offline_and_reports_llm_figures() {
     let tmp = tempfile::tempdir().unwrap();
     for (policy, calls) in [("rally", 16), ("one-stage", 8), ("ditto", 8), ("conavgpt", 2)] {
         let out = format!("run-{policy}");
-        let (stdout, _) = ok(tmp.path(), &["eval", "--policy", policy, "--roles", "4", "--out", &out], &[]);
+        // Four roles: the shipped role network has three, so the rules role rule stands in.
+        let args = ["eval", "--policy", policy, "--roles", "4", "--roles-from", "rules", "--out", &out];
+        let (stdout, _) = ok(tmp.path(), &args, &[]);
         assert!(stdout.contains(&format!("policy {policy}")), "{stdout}");
         assert!(
             stdout.contains(&format!("llm calls {}", 2 * calls)) && stdout.contains("llm fallbacks:"),

@@ -10,3 +10,4 @@ mod llm_real;
 mod mock_server;
 mod safety;
 mod record;
+mod rmix;

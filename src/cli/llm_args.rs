@@ -26,6 +26,14 @@ pub struct LlmArgs {
     /// [config default: 3].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
     pub roles: Option<u8>,
+    /// Role source of rally / one-stage (policy.roles_from): rmix (the role network) or rules
+    /// [config default: rmix].
+    #[arg(long = "roles-from", value_name = "SOURCE", value_parser = ["rmix", "rules"])]
+    pub roles_from: Option<String>,
+    /// RMIX checkpoint (policy.rmix_checkpoint), its .toml beside it [config default: the
+    /// shipped models/rmix.safetensors, built in].
+    #[arg(long = "rmix-checkpoint", value_name = "PATH")]
+    pub rmix_checkpoint: Option<String>,
 }
 
 impl LlmArgs {
@@ -50,6 +58,12 @@ impl LlmArgs {
         }
         if let Some(r) = self.roles {
             push("--roles", "policy.roles", toml::Value::Integer(i64::from(r)));
+        }
+        if let Some(r) = &self.roles_from {
+            push("--roles-from", "policy.roles_from", toml::Value::String(r.clone()));
+        }
+        if let Some(p) = &self.rmix_checkpoint {
+            push("--rmix-checkpoint", "policy.rmix_checkpoint", toml::Value::String(p.clone()));
         }
         out
     }

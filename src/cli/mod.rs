@@ -9,11 +9,13 @@ mod config;
 mod eval;
 mod llm_args;
 mod replay;
+mod train_rmix;
 
 pub use config::{ConfigArgs, run as run_config};
 pub use eval::{EvalArgs, Format, LiveAddr, run as run_eval};
 pub use llm_args::LlmArgs;
 pub use replay::{ReplayArgs, Size, run as run_replay};
+pub use train_rmix::{TrainArgs, run as run_train};
 
 use std::io;
 use std::path::PathBuf;
@@ -40,6 +42,10 @@ pub enum Command {
     Config(ConfigArgs),
     /// Read episode logs (MCAP): print the timeline and totals, re-check them, draw the episode.
     Replay(ReplayArgs),
+    /// Train the RMIX role network (offline buffer from episode logs, then online CTDE episodes).
+    TrainRmix(TrainArgs),
+    /// Train the CIHRL baseline's goal network (same trainer, goals as actions, no LLM).
+    TrainCihrl(TrainArgs),
 }
 
 /// Runs the parsed command line.
@@ -48,6 +54,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Config(args) => config::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
+        Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),
     }
 }
 
@@ -78,7 +86,7 @@ pub struct LayerArgs {
     /// Worker threads (eval.jobs), 0 = one per core [config default: 0].
     #[arg(long, value_name = "J", value_parser = whole)]
     pub jobs: Option<u64>,
-    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt [config default: rules].
+    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt, cihrl [config default: rules].
     #[arg(long, value_name = "NAME")]
     pub policy: Option<String>,
 }

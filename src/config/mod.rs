@@ -23,6 +23,7 @@ use sha2::{Digest, Sha256};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
+use crate::learn::RmixConfig;
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
@@ -70,6 +71,10 @@ pub struct Config {
     pub eval: EvalConfig,
     /// Episode logs (MCAP).
     pub record: RecordConfig,
+    /// The RMIX role-network trainer (`rally train-rmix`).
+    pub rmix: RmixConfig,
+    /// The CIHRL baseline's trainer (`rally train-cihrl`): the same keys, goals as actions.
+    pub cihrl: RmixConfig,
 }
 
 impl Config {

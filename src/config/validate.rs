@@ -198,6 +198,12 @@ impl Config {
         positive("reward.enemy_radius", r.enemy_radius)?;
         non_negative("reward.inactive_goal_urgency", r.inactive_goal_urgency)?;
 
+        for (section, t) in [("rmix", &self.rmix), ("cihrl", &self.cihrl)] {
+            if let Err((key, value, rule)) = t.check() {
+                fail(&format!("{section}.{key}"), value, rule)?;
+            }
+        }
+
         let pol = &self.policy;
         int_in("policy.roles", pol.roles, 1, 4)?;
         non_negative("policy.rules.urgency_weight", pol.rules.urgency_weight)?;

@@ -16,7 +16,7 @@ mod params;
 
 pub use adam::{Adam, AdamConfig};
 pub use mlp::{Activation, Mlp};
-pub use params::{ParamStore, checkpoint_config_path};
+pub use params::{ParamStore, checkpoint_config_path, load_tensors, save_tensors};
 
 pub use candle_core::{D, DType, Device, Tensor, Var, backprop::GradStore};
 pub use candle_nn::ops::{log_softmax, softmax_last_dim};

@@ -131,7 +131,25 @@ impl ParamStore {
     /// Reads `path` into this store; every tensor must be present with the same shape and the file
     /// may hold no other tensor.
     pub fn load(&self, path: &Path) -> NnResult<()> {
-        let mut tensors = load_tensors(path)?;
+        let tensors = load_tensors(path)?;
+        self.load_from(path, tensors, None)
+    }
+
+    /// Reads safetensors `bytes` (e.g. a checkpoint embedded with `include_bytes!`; `path` names
+    /// it in errors). With `prefix`, only the file's tensors whose names start with it count:
+    /// every tensor of this store must be among them, and no other tensor may carry the prefix
+    /// (a policy loads the `agent.` part of a checkpoint that also holds its training mixer).
+    pub fn load_bytes(&self, path: &Path, bytes: &[u8], prefix: Option<&str>) -> NnResult<()> {
+        let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
+        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+            .map_err(|e| bad(format!("is not a valid safetensors file: {e}")))?;
+        self.load_from(path, tensors, prefix)
+    }
+
+    fn load_from(&self, path: &Path, mut tensors: HashMap<String, Tensor>, prefix: Option<&str>) -> NnResult<()> {
+        if let Some(p) = prefix {
+            tensors.retain(|k, _| k.starts_with(p));
+        }
         let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
         for (name, var) in &self.vars {
             let value = tensors.remove(name).ok_or_else(|| {
@@ -154,7 +172,7 @@ impl ParamStore {
 }
 
 /// Writes named tensors as safetensors to `path` atomically (temp file + rename).
-pub(super) fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> NnResult<()> {
+pub fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> NnResult<()> {
     let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
     let views: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, v)| (k.as_str(), v)).collect();
     let bytes = safetensors::serialize(views, None).map_err(|e| bad(format!("cannot encode: {e}")))?;
@@ -162,7 +180,7 @@ pub(super) fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> N
 }
 
 /// Reads every tensor of a safetensors file.
-pub(super) fn load_tensors(path: &Path) -> NnResult<HashMap<String, Tensor>> {
+pub fn load_tensors(path: &Path) -> NnResult<HashMap<String, Tensor>> {
     let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
     candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)

@@ -19,6 +19,19 @@ pub enum PolicyKind {
     Ditto,
     /// CoNavGPT: one centralised call with the global state assigns every agent's goal.
     Conavgpt,
+    /// CIHRL-style homogeneous MARL: a learned shared goal network, no LLM, no roles.
+    Cihrl,
+}
+
+/// Where the role seam of `rally` and `one-stage` takes its roles from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RoleSource {
+    /// The RMIX role network, k_i = argmax_k Q_i(o_i, g'_i, k) (the paper's method).
+    #[default]
+    Rmix,
+    /// The rules reasoner's role rule (rank of the intent's score among the agents in reach).
+    Rules,
 }
 
 impl PolicyKind {
@@ -30,12 +43,18 @@ impl PolicyKind {
             PolicyKind::OneStage => "one-stage",
             PolicyKind::Ditto => "ditto",
             PolicyKind::Conavgpt => "conavgpt",
+            PolicyKind::Cihrl => "cihrl",
         }
     }
 
     /// Whether the policy asks the `[llm]` backend.
     pub fn uses_llm(self) -> bool {
-        !matches!(self, PolicyKind::Rules)
+        !matches!(self, PolicyKind::Rules | PolicyKind::Cihrl)
+    }
+
+    /// Whether the policy asks the role seam (and so uses `policy.roles_from`).
+    pub fn uses_role_seam(self) -> bool {
+        matches!(self, PolicyKind::Rally | PolicyKind::OneStage)
     }
 }
 
@@ -47,12 +66,26 @@ pub struct PolicyConfig {
     pub kind: PolicyKind,
     /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
     pub roles: usize,
+    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rmix.
+    pub roles_from: RoleSource,
+    /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
+    /// `models/rmix.safetensors`, built into the binary. Default "".
+    pub rmix_checkpoint: String,
+    /// CIHRL checkpoint for `kind = "cihrl"`; "" = the shipped `models/cihrl.safetensors`. Default "".
+    pub cihrl_checkpoint: String,
     /// The rules reasoner's scoring weights.
     pub rules: RulesConfig,
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        Self { kind: PolicyKind::Rules, roles: 3, rules: RulesConfig::default() }
+        Self {
+            kind: PolicyKind::Rules,
+            roles: 3,
+            roles_from: RoleSource::Rmix,
+            rmix_checkpoint: String::new(),
+            cihrl_checkpoint: String::new(),
+            rules: RulesConfig::default(),
+        }
     }
 }

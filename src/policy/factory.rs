@@ -1,14 +1,22 @@
 //! [`PolicyFactory`]: builds one policy per episode from the `[policy]` and `[llm]` sections,
-//! sharing a single [`LlmService`] (client, limits, cache) between all of a run's episodes.
+//! sharing a single [`LlmService`] (client, limits, cache) between all of a run's episodes, and
+//! the trained networks the policy needs (the RMIX role network for `rally` / `one-stage` with
+//! `roles_from = "rmix"`, the CIHRL goal network for `cihrl`), loaded once and checked against
+//! the run's observation layout.
 
 use std::sync::Arc;
 
 use crate::env::EnvConfig;
-use crate::llm::{LlmConfig, LlmError, LlmService, TaskFacts};
+use crate::llm::{LlmConfig, LlmService, TaskFacts};
 
+use super::checkpoint::{PolicyError, load_agent_net, run_scale};
+use super::cihrl::CihrlPolicy;
 use super::llm_policy::LlmPolicy;
+use super::qnet::{ActionKind, QNet};
+use super::rmix_roles::RmixRoles;
+use super::roles::RuleRoles;
 use super::rules::RulesPolicy;
-use super::{HighLevelPolicy, PolicyConfig};
+use super::{HighLevelPolicy, PolicyConfig, PolicyKind, RoleSource};
 
 /// The task constants the prompts state, from the environment's configuration.
 pub fn task_facts(env: &EnvConfig) -> TaskFacts {
@@ -20,25 +28,49 @@ pub fn task_facts(env: &EnvConfig) -> TaskFacts {
 }
 
 /// Makes the policies of a run.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct PolicyFactory {
     cfg: PolicyConfig,
     service: Option<Arc<LlmService>>,
     facts: TaskFacts,
+    env: EnvConfig,
+    net: Option<QNet>,
+}
+
+impl std::fmt::Debug for PolicyFactory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicyFactory").field("kind", &self.cfg.kind).field("net", &self.net.is_some()).finish()
+    }
 }
 
 impl PolicyFactory {
     /// A factory for `policy`; LLM policies get one service for `llm` (the cache is opened and
-    /// the client built here, so a bad cache path fails before any episode runs).
-    pub fn new(policy: &PolicyConfig, llm: &LlmConfig, env: &EnvConfig) -> Result<Self, LlmError> {
+    /// the client built here, so a bad cache path fails before any episode runs), and the
+    /// trained network the policy needs is loaded and checked here.
+    pub fn new(policy: &PolicyConfig, llm: &LlmConfig, env: &EnvConfig) -> Result<Self, PolicyError> {
         let service =
             if policy.kind.uses_llm() { Some(Arc::new(LlmService::new(llm, &policy.rules)?)) } else { None };
-        Ok(Self { cfg: policy.clone(), service, facts: task_facts(env) })
+        Self::build(policy, service, env)
     }
 
     /// A factory whose LLM policies ask `service` (e.g. a `replay` service).
-    pub fn with_service(policy: &PolicyConfig, service: Arc<LlmService>, env: &EnvConfig) -> Self {
-        Self { cfg: policy.clone(), service: Some(service), facts: task_facts(env) }
+    pub fn with_service(
+        policy: &PolicyConfig,
+        service: Arc<LlmService>,
+        env: &EnvConfig,
+    ) -> Result<Self, PolicyError> {
+        Self::build(policy, Some(service), env)
+    }
+
+    fn build(policy: &PolicyConfig, service: Option<Arc<LlmService>>, env: &EnvConfig) -> Result<Self, PolicyError> {
+        let net = if policy.kind == PolicyKind::Cihrl {
+            Some(load_agent_net(ActionKind::Goals, &policy.cihrl_checkpoint, env, policy.roles)?)
+        } else if policy.kind.uses_role_seam() && policy.roles_from == RoleSource::Rmix && policy.roles > 1 {
+            Some(load_agent_net(ActionKind::Roles, &policy.rmix_checkpoint, env, policy.roles)?)
+        } else {
+            None
+        };
+        Ok(Self { cfg: policy.clone(), service, facts: task_facts(env), env: env.clone(), net })
     }
 
     /// The shared service, for LLM policies.
@@ -46,10 +78,26 @@ impl PolicyFactory {
         self.service.as_ref()
     }
 
+    /// The trained network the policies use, if any.
+    pub fn net(&self) -> Option<&QNet> {
+        self.net.as_ref()
+    }
+
     /// A fresh policy for one episode.
     pub fn make(&self) -> Box<dyn HighLevelPolicy> {
-        match &self.service {
-            Some(s) if self.cfg.kind.uses_llm() => Box::new(LlmPolicy::new(&self.cfg, s.clone(), self.facts)),
+        let scale = run_scale(&self.env);
+        match (&self.service, &self.net) {
+            (_, Some(net)) if self.cfg.kind == PolicyKind::Cihrl => Box::new(CihrlPolicy::new(net.clone(), scale)),
+            (Some(s), net) if self.cfg.kind.uses_llm() => {
+                let policy = LlmPolicy::new(&self.cfg, s.clone(), self.facts);
+                match net {
+                    Some(net) if self.cfg.kind.uses_role_seam() => {
+                        let rules = RuleRoles::new(s.reasoner().clone());
+                        Box::new(policy.with_roles(Box::new(RmixRoles::new(net.clone(), scale, rules))))
+                    }
+                    _ => Box::new(policy),
+                }
+            }
             _ => Box::new(RulesPolicy::new(self.cfg.clone())),
         }
     }

@@ -1,19 +1,29 @@
 //! High-level policies pi_H behind one trait, [`HighLevelPolicy`]: every `decision_interval`
 //! steps each agent picks a goal in G (and, for role policies, a role) from what it may see.
 //!
-//! Rank 6: uses `env` and `llm`. Built in: `rules` (no LLM, the offline default); the LLM
+//! Rank 6: uses `env`, `llm` and `nn`. Built in: `rules` (no LLM, the offline default); the LLM
 //! policies `rally`, `one-stage`, `ditto` and `conavgpt` ([`LlmPolicy`]) ask the `[llm]` backend,
 //! which is the rules reasoner by default, so they too run offline unless told otherwise.
 
+mod checkpoint;
+mod cihrl;
 mod config;
 mod factory;
 mod llm_policy;
+mod qnet;
+mod rmix_roles;
 mod roles;
 mod rules;
 
-pub use config::{PolicyConfig, PolicyKind};
+pub use checkpoint::{
+    PolicyError, SHIPPED_CIHRL, SHIPPED_RMIX, from_parts, load_agent_net, run_scale, run_spec, section,
+};
+pub use cihrl::CihrlPolicy;
+pub use config::{PolicyConfig, PolicyKind, RoleSource};
 pub use factory::{PolicyFactory, task_facts};
 pub use llm_policy::LlmPolicy;
+pub use qnet::{ActionKind, FeatureScale, FeatureSpec, QNet, QNetConfig, argmax};
+pub use rmix_roles::RmixRoles;
 pub use roles::{RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
 
@@ -96,9 +106,13 @@ pub trait HighLevelPolicy: Send {
     }
 }
 
-/// The policy `cfg` names; LLM policies answer with the built-in `rules` backend (use a
-/// [`PolicyFactory`] for the `[llm]` section's backend).
+/// The policy `cfg` names for a run with the default environment layout; LLM policies answer
+/// with the built-in `rules` backend (use a [`PolicyFactory`] for the `[llm]` section's backend
+/// and another environment). Should a trained network not load, the rules policy stands in.
 pub fn make_policy(cfg: &PolicyConfig) -> Box<dyn HighLevelPolicy> {
+    if let Ok(f) = PolicyFactory::new(cfg, &LlmConfig::default(), &crate::env::EnvConfig::default()) {
+        return f.make();
+    }
     if cfg.kind.uses_llm() {
         // The rules backend with the built-in prompts cannot fail to build (a unit test loads them).
         if let Ok(s) = LlmService::new(&LlmConfig::default(), &cfg.rules) {

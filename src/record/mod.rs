@@ -17,6 +17,7 @@
 
 mod check;
 mod config;
+mod curves;
 mod encode;
 mod error;
 mod live;
@@ -34,6 +35,7 @@ mod writer;
 
 pub use check::{Check, Mismatch, Recomputed, check, recompute};
 pub use config::RecordConfig;
+pub use curves::{Curve, plot_curves};
 pub use encode::{AgentDecision, EpisodeEncoder, EpisodeMeta, EpisodeTotals, sim_nanos};
 pub use error::{ReadError, RecordError};
 pub use live::{DEFAULT_LIVE_ADDR, LiveFeed, LiveServer};

@@ -21,9 +21,10 @@ pub fn policy_factory(cfg: &Config) -> anyhow::Result<PolicyFactory> {
     if cfg.policy.kind.uses_llm() && cfg.llm.backend == BackendKind::Replay {
         let book = load_replay_book(Path::new(&cfg.llm.replay))?;
         let service = LlmService::with_replay(&cfg.llm, &cfg.policy.rules, book)?;
-        return Ok(PolicyFactory::with_service(&cfg.policy, Arc::new(service), &env));
+        return PolicyFactory::with_service(&cfg.policy, Arc::new(service), &env)
+            .context("cannot set up the policy");
     }
-    PolicyFactory::new(&cfg.policy, &cfg.llm, &env).context("cannot set up the LLM backend")
+    PolicyFactory::new(&cfg.policy, &cfg.llm, &env).context("cannot set up the policy")
 }
 
 /// The `.mcap` files `path` names: itself, or the ones directly inside it, sorted.

@@ -1,0 +1,81 @@
+//! `rally train-rmix` and `rally train-cihrl`: [`TrainArgs`] and `run`. The work is
+//! [`crate::runner::train_q`] (and [`crate::runner::compare_mixers`] for `--compare`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+
+use crate::config::{Sugar, resolve};
+use crate::policy::{ActionKind, section};
+use crate::runner::{TrainOptions, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, train_q};
+
+use super::LayerArgs;
+
+/// Flags of `train-rmix` / `train-cihrl`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The config layers ([rmix] / [cihrl] hold the trainer's keys).
+    #[command(flatten)]
+    pub layers: LayerArgs,
+    /// Run directory [default: runs/train-rmix-<UTC time> or runs/train-cihrl-<UTC time>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Episode logs (.mcap files or directories of them, from `eval --record` or `collect-gpt`)
+    /// whose recorded decisions seed the replay buffer before online training.
+    #[arg(long, value_name = "LOGS", num_args = 1..)]
+    pub offline: Vec<PathBuf>,
+    /// Continue the run in --out from its last checkpoint (exactly, as if never stopped).
+    #[arg(long, requires = "out")]
+    pub resume: bool,
+    /// Mixer (rmix.mixer / cihrl.mixer): rmix or vdn.
+    #[arg(long, value_name = "MIXER", value_parser = ["rmix", "vdn"])]
+    pub mixer: Option<String>,
+    /// Train both mixers with the same config into DIR/rmix and DIR/vdn and write
+    /// DIR/curves.csv and DIR/curves.png (the convergence comparison).
+    #[arg(long, conflicts_with_all = ["mixer", "resume"])]
+    pub compare: bool,
+    /// Threads for episodes and matrix products [default: 1; the machine is shared].
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub threads: u16,
+    /// No per-test lines on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `train-rmix` (`kind = Roles`) or `train-cihrl` (`kind = Goals`).
+pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
+    let name = section(kind);
+    let mut layers = args.layers.layers();
+    if let Some(m) = &args.mixer {
+        let key = format!("{name}.mixer");
+        layers.sugar.push(Sugar { flag: "--mixer".into(), key, value: toml::Value::String(m.clone()) });
+    }
+    let cfg = resolve(&layers)?;
+    let out = args.out.clone().unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), &format!("train-{name}")));
+    if !args.resume && !args.compare && checkpoint_path(&out, kind).exists() {
+        bail!("{} already holds a checkpoint: pass --resume to continue it, or another --out", out.display());
+    }
+    let opts = TrainOptions { kind: Some(kind), out: out.clone(), offline: args.offline.clone(), resume: args.resume, verbose: !args.quiet };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(usize::from(args.threads))
+        .thread_name(|i| format!("rally-train-{i}"))
+        .build()
+        .context("cannot start the training threads")?;
+    // Inside the pool, candle's matrix products share its threads instead of one per core.
+    let runs: Vec<TrainSummary> =
+        pool.install(|| if args.compare { compare_mixers(&cfg, &opts) } else { train_q(&cfg, &opts).map(|s| vec![s]) })?;
+    for r in &runs {
+        let best = r.rows.iter().map(|m| m.test_return).fold(f64::NEG_INFINITY, f64::max);
+        println!(
+            "{name} ({} mixer): test return {:.1} (untrained {:.1}, random actions {:.1}, best {:.1}); {} offline transitions; {:.0} s",
+            r.mixer, r.final_return, r.initial_return, r.random_return, best, r.offline_transitions, r.wall_seconds
+        );
+    }
+    if args.compare {
+        println!("curves: {} and {}", out.join("curves.csv").display(), out.join("curves.png").display());
+    } else {
+        println!("checkpoint: {} (+ .toml); metrics: {}", checkpoint_path(&out, kind).display(), out.join("metrics.csv").display());
+    }
+    Ok(())
+}

@@ -1,0 +1,321 @@
+//! The value-decomposition training loop of `rally train-rmix` and `rally train-cihrl`
+//! (Algorithm 1): seed the buffer from recorded episodes (optional), then alternate online
+//! episodes with epsilon-greedy actions (roles for RMIX inside the two-stage `rally` policy,
+//! goals for CIHRL) and `updates_per_episode` TD updates; every `test_interval` decision steps run
+//! the greedy policy on fixed test seeds, append a metrics row, and write a checkpoint, the
+//! metrics CSV and the learning-curve PNG.
+//!
+//! Episodes and updates run in phases on the calling thread (call it inside a one-thread rayon
+//! pool to keep candle's matmuls on that thread too). Every draw comes from a seeded stream keyed
+//! by the episode or update index, so a run resumed from its last checkpoint continues exactly
+//! as the uninterrupted run would.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::env::SwarmEnv;
+use crate::fsio::write_atomic;
+use crate::learn::{QLearner, ReplayBuffer, RmixConfig, UpdateStats, side_path};
+use crate::llm::LlmService;
+use crate::nn::{load_tensors, save_tensors};
+use crate::policy::{
+    ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, RmixRoles, RuleRoles, run_scale,
+    run_spec, section, task_facts,
+};
+use crate::rng::{Rng, Stream, substream};
+
+use super::episode::{make_pursuer, run_episode};
+use super::transitions::{TransitionCollector, expand_logs, offline_transitions};
+
+/// Training episodes use seeds `seed + TRAIN_SEEDS + e`, test episodes `seed + TEST_SEEDS + k`:
+/// both far from the evaluation seeds `seed + k`.
+pub const TRAIN_SEEDS: u64 = 1_000_000;
+/// See [`TRAIN_SEEDS`].
+pub const TEST_SEEDS: u64 = 500_000;
+
+/// How to run a training (what the config does not say).
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    /// RMIX (roles) or CIHRL (goals).
+    pub kind: Option<ActionKind>,
+    /// Run directory: checkpoint, metrics.csv, curve.png, train_state.json.
+    pub out: PathBuf,
+    /// Episode logs (files or directories) whose decisions seed the buffer.
+    pub offline: Vec<PathBuf>,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// Print a line per test on stderr.
+    pub verbose: bool,
+}
+
+/// One row of `metrics.csv`, written at every test.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Online decision steps so far (pymarl's t_env).
+    pub t_env: u64,
+    /// Training episodes so far.
+    pub episode: u64,
+    /// Updates so far.
+    pub updates: u64,
+    /// Exploration rate at this point.
+    pub epsilon: f64,
+    /// Mean TD loss of the updates since the last row (NaN before the first update).
+    pub td_loss: f64,
+    /// Mean Q_tot of those updates.
+    pub q_tot: f64,
+    /// Mean gradient norm of those updates.
+    pub grad_norm: f64,
+    /// Mean episode reward of the training episodes since the last row.
+    pub train_return: f64,
+    /// Mean episode reward of the greedy policy on the test seeds.
+    pub test_return: f64,
+}
+
+/// The run's summary (`train_state.json`) and the trainer's counters (for `--resume`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// "rmix" or "cihrl".
+    pub trainer: String,
+    /// The mixer ("rmix" or "vdn").
+    pub mixer: String,
+    /// Transitions seeded from episode logs.
+    pub offline_transitions: u64,
+    /// Test return of uniformly random actions (the baseline a learned policy must beat).
+    pub random_return: f64,
+    /// Test return of the untrained greedy network.
+    pub initial_return: f64,
+    /// Test return at the end.
+    pub final_return: f64,
+    /// Every metrics row.
+    pub rows: Vec<MetricsRow>,
+    /// Wall-clock seconds of training (not a result: differs run to run).
+    pub wall_seconds: f64,
+}
+
+/// The file names of a run directory.
+pub fn checkpoint_path(out: &Path, kind: ActionKind) -> PathBuf {
+    out.join(format!("{}.safetensors", section(kind)))
+}
+
+struct Trainer<'a> {
+    cfg: &'a Config,
+    tcfg: &'a RmixConfig,
+    kind: ActionKind,
+    learner: QLearner,
+    service: Option<Arc<LlmService>>,
+    policy_cfg: PolicyConfig,
+}
+
+impl Trainer<'_> {
+    fn policy(&self, epsilon: f64, rng: Rng) -> Box<dyn HighLevelPolicy> {
+        let scale = run_scale(&self.cfg.env());
+        let net = self.learner.agent().clone();
+        match &self.service {
+            Some(s) => {
+                let rules = RuleRoles::new(s.reasoner().clone());
+                let roles = RmixRoles::new(net, scale, rules).exploring(epsilon, rng);
+                let p = LlmPolicy::new(&self.policy_cfg, s.clone(), task_facts(&self.cfg.env()));
+                Box::new(p.with_roles(Box::new(roles)))
+            }
+            None => Box::new(CihrlPolicy::new(net, scale).exploring(epsilon, rng)),
+        }
+    }
+
+    fn collector(&self) -> TransitionCollector {
+        let env = self.cfg.env();
+        let spec = run_spec(self.kind, &env, self.cfg.policy.roles, self.tcfg.agent.agent_id);
+        TransitionCollector::new(spec, run_scale(&env), self.cfg.policy.roles, self.cfg.comm.hops, self.tcfg.reward_scale)
+    }
+
+    /// One episode of `seed`; its reward and transitions.
+    fn episode(&self, seed: u64, epsilon: f64, rng: Rng) -> (f64, TransitionCollector) {
+        let mut policy = self.policy(epsilon, rng);
+        let mut pursuer = make_pursuer(self.cfg.pursuer.kind);
+        let mut c = self.collector();
+        let r = run_episode(&self.cfg.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut c);
+        (r.reward, c)
+    }
+
+    /// Mean reward on the test seeds with exploration `epsilon` (0 = greedy).
+    fn test(&self, epsilon: f64) -> f64 {
+        let n = self.tcfg.test_nepisode.max(1);
+        let total: f64 = (0..n as u64)
+            .map(|k| {
+                let rng = substream(self.cfg.seed, Stream::Learn, 3_000_000_000 + k);
+                self.episode(self.cfg.seed.wrapping_add(TEST_SEEDS + k), epsilon, rng).0
+            })
+            .sum();
+        total / n as f64
+    }
+}
+
+/// Trains the RMIX role network (or, with `opts.kind = Goals`, the CIHRL goal network) as
+/// `cfg` says; returns the summary. Writes into `opts.out`: `NAME.safetensors` + `NAME.toml`
+/// (what `--rmix-checkpoint` / `policy.cihrl_checkpoint` load), the resume state beside it,
+/// `metrics.csv`, `curve.png` and `train_state.json` (the summary, also what `--resume` reads).
+pub fn train_q(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainSummary> {
+    let kind = opts.kind.unwrap_or(ActionKind::Roles);
+    let tcfg = if kind == ActionKind::Roles { &cfg.rmix } else { &cfg.cihrl };
+    if kind == ActionKind::Roles && cfg.policy.roles < 2 {
+        bail!("policy.roles = {}: with one role there is no role to learn", cfg.policy.roles);
+    }
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("cannot create {}", opts.out.display()))?;
+    let env = cfg.env();
+    let n = cfg.uav.count;
+    let state_dim = SwarmEnv::new(env.clone(), cfg.seed).state_dim();
+    let spec = run_spec(kind, &env, cfg.policy.roles, tcfg.agent.agent_id);
+    let learner = QLearner::new(tcfg, spec, n, state_dim, cfg.seed).context("cannot build the networks")?;
+    let mut buffer = ReplayBuffer::new(tcfg.buffer_size, state_dim, n, spec.dim());
+    let service = match kind {
+        ActionKind::Roles => Some(Arc::new(
+            LlmService::new(&cfg.llm, &cfg.policy.rules).context("cannot set up the LLM backend")?,
+        )),
+        ActionKind::Goals => None,
+    };
+    let policy_cfg = PolicyConfig { kind: PolicyKind::Rally, ..cfg.policy.clone() };
+    let mut tr = Trainer { cfg, tcfg, kind, learner, service, policy_cfg };
+    let ckpt = checkpoint_path(&opts.out, kind);
+    let state_path = opts.out.join("train_state.json");
+    let start = Instant::now();
+    let mut summary = if opts.resume {
+        let text = std::fs::read_to_string(&state_path)
+            .with_context(|| format!("cannot resume: no {} (was the run started with this --out?)", state_path.display()))?;
+        let s: TrainSummary = serde_json::from_str(&text).with_context(|| format!("{} is damaged", state_path.display()))?;
+        tr.learner.load(&ckpt).with_context(|| format!("cannot resume from {}", ckpt.display()))?;
+        let tensors = load_tensors(&side_path(&ckpt, "buffer"))?;
+        let map = tensors.into_iter().collect();
+        buffer.from_tensors(&map).with_context(|| format!("the replay buffer beside {} does not fit this config", ckpt.display()))?;
+        s
+    } else {
+        let mut s = TrainSummary {
+            trainer: section(kind).to_string(),
+            mixer: tcfg.mixer.name().to_string(),
+            ..TrainSummary::default()
+        };
+        for f in expand_logs(&opts.offline)? {
+            for t in offline_transitions(&f, cfg, kind)? {
+                buffer.push(&t);
+                s.offline_transitions += 1;
+            }
+        }
+        s.random_return = tr.test(1.0);
+        s.initial_return = tr.test(0.0);
+        s.rows.push(MetricsRow {
+            epsilon: tcfg.epsilon(0),
+            td_loss: f64::NAN,
+            q_tot: f64::NAN,
+            grad_norm: f64::NAN,
+            train_return: f64::NAN,
+            test_return: s.initial_return,
+            ..MetricsRow::default()
+        });
+        s
+    };
+    let wall0 = summary.wall_seconds;
+    let last = summary.rows.last().cloned().unwrap_or_default();
+    let (mut t, mut episode) = (last.t_env, last.episode);
+    let mut stats: Vec<UpdateStats> = Vec::new();
+    let mut returns: Vec<f64> = Vec::new();
+    let mut next_test = (t / tcfg.test_interval + 1) * tcfg.test_interval;
+    if opts.verbose {
+        eprintln!(
+            "{}: random {:.0}, untrained {:.0}; {} offline transitions; t_env {t} of {}",
+            section(kind),
+            summary.random_return,
+            summary.initial_return,
+            summary.offline_transitions,
+            tcfg.t_max
+        );
+    }
+    while t < tcfg.t_max {
+        let eps = tcfg.epsilon(t);
+        let rng = substream(cfg.seed, Stream::Learn, 1_000_000 + episode);
+        let (reward, c) = tr.episode(cfg.seed.wrapping_add(TRAIN_SEEDS + episode), eps, rng);
+        for x in &c.transitions {
+            buffer.push(x);
+        }
+        t += (c.transitions.len() + c.skipped) as u64;
+        episode += 1;
+        returns.push(reward);
+        if buffer.len() >= tcfg.batch_size.min(buffer.capacity()) {
+            for _ in 0..tcfg.updates_per_episode {
+                let mut rng = substream(cfg.seed, Stream::Learn, 2_000_000_000 + tr.learner.updates());
+                let batch = buffer.sample(tcfg.batch_size, &mut rng);
+                stats.push(tr.learner.update(&batch).context("a training update failed")?);
+            }
+        }
+        if t >= next_test || t >= tcfg.t_max {
+            next_test = (t / tcfg.test_interval + 1) * tcfg.test_interval;
+            let mean = |f: fn(&UpdateStats) -> f64| {
+                if stats.is_empty() { f64::NAN } else { stats.iter().map(f).sum::<f64>() / stats.len() as f64 }
+            };
+            let row = MetricsRow {
+                t_env: t,
+                episode,
+                updates: tr.learner.updates(),
+                epsilon: tcfg.epsilon(t),
+                td_loss: mean(|s| s.loss),
+                q_tot: mean(|s| s.q_tot),
+                grad_norm: mean(|s| s.grad_norm),
+                train_return: returns.iter().sum::<f64>() / returns.len().max(1) as f64,
+                test_return: tr.test(0.0),
+            };
+            if opts.verbose {
+                eprintln!(
+                    "t_env {:>7} | ep {:>5} | eps {:.3} | td {:.4} | q_tot {:8.3} | train {:9.0} | test {:9.0} | {:.0} s",
+                    row.t_env, row.episode, row.epsilon, row.td_loss, row.q_tot, row.train_return, row.test_return,
+                    start.elapsed().as_secs_f64()
+                );
+            }
+            summary.final_return = row.test_return;
+            summary.rows.push(row);
+            stats.clear();
+            returns.clear();
+            summary.wall_seconds = wall0 + start.elapsed().as_secs_f64();
+            save(cfg, &tr.learner, &buffer, &summary, &opts.out, kind)?;
+        }
+    }
+    if summary.rows.len() == 1 {
+        summary.final_return = summary.initial_return;
+        save(cfg, &tr.learner, &buffer, &summary, &opts.out, kind)?;
+    }
+    Ok(summary)
+}
+
+/// Checkpoint, resume state, metrics CSV, curve PNG and summary.
+fn save(
+    cfg: &Config,
+    learner: &QLearner,
+    buffer: &ReplayBuffer,
+    summary: &TrainSummary,
+    out: &Path,
+    kind: ActionKind,
+) -> anyhow::Result<()> {
+    let ckpt = checkpoint_path(out, kind);
+    learner.save(&ckpt, true).context("cannot write the checkpoint")?;
+    save_tensors(&side_path(&ckpt, "buffer"), &buffer.to_tensors()?).context("cannot write the replay buffer")?;
+    let toml = crate::nn::checkpoint_config_path(&ckpt);
+    write_atomic(&toml, cfg.to_toml_string().as_bytes()).with_context(|| format!("cannot write {}", toml.display()))?;
+    let json = serde_json::to_string_pretty(summary)? + "\n";
+    write_atomic(&out.join("train_state.json"), json.as_bytes()).context("cannot write train_state.json")?;
+    write_atomic(&out.join("metrics.csv"), metrics_csv(&summary.rows).as_bytes()).context("cannot write metrics.csv")?;
+    super::train_plot::plot_run(&out.join("curve.png"), std::slice::from_ref(summary))?;
+    Ok(())
+}
+
+/// The metrics rows as CSV with a header line.
+pub fn metrics_csv(rows: &[MetricsRow]) -> String {
+    let mut s = String::from("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n");
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{}\n",
+            r.t_env, r.episode, r.updates, r.epsilon, r.td_loss, r.q_tot, r.grad_norm, r.train_return, r.test_return
+        ));
+    }
+    s
+}

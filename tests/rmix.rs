@@ -1,0 +1,133 @@
+//! RMIX / VDN / CIHRL training end to end on short seeded runs: a run lowers its TD loss and its
+//! greedy roles beat uniformly random roles on the fixed test seeds; `--resume` continues
+//! exactly; recorded episodes seed the buffer; the trained checkpoint drives `eval`; the
+//! comparison command writes both curves.
+
+use std::path::Path;
+use std::process::Command;
+
+use rally::config::Config;
+use rally::policy::ActionKind;
+use rally::runner::{TrainOptions, TrainSummary, train_q};
+
+/// A small, fast setting: 8 UAVs, 4 decisions per episode.
+fn small() -> Config {
+    let mut cfg = Config { seed: 5, ..Config::default() };
+    cfg.episode.steps = 200;
+    for t in [&mut cfg.rmix, &mut cfg.cihrl] {
+        t.batch_size = 64;
+        t.buffer_size = 2000;
+        t.t_max = 480;
+        t.test_interval = 160;
+        t.test_nepisode = 6;
+        t.epsilon_anneal_time = 300;
+        t.updates_per_episode = 6;
+        t.lr = 1e-3;
+    }
+    cfg
+}
+
+fn train(cfg: &Config, out: &Path, kind: ActionKind, resume: bool) -> TrainSummary {
+    let opts = TrainOptions { kind: Some(kind), out: out.to_path_buf(), resume, ..TrainOptions::default() };
+    train_q(cfg, &opts).unwrap()
+}
+
+#[test]
+fn a_short_rmix_run_lowers_td_loss_and_beats_random_roles() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(&small(), dir.path(), ActionKind::Roles, false);
+    let losses: Vec<f64> = s.rows.iter().map(|r| r.td_loss).filter(|l| l.is_finite()).collect();
+    assert!(losses.len() >= 2, "{:?}", s.rows);
+    assert!(losses.last() < losses.first(), "TD loss did not fall: {losses:?}");
+    // Rewards are negative; "beats" = at least 2% less negative than uniformly random roles.
+    let margin = 0.02 * s.random_return.abs();
+    assert!(
+        s.final_return > s.random_return + margin,
+        "greedy {:.0} vs random roles {:.0} (margin {margin:.0})",
+        s.final_return,
+        s.random_return
+    );
+    for f in ["rmix.safetensors", "rmix.toml", "metrics.csv", "curve.png", "train_state.json"] {
+        assert!(dir.path().join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + s.rows.len());
+    assert!(csv.starts_with("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return"));
+}
+
+#[test]
+fn a_resumed_run_continues_exactly() {
+    let mut cfg = small();
+    cfg.rmix.t_max = 320;
+    cfg.rmix.test_nepisode = 1;
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let whole = train(&cfg, a.path(), ActionKind::Roles, false);
+    let mut half = cfg.clone();
+    half.rmix.t_max = 160;
+    train(&half, b.path(), ActionKind::Roles, false);
+    let resumed = train(&cfg, b.path(), ActionKind::Roles, true);
+    let key = |s: &TrainSummary| s.rows.iter().map(|r| format!("{r:?}")).collect::<Vec<_>>();
+    assert_eq!(key(&whole), key(&resumed));
+    let w = |d: &Path| std::fs::read(d.join("rmix.safetensors")).unwrap();
+    assert_eq!(w(a.path()), w(b.path()), "the resumed run's weights differ");
+}
+
+#[test]
+fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
+    let dir = tempfile::tempdir().unwrap();
+    let rally = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir.path()).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let steps = "episode.steps=100";
+    let (code, _, err) =
+        rally(&["eval", "--policy", "rally", "--episodes", "2", "--set", steps, "--record", "logs", "--out", "ev", "--quiet"]);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, out, err) = rally(&[
+        "train-rmix", "--offline", "logs", "--out", "tr", "--quiet", "--set", steps, "--set", "rmix.t_max=8",
+        "--set", "rmix.test_interval=8", "--set", "rmix.test_nepisode=1", "--set", "rmix.batch_size=4",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    // 2 episodes x 2 decisions.
+    assert!(out.contains("4 offline transitions"), "{out}");
+    let (code, out, err) = rally(&[
+        "eval", "--policy", "rally", "--episodes", "1", "--set", steps, "--rmix-checkpoint", "tr/rmix.safetensors",
+        "--out", "ev2",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("policy rally"), "{out}");
+    // A checkpoint for another role count is refused in one line.
+    let (code, _, err) = rally(&["eval", "--policy", "rally", "--roles", "4", "--rmix-checkpoint", "tr/rmix.safetensors"]);
+    assert_eq!(code, Some(2));
+    assert!(err.lines().count() == 1 && err.contains("policy.roles = 3") && err.contains("--roles-from rules"), "{err}");
+    let (code, _, err) = rally(&["eval", "--policy", "rally", "--rmix-checkpoint", "nowhere.safetensors"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("nowhere.safetensors"), "{err}");
+    // The comparison writes both curves.
+    let (code, _, err) = rally(&[
+        "train-rmix", "--compare", "--out", "cmp", "--quiet", "--set", steps, "--set", "rmix.t_max=8",
+        "--set", "rmix.test_interval=4", "--set", "rmix.test_nepisode=1", "--set", "rmix.batch_size=4",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let csv = std::fs::read_to_string(dir.path().join("cmp/curves.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.contains(",rmix,")) && csv.lines().any(|l| l.contains(",vdn,")), "{csv}");
+    assert!(dir.path().join("cmp/curves.png").is_file());
+}
+
+#[test]
+fn cihrl_trains_on_goals_and_runs_as_a_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = small();
+    cfg.cihrl.t_max = 160;
+    cfg.cihrl.test_nepisode = 1;
+    let s = train(&cfg, dir.path(), ActionKind::Goals, false);
+    assert_eq!(s.trainer, "cihrl");
+    assert!(s.rows.last().unwrap().updates > 0);
+    let mut eval = cfg.clone();
+    eval.policy.kind = rally::policy::PolicyKind::Cihrl;
+    eval.policy.cihrl_checkpoint = dir.path().join("cihrl.safetensors").display().to_string();
+    eval.eval.episodes = 1;
+    let r = rally::runner::evaluate(&eval, &rally::runner::EvalOptions { quiet: true }).unwrap();
+    assert_eq!(r.policy, "cihrl");
+    assert!(r.episodes[0].llm.calls == 0 && r.episodes[0].decisions == 4);
+}
