@@ -6,14 +6,15 @@
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rand::RngExt;
 use rally::learn::{MixerKind, QLearner, ReplayBuffer, RmixConfig, Transition};
 use rally::policy::{ActionKind, FeatureSpec};
 use rally::rng::{Stream, substream};
+use rand::RngExt;
 
 fn bench(c: &mut Criterion) {
     let (agents, state_dim) = (8, 4 * 8 + 4 + 6);
-    let spec = FeatureSpec { kind: ActionKind::Roles, targets: 2, rays: 8, goals: 9, agents: None, actions: 3 };
+    let spec =
+        FeatureSpec { kind: ActionKind::Roles, targets: 2, rays: 8, goals: 9, agents: None, actions: 3 };
     let mut rng = substream(0, Stream::Learn, 7);
     let mut buffer = ReplayBuffer::new(4096, state_dim, agents, spec.dim());
     for _ in 0..4096 {
@@ -33,7 +34,9 @@ fn bench(c: &mut Criterion) {
         let cfg = RmixConfig { mixer, ..RmixConfig::default() };
         let mut learner = QLearner::new(&cfg, spec, agents, state_dim, 0).unwrap();
         let batch = buffer.sample(256, &mut substream(0, Stream::Learn, 8));
-        c.bench_function(&format!("{}_update_b256_n8", mixer.name()), |b| b.iter(|| learner.update(&batch).unwrap()));
+        c.bench_function(&format!("{}_update_b256_n8", mixer.name()), |b| {
+            b.iter(|| learner.update(&batch).unwrap())
+        });
     }
 }
 

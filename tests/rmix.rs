@@ -52,7 +52,9 @@ fn a_short_rmix_run_lowers_td_loss_and_beats_random_roles() {
     }
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + s.rows.len());
-    assert!(csv.starts_with("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return"));
+    assert!(
+        csv.starts_with("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return")
+    );
 }
 
 #[test]
@@ -76,37 +78,94 @@ fn a_resumed_run_continues_exactly() {
 fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     let dir = tempfile::tempdir().unwrap();
     let rally = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir.path()).output().unwrap();
-        (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+        let out =
+            Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir.path()).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
     };
     let steps = "episode.steps=100";
-    let (code, _, err) =
-        rally(&["eval", "--policy", "rally", "--episodes", "2", "--set", steps, "--record", "logs", "--out", "ev", "--quiet"]);
+    let (code, _, err) = rally(&[
+        "eval",
+        "--policy",
+        "rally",
+        "--episodes",
+        "2",
+        "--set",
+        steps,
+        "--record",
+        "logs",
+        "--out",
+        "ev",
+        "--quiet",
+    ]);
     assert_eq!(code, Some(0), "{err}");
     let (code, out, err) = rally(&[
-        "train-rmix", "--offline", "logs", "--out", "tr", "--quiet", "--set", steps, "--set", "rmix.t_max=8",
-        "--set", "rmix.test_interval=8", "--set", "rmix.test_nepisode=1", "--set", "rmix.batch_size=4",
+        "train-rmix",
+        "--offline",
+        "logs",
+        "--out",
+        "tr",
+        "--quiet",
+        "--set",
+        steps,
+        "--set",
+        "rmix.t_max=8",
+        "--set",
+        "rmix.test_interval=8",
+        "--set",
+        "rmix.test_nepisode=1",
+        "--set",
+        "rmix.batch_size=4",
     ]);
     assert_eq!(code, Some(0), "{err}");
     // 2 episodes x 2 decisions.
     assert!(out.contains("4 offline transitions"), "{out}");
     let (code, out, err) = rally(&[
-        "eval", "--policy", "rally", "--episodes", "1", "--set", steps, "--rmix-checkpoint", "tr/rmix.safetensors",
-        "--out", "ev2",
+        "eval",
+        "--policy",
+        "rally",
+        "--episodes",
+        "1",
+        "--set",
+        steps,
+        "--rmix-checkpoint",
+        "tr/rmix.safetensors",
+        "--out",
+        "ev2",
     ]);
     assert_eq!(code, Some(0), "{err}");
     assert!(out.contains("policy rally"), "{out}");
     // A checkpoint for another role count is refused in one line.
-    let (code, _, err) = rally(&["eval", "--policy", "rally", "--roles", "4", "--rmix-checkpoint", "tr/rmix.safetensors"]);
+    let (code, _, err) =
+        rally(&["eval", "--policy", "rally", "--roles", "4", "--roles-from", "rmix", "--rmix-checkpoint", "tr/rmix.safetensors"]);
     assert_eq!(code, Some(2));
-    assert!(err.lines().count() == 1 && err.contains("policy.roles = 3") && err.contains("--roles-from rules"), "{err}");
-    let (code, _, err) = rally(&["eval", "--policy", "rally", "--rmix-checkpoint", "nowhere.safetensors"]);
+    assert!(
+        err.lines().count() == 1 && err.contains("policy.roles = 3") && err.contains("--roles-from rules"),
+        "{err}"
+    );
+    let (code, _, err) = rally(&["eval", "--policy", "rally", "--roles-from", "rmix", "--rmix-checkpoint", "nowhere.safetensors"]);
     assert_eq!(code, Some(2));
     assert!(err.contains("nowhere.safetensors"), "{err}");
     // The comparison writes both curves.
     let (code, _, err) = rally(&[
-        "train-rmix", "--compare", "--out", "cmp", "--quiet", "--set", steps, "--set", "rmix.t_max=8",
-        "--set", "rmix.test_interval=4", "--set", "rmix.test_nepisode=1", "--set", "rmix.batch_size=4",
+        "train-rmix",
+        "--compare",
+        "--out",
+        "cmp",
+        "--quiet",
+        "--set",
+        steps,
+        "--set",
+        "rmix.t_max=8",
+        "--set",
+        "rmix.test_interval=4",
+        "--set",
+        "rmix.test_nepisode=1",
+        "--set",
+        "rmix.batch_size=4",
     ]);
     assert_eq!(code, Some(0), "{err}");
     let csv = std::fs::read_to_string(dir.path().join("cmp/curves.csv")).unwrap();

@@ -27,7 +27,7 @@ pub struct LlmArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
     pub roles: Option<u8>,
     /// Role source of rally / one-stage (policy.roles_from): rmix (the role network) or rules
-    /// [config default: rmix].
+    /// [config default: rules].
     #[arg(long = "roles-from", value_name = "SOURCE", value_parser = ["rmix", "rules"])]
     pub roles_from: Option<String>,
     /// RMIX checkpoint (policy.rmix_checkpoint), its .toml beside it [config default: the

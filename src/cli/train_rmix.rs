@@ -52,30 +52,50 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
         layers.sugar.push(Sugar { flag: "--mixer".into(), key, value: toml::Value::String(m.clone()) });
     }
     let cfg = resolve(&layers)?;
-    let out = args.out.clone().unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), &format!("train-{name}")));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), &format!("train-{name}")));
     if !args.resume && !args.compare && checkpoint_path(&out, kind).exists() {
         bail!("{} already holds a checkpoint: pass --resume to continue it, or another --out", out.display());
     }
-    let opts = TrainOptions { kind: Some(kind), out: out.clone(), offline: args.offline.clone(), resume: args.resume, verbose: !args.quiet };
+    let opts = TrainOptions {
+        kind: Some(kind),
+        out: out.clone(),
+        offline: args.offline.clone(),
+        resume: args.resume,
+        verbose: !args.quiet,
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(usize::from(args.threads))
         .thread_name(|i| format!("rally-train-{i}"))
         .build()
         .context("cannot start the training threads")?;
     // Inside the pool, candle's matrix products share its threads instead of one per core.
-    let runs: Vec<TrainSummary> =
-        pool.install(|| if args.compare { compare_mixers(&cfg, &opts) } else { train_q(&cfg, &opts).map(|s| vec![s]) })?;
+    let runs: Vec<TrainSummary> = pool.install(|| {
+        if args.compare { compare_mixers(&cfg, &opts) } else { train_q(&cfg, &opts).map(|s| vec![s]) }
+    })?;
     for r in &runs {
         let best = r.rows.iter().map(|m| m.test_return).fold(f64::NEG_INFINITY, f64::max);
         println!(
             "{name} ({} mixer): test return {:.1} (untrained {:.1}, random actions {:.1}, best {:.1}); {} offline transitions; {:.0} s",
-            r.mixer, r.final_return, r.initial_return, r.random_return, best, r.offline_transitions, r.wall_seconds
+            r.mixer,
+            r.final_return,
+            r.initial_return,
+            r.random_return,
+            best,
+            r.offline_transitions,
+            r.wall_seconds
         );
     }
     if args.compare {
         println!("curves: {} and {}", out.join("curves.csv").display(), out.join("curves.png").display());
     } else {
-        println!("checkpoint: {} (+ .toml); metrics: {}", checkpoint_path(&out, kind).display(), out.join("metrics.csv").display());
+        println!(
+            "checkpoint: {} (+ .toml); metrics: {}",
+            checkpoint_path(&out, kind).display(),
+            out.join("metrics.csv").display()
+        );
     }
     Ok(())
 }

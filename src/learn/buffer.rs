@@ -277,7 +277,10 @@ mod tests {
         let mut c = ReplayBuffer::new(3, 2, 1, 3);
         c.from_tensors(&b.to_tensors().unwrap()).unwrap();
         assert_eq!((c.len(), c.pushed()), (3, 4));
-        assert_eq!((0..3).map(|k| c.get(k)).collect::<Vec<_>>(), (0..3).map(|k| b.get(k)).collect::<Vec<_>>());
+        assert_eq!(
+            (0..3).map(|k| c.get(k)).collect::<Vec<_>>(),
+            (0..3).map(|k| b.get(k)).collect::<Vec<_>>()
+        );
         assert!(ReplayBuffer::new(4, 2, 1, 3).from_tensors(&b.to_tensors().unwrap()).is_none());
     }
 }

@@ -139,7 +139,11 @@ impl RmixConfig {
         }
         let t = self.target_update_interval_or_tau;
         if !(t.is_finite() && t > 0.0 && (t <= 1.0 || t.fract() == 0.0)) {
-            return bad("target_update_interval_or_tau", t.to_string(), "a tau in (0, 1] or a whole interval >= 1");
+            return bad(
+                "target_update_interval_or_tau",
+                t.to_string(),
+                "a tau in (0, 1] or a whole interval >= 1",
+            );
         }
         if !unit(self.epsilon_start) {
             return bad("epsilon_start", self.epsilon_start.to_string(), "in [0, 1]");
@@ -154,7 +158,11 @@ impl RmixConfig {
             return bad("reward_scale", self.reward_scale.to_string(), "finite and > 0");
         }
         if self.agent.hidden.is_empty() || self.agent.hidden.iter().any(|&h| !(1..=4096).contains(&h)) {
-            return bad("agent.hidden", format!("{:?}", self.agent.hidden), "a non-empty list of widths in [1, 4096]");
+            return bad(
+                "agent.hidden",
+                format!("{:?}", self.agent.hidden),
+                "a non-empty list of widths in [1, 4096]",
+            );
         }
         Ok(())
     }
@@ -166,7 +174,12 @@ mod tests {
 
     #[test]
     fn epsilon_falls_linearly_then_stays() {
-        let c = RmixConfig { epsilon_start: 1.0, epsilon_finish: 0.1, epsilon_anneal_time: 100, ..Default::default() };
+        let c = RmixConfig {
+            epsilon_start: 1.0,
+            epsilon_finish: 0.1,
+            epsilon_anneal_time: 100,
+            ..Default::default()
+        };
         assert_eq!(c.epsilon(0), 1.0);
         assert!((c.epsilon(50) - 0.55).abs() < 1e-12);
         assert_eq!(c.epsilon(100), 0.1);

@@ -57,7 +57,13 @@ pub struct QLearner {
 impl QLearner {
     /// Fresh networks drawn from `seed`'s learning stream for `agents` agents with features `spec`
     /// and global states of `state_dim`.
-    pub fn new(cfg: &RmixConfig, spec: FeatureSpec, agents: usize, state_dim: usize, seed: u64) -> NnResult<Self> {
+    pub fn new(
+        cfg: &RmixConfig,
+        spec: FeatureSpec,
+        agents: usize,
+        state_dim: usize,
+        seed: u64,
+    ) -> NnResult<Self> {
         let shape = MixerShape {
             kind: cfg.mixer,
             agents,

@@ -61,7 +61,14 @@ struct Hyper {
 }
 
 impl Hyper {
-    fn new(store: &mut ParamStore, name: &str, input: usize, hidden: usize, out: usize, layers: usize) -> NnResult<Self> {
+    fn new(
+        store: &mut ParamStore,
+        name: &str,
+        input: usize,
+        hidden: usize,
+        out: usize,
+        layers: usize,
+    ) -> NnResult<Self> {
         if layers >= 2 {
             let first = store.linear(&format!("{name}.0"), input, hidden)?;
             let second = Some(store.linear(&format!("{name}.1"), hidden, out)?);
@@ -157,7 +164,9 @@ mod tests {
         // for both hidden activations and with the outer ReLU.
         let mut rng = substream(1, Stream::Learn, 9);
         for (k, (act, outer)) in
-            [(Activation::Elu, false), (Activation::Relu, false), (Activation::Elu, true)].into_iter().enumerate()
+            [(Activation::Elu, false), (Activation::Relu, false), (Activation::Elu, true)]
+                .into_iter()
+                .enumerate()
         {
             let mut store = ParamStore::new(substream(k as u64, Stream::Learn, 0));
             let m = Mixer::new(&mut store, "mixer", shape(MixerKind::Rmix, act, outer)).unwrap();

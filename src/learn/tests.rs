@@ -9,7 +9,13 @@ fn spec() -> FeatureSpec {
 }
 
 fn cfg(mixer: MixerKind) -> RmixConfig {
-    RmixConfig { mixer, lr: 1e-2, grad_norm_clip: 0.0, target_update_interval_or_tau: 0.1, ..RmixConfig::default() }
+    RmixConfig {
+        mixer,
+        lr: 1e-2,
+        grad_norm_clip: 0.0,
+        target_update_interval_or_tau: 0.1,
+        ..RmixConfig::default()
+    }
 }
 
 /// Two agents, one terminal transition with reward 1: the target is exactly 1.
@@ -57,8 +63,13 @@ fn the_target_network_follows_by_the_soft_update_formula() {
     let after_t = l.target_store().snapshot();
     // theta' <- 0.1 theta + 0.9 theta', with theta the online weights after the step.
     for (name, t0) in &before_t {
-        let (t0, t1, o) = (t0.flatten_all().unwrap(), after_t[name].flatten_all().unwrap(), online[name].flatten_all().unwrap());
-        let (t0, t1, o) = (t0.to_vec1::<f32>().unwrap(), t1.to_vec1::<f32>().unwrap(), o.to_vec1::<f32>().unwrap());
+        let (t0, t1, o) = (
+            t0.flatten_all().unwrap(),
+            after_t[name].flatten_all().unwrap(),
+            online[name].flatten_all().unwrap(),
+        );
+        let (t0, t1, o) =
+            (t0.to_vec1::<f32>().unwrap(), t1.to_vec1::<f32>().unwrap(), o.to_vec1::<f32>().unwrap());
         for k in 0..t0.len() {
             let want = 0.1 * o[k] + 0.9 * t0[k];
             assert!((t1[k] - want).abs() < 1e-6, "{name}[{k}]: {} != {want}", t1[k]);
@@ -68,7 +79,9 @@ fn the_target_network_follows_by_the_soft_update_formula() {
     let hard = RmixConfig { target_update_interval_or_tau: 2.0, ..cfg(MixerKind::Rmix) };
     let mut l = QLearner::new(&hard, spec(), 2, 3, 4).unwrap();
     let b = batch(spec().dim());
-    let w = |s: &crate::nn::ParamStore| s.snapshot()["agent.0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let w = |s: &crate::nn::ParamStore| {
+        s.snapshot()["agent.0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    };
     let t0 = w(l.target_store());
     l.update(&b).unwrap();
     assert_eq!(w(l.target_store()), t0);

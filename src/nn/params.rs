@@ -146,7 +146,12 @@ impl ParamStore {
         self.load_from(path, tensors, prefix)
     }
 
-    fn load_from(&self, path: &Path, mut tensors: HashMap<String, Tensor>, prefix: Option<&str>) -> NnResult<()> {
+    fn load_from(
+        &self,
+        path: &Path,
+        mut tensors: HashMap<String, Tensor>,
+        prefix: Option<&str>,
+    ) -> NnResult<()> {
         if let Some(p) = prefix {
             tensors.retain(|k, _| k.starts_with(p));
         }

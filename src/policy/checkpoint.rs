@@ -85,7 +85,12 @@ pub fn section(kind: ActionKind) -> &'static str {
 
 /// Loads the agent network of `kind` from `path` ("" = the shipped one) for a run with `env` and
 /// `roles` roles.
-pub fn load_agent_net(kind: ActionKind, path: &str, env: &EnvConfig, roles: usize) -> Result<QNet, PolicyError> {
+pub fn load_agent_net(
+    kind: ActionKind,
+    path: &str,
+    env: &EnvConfig,
+    roles: usize,
+) -> Result<QNet, PolicyError> {
     if path.is_empty() {
         let (bytes, toml) = match kind {
             ActionKind::Roles => SHIPPED_RMIX,
@@ -116,10 +121,16 @@ pub fn from_parts(
     let cfg: toml::Value = toml::from_str(toml).map_err(|e| bad(format!("its config is not TOML: {e}")))?;
     let get = |key: &str| key.split('.').try_fold(&cfg, |v, k| v.get(k));
     let int = |key: &str| -> Result<usize, PolicyError> {
-        get(key).and_then(toml::Value::as_integer).map(|v| v.max(0) as usize).ok_or_else(|| bad(format!("its config has no `{key}`")))
+        get(key)
+            .and_then(toml::Value::as_integer)
+            .map(|v| v.max(0) as usize)
+            .ok_or_else(|| bad(format!("its config has no `{key}`")))
     };
     let len = |key: &str| -> Result<usize, PolicyError> {
-        get(key).and_then(toml::Value::as_array).map(Vec::len).ok_or_else(|| bad(format!("its config has no `{key}`")))
+        get(key)
+            .and_then(toml::Value::as_array)
+            .map(Vec::len)
+            .ok_or_else(|| bad(format!("its config has no `{key}`")))
     };
     let net_cfg: QNetConfig = match get(&format!("{}.agent", section(kind))) {
         Some(v) => v.clone().try_into().map_err(|e| bad(format!("bad `{}.agent`: {e}", section(kind))))?,
@@ -164,22 +175,40 @@ pub fn from_parts(
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_shipped_networks_load_for_the_default_run() {
+    const TOML: &str = "[policy]\nroles = 3\n[targets]\nactive = 2\nxs = [-8.0, 0.0, 8.0]\n\
+                        ys = [-8.0, 0.0, 8.0]\n[sensors]\nrays = 8\n[uav]\ncount = 8\n";
+
+    fn saved() -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rmix.safetensors");
         let env = EnvConfig::default();
-        let rmix = load_agent_net(ActionKind::Roles, "", &env, 3).unwrap();
-        assert_eq!(rmix.spec().actions, 3);
-        let cihrl = load_agent_net(ActionKind::Goals, "", &env, 3).unwrap();
-        assert_eq!(cihrl.spec().actions, 9);
+        let mut store = ParamStore::new(substream(3, Stream::Learn, 0));
+        QNet::new(&mut store, "agent", run_spec(ActionKind::Roles, &env, 3, false), &QNetConfig::default()).unwrap();
+        // A training mixer beside the agent network is ignored by the policy.
+        store.linear("mixer.hyper_b_1", 4, 2).unwrap();
+        store.save(&path).unwrap();
+        std::fs::write(crate::nn::checkpoint_config_path(&path), TOML).unwrap();
+        (dir, path)
     }
 
     #[test]
-    fn a_run_with_other_roles_is_refused_by_name() {
-        let err = load_agent_net(ActionKind::Roles, "", &EnvConfig::default(), 4).unwrap_err().to_string();
-        assert!(err.contains("policy.roles = 3") && err.contains("has 4") && err.contains("built in"), "{err}");
+    fn a_checkpoint_loads_its_agent_part_for_a_fitting_run() {
+        let (_dir, path) = saved();
+        let net = load_agent_net(ActionKind::Roles, &path.display().to_string(), &EnvConfig::default(), 3).unwrap();
+        assert_eq!(net.spec().actions, 3);
+    }
+
+    #[test]
+    fn a_run_with_other_roles_or_rays_is_refused_by_name() {
+        let (_dir, path) = saved();
+        let p = path.display().to_string();
+        let err = load_agent_net(ActionKind::Roles, &p, &EnvConfig::default(), 4).unwrap_err().to_string();
+        assert!(err.contains("policy.roles = 3") && err.contains("has 4") && err.contains("--roles-from rules"), "{err}");
         let mut env = EnvConfig::default();
         env.world.sensors.rays = 16;
-        let err = load_agent_net(ActionKind::Goals, "", &env, 3).unwrap_err().to_string();
+        let err = load_agent_net(ActionKind::Roles, &p, &env, 3).unwrap_err().to_string();
         assert!(err.contains("sensors.rays = 8"), "{err}");
+        let err = load_agent_net(ActionKind::Roles, "nowhere.safetensors", &env, 3).unwrap_err().to_string();
+        assert!(err.contains("nowhere.safetensors"), "{err}");
     }
 }

@@ -28,9 +28,10 @@ pub enum PolicyKind {
 #[serde(rename_all = "kebab-case")]
 pub enum RoleSource {
     /// The RMIX role network, k_i = argmax_k Q_i(o_i, g'_i, k) (the paper's method).
-    #[default]
     Rmix,
     /// The rules reasoner's role rule (rank of the intent's score among the agents in reach).
+    /// The default until a trained `models/rmix.safetensors` ships.
+    #[default]
     Rules,
 }
 
@@ -66,7 +67,8 @@ pub struct PolicyConfig {
     pub kind: PolicyKind,
     /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
     pub roles: usize,
-    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rmix.
+    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rules
+    /// (until a trained `models/rmix.safetensors` ships).
     pub roles_from: RoleSource,
     /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
     /// `models/rmix.safetensors`, built into the binary. Default "".
@@ -82,7 +84,7 @@ impl Default for PolicyConfig {
         Self {
             kind: PolicyKind::Rules,
             roles: 3,
-            roles_from: RoleSource::Rmix,
+            roles_from: RoleSource::Rules,
             rmix_checkpoint: String::new(),
             cihrl_checkpoint: String::new(),
             rules: RulesConfig::default(),

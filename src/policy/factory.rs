@@ -39,7 +39,10 @@ pub struct PolicyFactory {
 
 impl std::fmt::Debug for PolicyFactory {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PolicyFactory").field("kind", &self.cfg.kind).field("net", &self.net.is_some()).finish()
+        f.debug_struct("PolicyFactory")
+            .field("kind", &self.cfg.kind)
+            .field("net", &self.net.is_some())
+            .finish()
     }
 }
 
@@ -62,7 +65,11 @@ impl PolicyFactory {
         Self::build(policy, Some(service), env)
     }
 
-    fn build(policy: &PolicyConfig, service: Option<Arc<LlmService>>, env: &EnvConfig) -> Result<Self, PolicyError> {
+    fn build(
+        policy: &PolicyConfig,
+        service: Option<Arc<LlmService>>,
+        env: &EnvConfig,
+    ) -> Result<Self, PolicyError> {
         let net = if policy.kind == PolicyKind::Cihrl {
             Some(load_agent_net(ActionKind::Goals, &policy.cihrl_checkpoint, env, policy.roles)?)
         } else if policy.kind.uses_role_seam() && policy.roles_from == RoleSource::Rmix && policy.roles > 1 {
@@ -87,7 +94,9 @@ impl PolicyFactory {
     pub fn make(&self) -> Box<dyn HighLevelPolicy> {
         let scale = run_scale(&self.env);
         match (&self.service, &self.net) {
-            (_, Some(net)) if self.cfg.kind == PolicyKind::Cihrl => Box::new(CihrlPolicy::new(net.clone(), scale)),
+            (_, Some(net)) if self.cfg.kind == PolicyKind::Cihrl => {
+                Box::new(CihrlPolicy::new(net.clone(), scale))
+            }
             (Some(s), net) if self.cfg.kind.uses_llm() => {
                 let policy = LlmPolicy::new(&self.cfg, s.clone(), self.facts);
                 match net {

@@ -50,11 +50,20 @@ pub fn plot_curves(
         let label_px = (h / (25 * panels.len() as u32).max(1)).clamp(10, 16);
         let area = if text { (h / (8 * panels.len() as u32)).clamp(24, 50) } else { 0 };
         for (panel, (title, y_desc, curves)) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
-            let all = || curves.iter().flat_map(|c| c.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
-            let (x0, x1) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
-            let (y0, y1) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            let all =
+                || curves.iter().flat_map(|c| c.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+            let (x0, x1) =
+                all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+            let (y0, y1) =
+                all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
             let (x0, x1) = if x0 < x1 { (x0, x1) } else { (0.0, 1.0) };
-            let (y0, y1) = if y0 < y1 { (y0, y1) } else if y0.is_finite() { (y0 - 1.0, y0 + 1.0) } else { (0.0, 1.0) };
+            let (y0, y1) = if y0 < y1 {
+                (y0, y1)
+            } else if y0.is_finite() {
+                (y0 - 1.0, y0 + 1.0)
+            } else {
+                (0.0, 1.0)
+            };
             let pad = (y1 - y0) * 0.05;
             let mut chart = ChartBuilder::on(panel);
             chart.margin(10).x_label_area_size(area).y_label_area_size(area + 25);
@@ -63,16 +72,23 @@ pub fn plot_curves(
             }
             let mut chart = chart.build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad)).map_err(e)?;
             if text {
-                chart.configure_mesh().x_desc(x_desc).y_desc(y_desc.as_str()).label_style(font(label_px)).draw().map_err(e)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(y_desc.as_str())
+                    .label_style(font(label_px))
+                    .draw()
+                    .map_err(e)?;
             }
             for (k, c) in curves.iter().enumerate() {
                 let color = COLORS[k % COLORS.len()];
-                let pts: Vec<(f64, f64)> = c.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+                let pts: Vec<(f64, f64)> =
+                    c.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
                 let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2))).map_err(e)?;
                 if text {
-                    drawn
-                        .label(c.name.clone())
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
+                    drawn.label(c.name.clone()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3))
+                    });
                 }
             }
             if text && curves.iter().any(|c| !c.name.is_empty()) {

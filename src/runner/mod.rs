@@ -22,5 +22,7 @@ pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};
 pub use train_plot::{compare_mixers, plot_run};
-pub use train_q::{MetricsRow, TEST_SEEDS, TRAIN_SEEDS, TrainOptions, TrainSummary, checkpoint_path, metrics_csv, train_q};
+pub use train_q::{
+    MetricsRow, TEST_SEEDS, TRAIN_SEEDS, TrainOptions, TrainSummary, checkpoint_path, metrics_csv, train_q,
+};
 pub use transitions::{TransitionCollector, expand_logs, offline_transitions};

@@ -25,13 +25,21 @@ pub fn plot_run(path: &Path, runs: &[TrainSummary]) -> anyhow::Result<()> {
         })
         .collect();
     if let Some(r) = runs.first() {
-        ret.push(Curve { name: "random actions".into(), points: vec![(0.0, r.random_return), (x_max, r.random_return)] });
+        ret.push(Curve {
+            name: "random actions".into(),
+            points: vec![(0.0, r.random_return), (x_max, r.random_return)],
+        });
     }
     let loss: Vec<Curve> = runs
         .iter()
         .map(|r| Curve {
             name: format!("{} TD loss", r.mixer),
-            points: r.rows.iter().filter(|m| m.td_loss.is_finite()).map(|m| (m.t_env as f64, m.td_loss)).collect(),
+            points: r
+                .rows
+                .iter()
+                .filter(|m| m.td_loss.is_finite())
+                .map(|m| (m.t_env as f64, m.td_loss))
+                .collect(),
         })
         .collect();
     let trainer = runs.first().map_or("rmix", |r| r.trainer.as_str());

@@ -24,8 +24,8 @@ use crate::learn::{QLearner, ReplayBuffer, RmixConfig, UpdateStats, side_path};
 use crate::llm::LlmService;
 use crate::nn::{load_tensors, save_tensors};
 use crate::policy::{
-    ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, RmixRoles, RuleRoles, run_scale,
-    run_spec, section, task_facts,
+    ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, RmixRoles, RuleRoles,
+    run_scale, run_spec, section, task_facts,
 };
 use crate::rng::{Rng, Stream, substream};
 
@@ -129,7 +129,13 @@ impl Trainer<'_> {
     fn collector(&self) -> TransitionCollector {
         let env = self.cfg.env();
         let spec = run_spec(self.kind, &env, self.cfg.policy.roles, self.tcfg.agent.agent_id);
-        TransitionCollector::new(spec, run_scale(&env), self.cfg.policy.roles, self.cfg.comm.hops, self.tcfg.reward_scale)
+        TransitionCollector::new(
+            spec,
+            run_scale(&env),
+            self.cfg.policy.roles,
+            self.cfg.comm.hops,
+            self.tcfg.reward_scale,
+        )
     }
 
     /// One episode of `seed`; its reward and transitions.
@@ -183,13 +189,17 @@ pub fn train_q(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainSummary
     let state_path = opts.out.join("train_state.json");
     let start = Instant::now();
     let mut summary = if opts.resume {
-        let text = std::fs::read_to_string(&state_path)
-            .with_context(|| format!("cannot resume: no {} (was the run started with this --out?)", state_path.display()))?;
-        let s: TrainSummary = serde_json::from_str(&text).with_context(|| format!("{} is damaged", state_path.display()))?;
+        let text = std::fs::read_to_string(&state_path).with_context(|| {
+            format!("cannot resume: no {} (was the run started with this --out?)", state_path.display())
+        })?;
+        let s: TrainSummary =
+            serde_json::from_str(&text).with_context(|| format!("{} is damaged", state_path.display()))?;
         tr.learner.load(&ckpt).with_context(|| format!("cannot resume from {}", ckpt.display()))?;
         let tensors = load_tensors(&side_path(&ckpt, "buffer"))?;
         let map = tensors.into_iter().collect();
-        buffer.from_tensors(&map).with_context(|| format!("the replay buffer beside {} does not fit this config", ckpt.display()))?;
+        buffer.from_tensors(&map).with_context(|| {
+            format!("the replay buffer beside {} does not fit this config", ckpt.display())
+        })?;
         s
     } else {
         let mut s = TrainSummary {
@@ -252,7 +262,11 @@ pub fn train_q(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainSummary
         if t >= next_test || t >= tcfg.t_max {
             next_test = (t / tcfg.test_interval + 1) * tcfg.test_interval;
             let mean = |f: fn(&UpdateStats) -> f64| {
-                if stats.is_empty() { f64::NAN } else { stats.iter().map(f).sum::<f64>() / stats.len() as f64 }
+                if stats.is_empty() {
+                    f64::NAN
+                } else {
+                    stats.iter().map(f).sum::<f64>() / stats.len() as f64
+                }
             };
             let row = MetricsRow {
                 t_env: t,
@@ -268,7 +282,13 @@ pub fn train_q(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainSummary
             if opts.verbose {
                 eprintln!(
                     "t_env {:>7} | ep {:>5} | eps {:.3} | td {:.4} | q_tot {:8.3} | train {:9.0} | test {:9.0} | {:.0} s",
-                    row.t_env, row.episode, row.epsilon, row.td_loss, row.q_tot, row.train_return, row.test_return,
+                    row.t_env,
+                    row.episode,
+                    row.epsilon,
+                    row.td_loss,
+                    row.q_tot,
+                    row.train_return,
+                    row.test_return,
                     start.elapsed().as_secs_f64()
                 );
             }
@@ -298,23 +318,35 @@ fn save(
 ) -> anyhow::Result<()> {
     let ckpt = checkpoint_path(out, kind);
     learner.save(&ckpt, true).context("cannot write the checkpoint")?;
-    save_tensors(&side_path(&ckpt, "buffer"), &buffer.to_tensors()?).context("cannot write the replay buffer")?;
+    save_tensors(&side_path(&ckpt, "buffer"), &buffer.to_tensors()?)
+        .context("cannot write the replay buffer")?;
     let toml = crate::nn::checkpoint_config_path(&ckpt);
-    write_atomic(&toml, cfg.to_toml_string().as_bytes()).with_context(|| format!("cannot write {}", toml.display()))?;
+    write_atomic(&toml, cfg.to_toml_string().as_bytes())
+        .with_context(|| format!("cannot write {}", toml.display()))?;
     let json = serde_json::to_string_pretty(summary)? + "\n";
     write_atomic(&out.join("train_state.json"), json.as_bytes()).context("cannot write train_state.json")?;
-    write_atomic(&out.join("metrics.csv"), metrics_csv(&summary.rows).as_bytes()).context("cannot write metrics.csv")?;
+    write_atomic(&out.join("metrics.csv"), metrics_csv(&summary.rows).as_bytes())
+        .context("cannot write metrics.csv")?;
     super::train_plot::plot_run(&out.join("curve.png"), std::slice::from_ref(summary))?;
     Ok(())
 }
 
 /// The metrics rows as CSV with a header line.
 pub fn metrics_csv(rows: &[MetricsRow]) -> String {
-    let mut s = String::from("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n");
+    let mut s =
+        String::from("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n");
     for r in rows {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{},{}\n",
-            r.t_env, r.episode, r.updates, r.epsilon, r.td_loss, r.q_tot, r.grad_norm, r.train_return, r.test_return
+            r.t_env,
+            r.episode,
+            r.updates,
+            r.epsilon,
+            r.td_loss,
+            r.q_tot,
+            r.grad_norm,
+            r.train_return,
+            r.test_return
         ));
     }
     s

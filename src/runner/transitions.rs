@@ -45,7 +45,17 @@ impl TransitionCollector {
     /// A collector for features `spec` with `roles` roles, messages over `hops` hops, rewards
     /// multiplied by `reward_scale`.
     pub fn new(spec: FeatureSpec, scale: FeatureScale, roles: usize, hops: usize, reward_scale: f64) -> Self {
-        Self { spec, scale, roles, hops, reward_scale, pending: None, reward: 0.0, transitions: Vec::new(), skipped: 0 }
+        Self {
+            spec,
+            scale,
+            roles,
+            hops,
+            reward_scale,
+            pending: None,
+            reward: 0.0,
+            transitions: Vec::new(),
+            skipped: 0,
+        }
     }
 
     fn close(&mut self, next: Option<(&[f32], &[f32])>) {
@@ -84,7 +94,8 @@ impl EpisodeObserver for TransitionCollector {
                     actions.push(a.unwrap_or(0) as u32);
                 }
                 ActionKind::Goals => {
-                    let heard: Vec<usize> = env.reachable(i, self.hops).iter().map(|&j| obs[j].goal).collect();
+                    let heard: Vec<usize> =
+                        env.reachable(i, self.hops).iter().map(|&j| obs[j].goal).collect();
                     self.spec.encode(o, &self.scale, o.goal, &heard, &mut features);
                     actions.push(d.goal as u32);
                 }
@@ -157,7 +168,8 @@ pub fn expand_logs(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
 /// The transitions of the episode logged at `path`, for a trainer of `kind` set up by `train`
 /// (the log's swarm size and observation layout must match it).
 pub fn offline_transitions(path: &Path, train: &Config, kind: ActionKind) -> anyhow::Result<Vec<Transition>> {
-    let log = EpisodeLog::read(path).with_context(|| format!("cannot read the episode log {}", path.display()))?;
+    let log =
+        EpisodeLog::read(path).with_context(|| format!("cannot read the episode log {}", path.display()))?;
     let cfg: Config = serde_json::from_value(log.start.config.clone())
         .with_context(|| format!("{}: its config is not one this rally reads", path.display()))?;
     let agent_id = match kind {
@@ -201,7 +213,8 @@ pub fn offline_transitions(path: &Path, train: &Config, kind: ActionKind) -> any
     }
     let scale = crate::policy::run_scale(&env);
     let tcfg = if kind == ActionKind::Roles { &train.rmix } else { &train.cihrl };
-    let mut collector = TransitionCollector::new(spec, scale, train.policy.roles, cfg.comm.hops, tcfg.reward_scale);
+    let mut collector =
+        TransitionCollector::new(spec, scale, train.policy.roles, cfg.comm.hops, tcfg.reward_scale);
     let mut policy = Scripted { rounds, next: 0 };
     let mut pursuer = make_pursuer(cfg.pursuer.kind);
     let result = run_episode(&env, &mut policy, pursuer.as_mut(), log.start.seed, &mut collector);
