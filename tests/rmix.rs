@@ -139,14 +139,31 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     assert_eq!(code, Some(0), "{err}");
     assert!(out.contains("policy rally"), "{out}");
     // A checkpoint for another role count is refused in one line.
-    let (code, _, err) =
-        rally(&["eval", "--policy", "rally", "--roles", "4", "--roles-from", "rmix", "--rmix-checkpoint", "tr/rmix.safetensors"]);
+    let (code, _, err) = rally(&[
+        "eval",
+        "--policy",
+        "rally",
+        "--roles",
+        "4",
+        "--roles-from",
+        "rmix",
+        "--rmix-checkpoint",
+        "tr/rmix.safetensors",
+    ]);
     assert_eq!(code, Some(2));
     assert!(
         err.lines().count() == 1 && err.contains("policy.roles = 3") && err.contains("--roles-from rules"),
         "{err}"
     );
-    let (code, _, err) = rally(&["eval", "--policy", "rally", "--roles-from", "rmix", "--rmix-checkpoint", "nowhere.safetensors"]);
+    let (code, _, err) = rally(&[
+        "eval",
+        "--policy",
+        "rally",
+        "--roles-from",
+        "rmix",
+        "--rmix-checkpoint",
+        "nowhere.safetensors",
+    ]);
     assert_eq!(code, Some(2));
     assert!(err.contains("nowhere.safetensors"), "{err}");
     // The comparison writes both curves.

@@ -182,8 +182,7 @@ mod tests {
         };
         assert_eq!(c.epsilon(0), 1.0);
         assert!((c.epsilon(50) - 0.55).abs() < 1e-12);
-        assert_eq!(c.epsilon(100), 0.1);
-        assert_eq!(c.epsilon(10_000), 0.1);
+        assert!((c.epsilon(100) - 0.1).abs() < 1e-12 && (c.epsilon(10_000) - 0.1).abs() < 1e-12);
     }
 
     #[test]

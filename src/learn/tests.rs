@@ -57,7 +57,13 @@ fn a_td_update_moves_q_tot_towards_the_target() {
 #[test]
 fn the_target_network_follows_by_the_soft_update_formula() {
     let mut l = QLearner::new(&cfg(MixerKind::Rmix), spec(), 2, 3, 4).unwrap();
-    let before_t = l.target_store().snapshot();
+    // Copied out now: snapshots share storage with the variables, which updates overwrite in place.
+    let before_t: Vec<(String, Vec<f32>)> = l
+        .target_store()
+        .snapshot()
+        .into_iter()
+        .map(|(k, v)| (k, v.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .collect();
     l.update(&batch(spec().dim())).unwrap();
     let online = l.store().snapshot();
     let after_t = l.target_store().snapshot();
@@ -82,7 +88,7 @@ fn the_target_network_follows_by_the_soft_update_formula() {
     let w = |s: &crate::nn::ParamStore| {
         s.snapshot()["agent.0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap()
     };
-    let t0 = w(l.target_store());
+    let t0 = w(l.target_store()).clone();
     l.update(&b).unwrap();
     assert_eq!(w(l.target_store()), t0);
     l.update(&b).unwrap();

@@ -183,7 +183,8 @@ mod tests {
         let path = dir.path().join("rmix.safetensors");
         let env = EnvConfig::default();
         let mut store = ParamStore::new(substream(3, Stream::Learn, 0));
-        QNet::new(&mut store, "agent", run_spec(ActionKind::Roles, &env, 3, false), &QNetConfig::default()).unwrap();
+        QNet::new(&mut store, "agent", run_spec(ActionKind::Roles, &env, 3, false), &QNetConfig::default())
+            .unwrap();
         // A training mixer beside the agent network is ignored by the policy.
         store.linear("mixer.hyper_b_1", 4, 2).unwrap();
         store.save(&path).unwrap();
@@ -194,7 +195,8 @@ mod tests {
     #[test]
     fn a_checkpoint_loads_its_agent_part_for_a_fitting_run() {
         let (_dir, path) = saved();
-        let net = load_agent_net(ActionKind::Roles, &path.display().to_string(), &EnvConfig::default(), 3).unwrap();
+        let net =
+            load_agent_net(ActionKind::Roles, &path.display().to_string(), &EnvConfig::default(), 3).unwrap();
         assert_eq!(net.spec().actions, 3);
     }
 
@@ -203,7 +205,10 @@ mod tests {
         let (_dir, path) = saved();
         let p = path.display().to_string();
         let err = load_agent_net(ActionKind::Roles, &p, &EnvConfig::default(), 4).unwrap_err().to_string();
-        assert!(err.contains("policy.roles = 3") && err.contains("has 4") && err.contains("--roles-from rules"), "{err}");
+        assert!(
+            err.contains("policy.roles = 3") && err.contains("has 4") && err.contains("--roles-from rules"),
+            "{err}"
+        );
         let mut env = EnvConfig::default();
         env.world.sensors.rays = 16;
         let err = load_agent_net(ActionKind::Roles, &p, &env, 3).unwrap_err().to_string();

@@ -53,13 +53,15 @@ impl HighLevelPolicy for CihrlPolicy {
         let q = if fits { self.net.q_values(&self.features, obs.len()).ok() } else { None };
         (0..obs.len())
             .map(|i| {
-                let goal = match (&q, self.rng.as_mut()) {
-                    (_, Some(rng)) if self.epsilon > 0.0 && rng.random::<f64>() < self.epsilon => {
-                        rng.random_range(0..ctx.goal_points.len())
-                    }
-                    (Some(q), _) => argmax(&q[i]),
+                let eps = self.epsilon;
+                let explore = self.rng.as_mut().filter(|_| eps > 0.0).and_then(|rng| {
+                    (rng.random::<f64>() < eps).then(|| rng.random_range(0..ctx.goal_points.len()))
+                });
+                let goal = match (explore, &q) {
+                    (Some(g), _) => g,
+                    (None, Some(q)) => argmax(&q[i]),
                     // A network that does not fit (the factory refuses those) keeps the goal.
-                    (None, _) => obs[i].goal,
+                    (None, None) => obs[i].goal,
                 };
                 Decision {
                     goal,

@@ -74,12 +74,13 @@ impl RoleSelector for RmixRoles {
         };
         q.iter()
             .map(|row| {
-                let pick = match self.rng.as_mut() {
-                    Some(rng) if self.epsilon > 0.0 && rng.random::<f64>() < self.epsilon => {
-                        rng.random_range(0..set.len())
-                    }
-                    _ => argmax(row),
-                };
+                let eps = self.epsilon;
+                let explore = self
+                    .rng
+                    .as_mut()
+                    .filter(|_| eps > 0.0)
+                    .and_then(|rng| (rng.random::<f64>() < eps).then(|| rng.random_range(0..set.len())));
+                let pick = explore.unwrap_or_else(|| argmax(row));
                 set[pick.min(set.len() - 1)]
             })
             .collect()
