@@ -69,13 +69,8 @@ fn the_target_network_follows_by_the_soft_update_formula() {
     let after_t = l.target_store().snapshot();
     // theta' <- 0.1 theta + 0.9 theta', with theta the online weights after the step.
     for (name, t0) in &before_t {
-        let (t0, t1, o) = (
-            t0.flatten_all().unwrap(),
-            after_t[name].flatten_all().unwrap(),
-            online[name].flatten_all().unwrap(),
-        );
-        let (t0, t1, o) =
-            (t0.to_vec1::<f32>().unwrap(), t1.to_vec1::<f32>().unwrap(), o.to_vec1::<f32>().unwrap());
+        let (t1, o) = (after_t[name].flatten_all().unwrap(), online[name].flatten_all().unwrap());
+        let (t1, o) = (t1.to_vec1::<f32>().unwrap(), o.to_vec1::<f32>().unwrap());
         for k in 0..t0.len() {
             let want = 0.1 * o[k] + 0.9 * t0[k];
             assert!((t1[k] - want).abs() < 1e-6, "{name}[{k}]: {} != {want}", t1[k]);
