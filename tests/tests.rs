@@ -16,3 +16,4 @@ mod safety;
 mod shard;
 mod pursuer;
 mod record;
+mod rmix;

@@ -14,6 +14,7 @@ mod llm_args;
 mod merge;
 mod replay;
 mod train_pursuer;
+mod train_rmix;
 
 pub use collect_gpt::{CollectGptArgs, run as run_collect_gpt};
 pub use config::{ConfigArgs, run as run_config};
@@ -24,6 +25,7 @@ pub use llm_args::LlmArgs;
 pub use merge::{MergeArgs, run as run_merge};
 pub use replay::{ReplayArgs, Size, run as run_replay};
 pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
+pub use train_rmix::{TrainArgs, run as run_train};
 
 use std::io;
 use std::path::PathBuf;
@@ -62,6 +64,10 @@ pub enum Command {
     Merge(MergeArgs),
     /// Train the PPO pursuer against the swarm; metrics.csv, curve.png and a checkpoint.
     TrainPursuer(TrainPursuerArgs),
+    /// Train the RMIX role network (offline buffer from episode logs, then online CTDE episodes).
+    TrainRmix(TrainArgs),
+    /// Train the CIHRL baseline's goal network (same trainer, goals as actions, no LLM).
+    TrainCihrl(TrainArgs),
 }
 
 /// Runs the parsed command line.
@@ -75,6 +81,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::ExportSft(args) => export_sft::run(args),
         Command::Merge(args) => merge::run(args),
         Command::TrainPursuer(args) => train_pursuer::run(args),
+        Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
+        Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),
     }
 }
 
@@ -105,7 +113,7 @@ pub struct LayerArgs {
     /// Worker threads (eval.jobs), 0 = one per core [config default: 0].
     #[arg(long, value_name = "J", value_parser = whole)]
     pub jobs: Option<u64>,
-    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt [config default: rules].
+    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt, cihrl [config default: rules].
     #[arg(long, value_name = "NAME")]
     pub policy: Option<String>,
 }

@@ -24,6 +24,7 @@ use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
 use crate::learn::PpoConfig;
+use crate::learn::RmixConfig;
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
@@ -78,6 +79,10 @@ pub struct Config {
     pub sft: SftConfig,
     /// PPO training of the pursuer (`rally train-pursuer`).
     pub ppo: PpoConfig,
+    /// The RMIX role-network trainer (`rally train-rmix`).
+    pub rmix: RmixConfig,
+    /// The CIHRL baseline's trainer (`rally train-cihrl`): the same keys, goals as actions.
+    pub cihrl: RmixConfig,
 }
 
 impl Config {

@@ -131,17 +131,30 @@ impl ParamStore {
     /// Reads `path` into this store; every tensor must be present with the same shape and the file
     /// may hold no other tensor.
     pub fn load(&self, path: &Path) -> NnResult<()> {
-        let bytes = std::fs::read(path).map_err(|e| NnError::Checkpoint {
-            path: path.to_path_buf(),
-            reason: format!("cannot read: {e}"),
-        })?;
-        self.load_bytes(&bytes, path)
+        let tensors = load_tensors(path)?;
+        self.load_from(path, tensors, None)
     }
 
-    /// [`ParamStore::load`] from the bytes of a safetensors file (e.g. one embedded in the
-    /// binary); `path` names it in errors.
-    pub fn load_bytes(&self, bytes: &[u8], path: &Path) -> NnResult<()> {
-        let mut tensors = parse_tensors(bytes, path)?;
+    /// Reads safetensors `bytes` (e.g. a checkpoint embedded with `include_bytes!`; `path` names
+    /// it in errors). With `prefix`, only the file's tensors whose names start with it count:
+    /// every tensor of this store must be among them, and no other tensor may carry the prefix
+    /// (a policy loads the `agent.` part of a checkpoint that also holds its training mixer).
+    pub fn load_bytes(&self, path: &Path, bytes: &[u8], prefix: Option<&str>) -> NnResult<()> {
+        let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
+        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+            .map_err(|e| bad(format!("is not a valid safetensors file: {e}")))?;
+        self.load_from(path, tensors, prefix)
+    }
+
+    fn load_from(
+        &self,
+        path: &Path,
+        mut tensors: HashMap<String, Tensor>,
+        prefix: Option<&str>,
+    ) -> NnResult<()> {
+        if let Some(p) = prefix {
+            tensors.retain(|k, _| k.starts_with(p));
+        }
         let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
         for (name, var) in &self.vars {
             let value = tensors.remove(name).ok_or_else(|| {
@@ -164,7 +177,7 @@ impl ParamStore {
 }
 
 /// Writes named tensors as safetensors to `path` atomically (temp file + rename).
-pub(super) fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> NnResult<()> {
+pub fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> NnResult<()> {
     let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
     let views: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, v)| (k.as_str(), v)).collect();
     let bytes = safetensors::serialize(views, None).map_err(|e| bad(format!("cannot encode: {e}")))?;
@@ -172,18 +185,11 @@ pub(super) fn save_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> N
 }
 
 /// Reads every tensor of a safetensors file.
-pub(super) fn load_tensors(path: &Path) -> NnResult<HashMap<String, Tensor>> {
+pub fn load_tensors(path: &Path) -> NnResult<HashMap<String, Tensor>> {
     let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-    parse_tensors(&bytes, path)
-}
-
-/// Every tensor of the bytes of a safetensors file; `path` names it in errors.
-fn parse_tensors(bytes: &[u8], path: &Path) -> NnResult<HashMap<String, Tensor>> {
-    candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| NnError::Checkpoint {
-        path: path.to_path_buf(),
-        reason: format!("is not a valid safetensors file: {e}"),
-    })
+    candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
+        .map_err(|e| bad(format!("is not a valid safetensors file: {e}")))
 }
 
 /// The config file that sits beside a checkpoint: `models/pursuer.safetensors` ->

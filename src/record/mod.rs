@@ -10,19 +10,20 @@
 //!   and/or a [`LiveFeed`] of a [`LiveServer`]);
 //! - reading: [`EpisodeLog::read`] (and [`read_messages`] for any MCAP file), [`check()`] for the
 //!   re-check of the totals, [`timeline()`] and [`Replay`] for what `rally replay` prints;
-//! - drawing: [`render_gif`], [`render_frames`], [`plot_rewards`].
+//! - drawing: [`render_gif`], [`render_frames`], [`plot_rewards`]; learning curves
+//!   ([`plot_curves`]); experiment figures ([`draw_boxplot`], [`draw_curves`]).
 //!
 //! Rank 6: uses `env` (and `world`, `math`). The only module that names the mcap, foxglove,
 //! plotters, gif and png crates.
 
 mod check;
 mod config;
-mod curve;
+mod curves;
 mod encode;
 mod error;
 mod live;
-mod messages;
 mod figures;
+mod messages;
 mod plot;
 mod reader;
 mod recorder;
@@ -36,7 +37,7 @@ mod writer;
 
 pub use check::{Check, Mismatch, Recomputed, check, recompute};
 pub use config::RecordConfig;
-pub use curve::plot_curves;
+pub use curves::{Curve, plot_curves};
 pub use encode::{AgentDecision, EpisodeEncoder, EpisodeMeta, EpisodeTotals, sim_nanos};
 pub use error::{ReadError, RecordError};
 pub use figures::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};

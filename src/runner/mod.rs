@@ -1,6 +1,7 @@
 //! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
-//! fine-tuning export, episode recording, statistics, run directories, and sharding a run over
-//! batch jobs (`--shard K/N`, `rally merge`), and the PPO pursuer's training loop.
+//! fine-tuning export, episode recording, statistics, run directories, sharding a run over batch
+//! jobs (`--shard K/N`, `rally merge`), the PPO pursuer's training loop, and the training loops
+//! of the value-decomposition learners (RMIX, CIHRL).
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
@@ -17,6 +18,9 @@ mod run_dir;
 mod shard;
 mod stats;
 mod train_pursuer;
+mod train_plot;
+mod train_q;
+mod transitions;
 
 pub use collect::{
     COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
@@ -33,6 +37,11 @@ pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use shard::{Shard, ShardError, merge_reports};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};
+pub use train_plot::{compare_mixers, plot_run};
 pub use train_pursuer::{
     METRICS_HEADER, MetricsRow, PURSUER_CHECKPOINT, TrainOptions, TrainReport, train_pursuer,
 };
+pub use train_q::{
+    QMetricsRow, QTrainOptions, TEST_SEEDS, TRAIN_SEEDS, TrainSummary, checkpoint_path, metrics_csv, train_q,
+};
+pub use transitions::{TransitionCollector, expand_logs, offline_transitions};

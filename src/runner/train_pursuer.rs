@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::learn::{PpoTrainer, UpdateStats, explained_variance};
-use crate::record::plot_curves;
+use crate::record::{Curve, plot_curves};
 use crate::rng::{Stream, substream};
 
 use super::policies::policy_factory;
@@ -261,13 +261,18 @@ fn draw_curve(dir: &Path, rows: &[String]) -> anyhow::Result<()> {
     if cols.is_empty() {
         return Ok(());
     }
+    let xs = col(1);
+    let panel = |title: &str, k: usize| {
+        let points = xs.iter().copied().zip(col(k)).collect();
+        (format!("PPO pursuer: {title}"), title.to_string(), vec![Curve { name: String::new(), points }])
+    };
     let panels = [
-        ("pursuer return", col(2)),
-        ("time under threat (s)", col(3)),
-        ("captures / episode", col(4)),
-        ("explained variance", col(10)),
+        panel("pursuer return", 2),
+        panel("time under threat (s)", 3),
+        panel("captures / episode", 4),
+        panel("explained variance", 10),
     ];
-    plot_curves(&dir.join("curve.png"), "PPO pursuer training", "env steps", &col(1), &panels, (900, 900))?;
+    plot_curves(&dir.join("curve.png"), "env steps", &panels, (900, 900))?;
     Ok(())
 }
 

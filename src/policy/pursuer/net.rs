@@ -145,7 +145,7 @@ impl PursuerNet {
 
     /// Reads weights from the bytes of a safetensors file; `path` names it in errors.
     pub fn load_bytes(&self, bytes: &[u8], path: &Path) -> NnResult<()> {
-        self.store.load_bytes(bytes, path)
+        self.store.load_bytes(path, bytes, None)
     }
 }
 
