@@ -2,9 +2,8 @@
 batch 256 transitions, 8 agents, 3 actions, agent MLP [in, 64, 64, 3], mixing width 32,
 hypernet width 64 (two-layer hypernetworks), Adam, grad-norm clip 10, soft target update 0.01.
 
-Usage (makes its own venv with CPU torch from PyPI):
-    bash -c 'python3 -m venv /tmp/qmix-venv && /tmp/qmix-venv/bin/pip install -q torch \
-        --index-url https://download.pytorch.org/whl/cpu' ; /tmp/qmix-venv/bin/python benches/qmix_torch.py
+Usage: `bash benches/qmix_torch.sh` (makes a venv with torch from PyPI, or reuses the one of
+benches/compare/run.sh, then runs this file).
 Prints updates/s at 1 thread (and 2 threads).
 """
 import time

@@ -45,13 +45,14 @@ pub struct RmixConfig {
     /// < 1: soft target update with this tau after every update; >= 1: hard copy every this many
     /// updates. Default 0.01.
     pub target_update_interval_or_tau: f64,
-    /// Exploration rate at the start. Default 1.0.
+    /// Exploration rate at the start. Default 0.2 (pymarl's 1.0 fills the buffer with uniformly
+    /// random role mixes, the worst assignments of this task, and the greedy roles drift into them).
     pub epsilon_start: f64,
     /// Exploration rate after the anneal. Default 0.05.
     pub epsilon_finish: f64,
-    /// Decision steps over which epsilon falls linearly. Default 10000.
+    /// Decision steps over which epsilon falls linearly. Default 5000.
     pub epsilon_anneal_time: u64,
-    /// Online decision steps of training. Default 30000 (1500 episodes of 20 decisions).
+    /// Online decision steps of training. Default 12000 (600 episodes of 20 decisions).
     pub t_max: u64,
     /// Decision steps between test runs (greedy roles on the fixed test seeds) and checkpoints.
     /// Default 3000.
@@ -83,10 +84,10 @@ impl Default for RmixConfig {
             grad_norm_clip: 10.0,
             double_q: true,
             target_update_interval_or_tau: 0.01,
-            epsilon_start: 1.0,
+            epsilon_start: 0.2,
             epsilon_finish: 0.05,
-            epsilon_anneal_time: 10_000,
-            t_max: 30_000,
+            epsilon_anneal_time: 5_000,
+            t_max: 12_000,
             test_interval: 3_000,
             test_nepisode: 8,
             updates_per_episode: 8,

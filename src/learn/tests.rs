@@ -1,8 +1,12 @@
-//! The learner on hand-built problems: a TD update moves Q_tot towards its target, the target
-//! network follows by the soft-update formula, and a checkpoint round-trips bit for bit.
+//! The learner on hand-built problems: a TD update moves Q_tot towards its target, uniformly
+//! random data teaches a context-dependent joint action, the target network follows by the
+//! soft-update formula, and a checkpoint round-trips bit for bit.
+
+use rand::RngExt;
 
 use super::*;
-use crate::policy::{ActionKind, FeatureSpec};
+use crate::policy::{ActionKind, FeatureSpec, argmax};
+use crate::rng::{Stream, substream};
 
 fn spec() -> FeatureSpec {
     FeatureSpec { kind: ActionKind::Roles, targets: 1, rays: 1, goals: 1, agents: None, actions: 2 }
@@ -51,6 +55,60 @@ fn a_td_update_moves_q_tot_towards_the_target() {
         let after = crate::nn::scalar(&l.q_tot(&b).unwrap().mean_all().unwrap()).unwrap();
         assert!((after - 1.0).abs() < 0.5 * (before - 1.0).abs(), "{mixer:?}: {before} -> {after}, target 1");
         assert!(last.loss < 0.1 * first.loss, "{mixer:?}: loss {} -> {}", first.loss, last.loss);
+    }
+}
+
+/// Both agents' features (and the state) carry a context bit c as -1 / +1 in their first entry.
+fn context_features(c: u32, dim: usize) -> Vec<f32> {
+    let mut f = vec![0.0; 2 * dim];
+    f[0] = c as f32 * 2.0 - 1.0;
+    f[dim] = f[0];
+    f
+}
+
+#[test]
+fn uniformly_random_data_teaches_the_context_dependent_joint_action() {
+    // Two agents, two actions, one terminal step: both play c -> 1, both play 1 - c -> 0.5, a mix
+    // -> 0. Under uniformly random partners playing c is worth 0.5 and 1 - c 0.25, so both the
+    // monotonic mixer and the sum must learn "play c" in both contexts.
+    let dim = spec().dim();
+    for mixer in [MixerKind::Rmix, MixerKind::Vdn] {
+        let c = RmixConfig { mixer, lr: 5e-3, ..RmixConfig::default() };
+        let mut l = QLearner::new(&c, spec(), 2, 3, 7).unwrap();
+        let mut buf = ReplayBuffer::new(512, 3, 2, dim);
+        let mut rng = substream(0, Stream::Learn, 9);
+        for _ in 0..512 {
+            let ctx = rng.random_range(0..2u32);
+            let a = vec![rng.random_range(0..2u32), rng.random_range(0..2u32)];
+            let reward = match (a[0] == a[1], a[0] == ctx) {
+                (true, true) => 1.0,
+                (true, false) => 0.5,
+                _ => 0.0,
+            };
+            let features = context_features(ctx, dim);
+            let state = vec![features[0], 0.0, 1.0];
+            assert!(buf.push(&Transition {
+                state,
+                features,
+                actions: a,
+                reward,
+                done: true,
+                ..Default::default()
+            }));
+        }
+        let untrained: Vec<usize> = (0..2)
+            .map(|ctx| argmax(&l.agent().q_values(&context_features(ctx, dim), 2).unwrap()[0]))
+            .collect();
+        assert_eq!(untrained[0], untrained[1], "{mixer:?}: the untrained net already tells contexts apart");
+        for k in 0..400 {
+            l.update(&buf.sample(64, &mut substream(0, Stream::Learn, 100 + k))).unwrap();
+        }
+        for ctx in 0..2 {
+            let q = l.agent().q_values(&context_features(ctx, dim), 2).unwrap();
+            for (i, row) in q.iter().enumerate() {
+                assert_eq!(argmax(row), ctx as usize, "{mixer:?}: agent {i} in context {ctx}: {row:?}");
+            }
+        }
     }
 }
 

@@ -1,7 +1,8 @@
 //! The per-agent Q-network shared by every agent, Q_i(o_i, extra_i, .), and the feature vector it
-//! reads: RMIX's role network (extra = one-hot of the initial intent g'_i, actions = roles) and
-//! CIHRL's goal network (extra = one-hot of the own current goal and the histogram of the
-//! neighbours' goals, actions = the goals of G).
+//! reads: RMIX's role network (extra = one-hot of the initial intent g'_i and the histogram of
+//! the initial intents heard from the agents in reach — the exchange the rules role rule ranks
+//! too —, actions = roles) and CIHRL's goal network (extra = one-hot of the own current goal and
+//! the histogram of the neighbours' goals, actions = the goals of G).
 //!
 //! Features are scaled to about [-1, 1]: positions per arena half width, relative positions of
 //! the pursuer per observation radius, rays per ray range. Only o_i and messages from agents in
@@ -34,7 +35,7 @@ impl Default for QNetConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ActionKind {
-    /// RMIX: actions are roles, extra input = one-hot g'_i.
+    /// RMIX: actions are roles, extra input = one-hot g'_i + neighbours' intent histogram.
     Roles,
     /// CIHRL: actions are goals, extra input = one-hot own goal + neighbours' goal histogram.
     Goals,
@@ -75,15 +76,12 @@ const OWN: usize = 4 + 5 + 1;
 impl FeatureSpec {
     /// The input width of the network.
     pub fn dim(&self) -> usize {
-        let extra = match self.kind {
-            ActionKind::Roles => self.goals,
-            ActionKind::Goals => 2 * self.goals,
-        };
-        OWN + 3 * self.targets + self.rays + extra + self.agents.unwrap_or(0)
+        OWN + 3 * self.targets + self.rays + 2 * self.goals + self.agents.unwrap_or(0)
     }
 
-    /// Appends agent `i`'s features to `out`. `extra` is g'_i for roles; for goals, the own
-    /// current goal is `o.goal` and `neighbour_goals` are the goals of the agents in reach.
+    /// Appends agent `i`'s features to `out`. For roles `intent` is g'_i and `neighbour_goals`
+    /// the initial intents of the agents in reach; for goals the own current goal is `o.goal`
+    /// and `neighbour_goals` are the goals of the agents in reach.
     pub fn encode(
         &self,
         o: &Observation,
@@ -117,23 +115,19 @@ impl FeatureSpec {
         }
         out.push(o.neighbours.len() as f32 / 8.0);
         let hot = out.len();
-        match self.kind {
-            ActionKind::Roles => {
-                out.extend(std::iter::repeat_n(0.0, self.goals));
-                if intent < self.goals {
-                    out[hot + intent] = 1.0;
-                }
-            }
-            ActionKind::Goals => {
-                out.extend(std::iter::repeat_n(0.0, 2 * self.goals));
-                if o.goal < self.goals {
-                    out[hot + o.goal] = 1.0;
-                }
-                let w = 1.0 / neighbour_goals.len().max(1) as f32;
-                for &g in neighbour_goals.iter().filter(|&&g| g < self.goals) {
-                    out[hot + self.goals + g] += w;
-                }
-            }
+        // One-hot g'_i (roles) or the own current goal (goals), then the share of the agents in
+        // reach heard naming each goal (their initial intents, resp. their broadcast goals).
+        let own = match self.kind {
+            ActionKind::Roles => intent,
+            ActionKind::Goals => o.goal,
+        };
+        out.extend(std::iter::repeat_n(0.0, 2 * self.goals));
+        if own < self.goals {
+            out[hot + own] = 1.0;
+        }
+        let w = 1.0 / neighbour_goals.len().max(1) as f32;
+        for &g in neighbour_goals.iter().filter(|&&g| g < self.goals) {
+            out[hot + self.goals + g] += w;
         }
         if let Some(n) = self.agents {
             let id = out.len();
@@ -208,14 +202,34 @@ mod tests {
         };
         let scale = FeatureScale { half_width: 10.0, obs_radius: 3.0, ray_range: 3.0 };
         let mut out = Vec::new();
-        spec(ActionKind::Roles).encode(&o, &scale, 2, &[], &mut out);
+        spec(ActionKind::Roles).encode(&o, &scale, 2, &[0, 0, 2], &mut out);
         let want = [
-            0.5, -0.5, 0.5, 0.0, // own
-            1.0, 0.5, 0.0, 0.0, 0.25, // pursuer 1.5 m east of it, seen
-            -0.5, 1.0, 0.5, 0.0, 0.0, 0.0, // one active target, one empty slot
-            1.0, 0.5, 0.25, // rays, 2 neighbours / 8
-            0.0, 0.0, 1.0, // intent 2
-            0.0, 1.0, // agent 1 of 2
+            0.5,
+            -0.5,
+            0.5,
+            0.0, // own
+            1.0,
+            0.5,
+            0.0,
+            0.0,
+            0.25, // pursuer 1.5 m east of it, seen
+            -0.5,
+            1.0,
+            0.5,
+            0.0,
+            0.0,
+            0.0, // one active target, one empty slot
+            1.0,
+            0.5,
+            0.25, // rays, 2 neighbours / 8
+            0.0,
+            0.0,
+            1.0, // intent 2
+            2.0 / 3.0,
+            0.0,
+            1.0 / 3.0, // two neighbours intend 0, one intends 2
+            0.0,
+            1.0, // agent 1 of 2
         ];
         assert_eq!(out, want);
         out.clear();

@@ -66,8 +66,9 @@ impl RoleSelector for RmixRoles {
         }
         let spec = *self.net.spec();
         self.features.clear();
-        for (o, &g) in ctx.observations.iter().zip(intents) {
-            spec.encode(o, &self.scale, g, &[], &mut self.features);
+        for (i, (o, &g)) in ctx.observations.iter().zip(intents).enumerate() {
+            let heard: Vec<GoalId> = ctx.reach[i].iter().map(|&j| intents[j]).collect();
+            spec.encode(o, &self.scale, g, &heard, &mut self.features);
         }
         let Ok(q) = self.net.q_values(&self.features, intents.len()) else {
             return self.fallback.roles(ctx, intents, roles);

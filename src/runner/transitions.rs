@@ -88,7 +88,9 @@ impl EpisodeObserver for TransitionCollector {
         for (i, (o, d)) in obs.iter().zip(decisions).enumerate() {
             match self.spec.kind {
                 ActionKind::Roles => {
-                    self.spec.encode(o, &self.scale, d.intent, &[], &mut features);
+                    let heard: Vec<usize> =
+                        env.reachable(i, self.hops).iter().map(|&j| decisions[j].intent).collect();
+                    self.spec.encode(o, &self.scale, d.intent, &heard, &mut features);
                     let a = set.iter().position(|&r| r == d.role);
                     valid &= a.is_some();
                     actions.push(a.unwrap_or(0) as u32);
