@@ -1,8 +1,9 @@
 //! RALLY's two-stage consensus against a real local LLM: a llama.cpp server (llama-cpp-python)
 //! with SmolLM2-135M-Instruct on 127.0.0.1, which `tests/run.sh` prepares and names in
-//! `RALLY_LLM_URL`. A model this small often answers illegally: the test asserts that every call
-//! got an answer, that every answer was parsed or fell back by its role, and that the run
-//! finished; with constrained decoding (a GBNF grammar) every answer must parse.
+//! `RALLY_LLM_URL`; `rally eval` and a two-arm `rally experiment` sweep go through it too. A
+//! model this small often answers illegally: the test asserts that every call got an answer,
+//! that every answer was parsed or fell back by its role, and that the run finished; with
+//! constrained decoding (a GBNF grammar) every answer must parse.
 //!
 //! Without `RALLY_LLM_URL` the tests print a loud line saying how to run them, and pass.
 
@@ -181,4 +182,54 @@ fn rally_eval_plays_a_short_episode_through_llm_openai() {
         "one fallback per unusable stage-2 answer"
     );
     assert!(llm["latency_p50_ms"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn rally_experiment_runs_a_sweep_through_llm_openai() {
+    let Some(url) = server("rally_experiment_runs_a_sweep_through_llm_openai") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = r#"
+name = "real-llm"
+description = "the two-stage policy against a real model, and the rules reasoner beside it"
+episodes = 1
+seed = 7
+baseline = "rally"
+metrics = ["reward", "llm_calls", "llm_failed"]
+set = ["uav.count=3", "episode.steps=50"]
+
+[[arms]]
+name = "rally"
+policy = "rally"
+
+[[arms]]
+name = "rules"
+policy = "rules"
+"#;
+    std::fs::write(tmp.path().join("sweep.toml"), sweep).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rally"))
+        .args(["experiment", "sweep.toml", "--out", "run", "--jobs", "1", "--quiet"])
+        .args(["--llm", "openai", "--endpoint", &url, "--model", "smollm2", "--llm-cache", "off"])
+        .args(["--set", "llm.max_tokens=64", "--set", "llm.request_timeout=300"])
+        .args(["--set", "llm.api_key_env=\"\""])
+        .current_dir(tmp.path())
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    eprintln!(
+        "rally experiment --llm openai against the real LLM:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "rally experiment failed");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("run/results.json")).unwrap()).unwrap();
+    let mean = |arm: &str, metric: &str| {
+        let a = results["arms"].as_array().unwrap().iter().find(|a| a["name"] == arm).unwrap();
+        let m = a["metrics"].as_array().unwrap().iter().find(|m| m["metric"] == metric).unwrap();
+        m["mean"].as_f64().unwrap()
+    };
+    // One decision round of 3 agents, two stages: 6 calls, all answered; the rules arm calls none.
+    assert_eq!((mean("rally", "llm_calls"), mean("rally", "llm_failed")), (6.0, 0.0), "{results}");
+    assert_eq!(mean("rules", "llm_calls"), 0.0);
+    assert!(tmp.path().join("run/report.md").is_file());
 }
