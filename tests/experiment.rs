@@ -1,5 +1,6 @@
 //! `rally experiment`: a two-arm sweep end to end through the binary, common random numbers, and
-//! resumption that skips finished (arm, seed) pairs.
+//! resumption that skips finished (arm, seed) pairs; the same for a training sweep (`train =
+//! "rmix"`), whose finished runs are skipped and whose unfinished ones continue.
 
 use std::fs;
 use std::path::Path;
@@ -157,7 +158,7 @@ fn every_shipped_experiment_parses_and_resolves_offline() {
         );
         seen += 1;
     }
-    assert!(seen >= 7, "{seen} experiment files");
+    assert!(seen >= 8, "{seen} experiment files");
 }
 
 #[test]
@@ -186,4 +187,179 @@ fn two_shards_then_an_unsharded_pass_give_the_unsharded_results_byte_for_byte() 
     );
     let bad = rally(dir.path(), &["experiment", "two.toml", "--shard", "2/2"]);
     assert_eq!(bad.status.code(), Some(2), "{}", text(&bad));
+}
+
+/// Two mixers, two training runs each: 2 decisions per 100-step episode, tests at t_env 0, 4, 8.
+const TRAIN: &str = r#"
+name = "mix"
+train = "rmix"
+train_seeds = 2
+seed = 70
+set = ["episode.steps=100", "rmix.t_max=8", "rmix.test_interval=4", "rmix.test_nepisode=1",
+       "rmix.batch_size=4", "rmix.buffer_size=64", "rmix.updates_per_episode=2"]
+
+[[arms]]
+name = "rmix"
+
+[[arms]]
+name = "vdn"
+set = ["rmix.mixer=\"vdn\""]
+
+[[figures]]
+kind = "box"
+metrics = ["final_return"]
+"#;
+
+/// Every file under `dir` with its bytes and modification time.
+fn snapshot(dir: &Path) -> Vec<(std::path::PathBuf, Vec<u8>, std::time::SystemTime)> {
+    let mut files = Vec::new();
+    for entry in fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            files.extend(snapshot(&path));
+        } else {
+            let modified = fs::metadata(&path).unwrap().modified().unwrap();
+            files.push((path.clone(), fs::read(&path).unwrap(), modified));
+        }
+    }
+    files.sort_by(|a, b| a.0.cmp(&b.0));
+    files
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&fs::read(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_training_sweep_reports_both_mixers_skips_finished_runs_and_extends_unfinished_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("mix.toml"), TRAIN).unwrap();
+    let out = rally(dir.path(), &["experiment", "mix.toml", "--out", "run", "--jobs", "2", "-q"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("2 arms, 4 training runs run (0 continued from a checkpoint), 0 resumed"),
+        "{stdout}"
+    );
+    let run = dir.path().join("run");
+    let results = json(&run.join("results.json"));
+    let arms = results["arms"].as_array().unwrap();
+    let names: Vec<&str> = arms.iter().map(|a| a["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["rmix", "vdn"]);
+    for a in arms {
+        assert_eq!(a["seeds"], serde_json::json!([70, 71]), "run k of every arm has seed 70 + k");
+    }
+    assert_eq!(results["paired"].as_array().unwrap().len(), 6, "vdn - rmix on each training metric");
+    let runs = results["runs"].as_array().unwrap();
+    let mixers: Vec<&str> = runs.iter().map(|r| r["mixer"].as_str().unwrap()).collect();
+    assert_eq!(mixers, ["rmix", "rmix", "vdn", "vdn"]);
+    for r in runs {
+        let t: Vec<u64> =
+            r["rows"].as_array().unwrap().iter().map(|row| row["t_env"].as_u64().unwrap()).collect();
+        assert_eq!(t, [0, 4, 8], "{r}");
+        let rows = r["rows"].as_array().unwrap();
+        assert_eq!(r["metrics"]["final_return"], rows[2]["test_return"]);
+    }
+    // The mean curve of an arm at t_env 8 is the mean of its two runs' test returns there.
+    let curve = &results["curves"][0];
+    assert_eq!((curve["arm"].as_str(), curve["column"].as_str()), (Some("rmix"), Some("test_return")));
+    let at8 = |k: usize| runs[k]["rows"][2]["test_return"].as_f64().unwrap();
+    let mean = curve["points"][2]["mean"].as_f64().unwrap();
+    assert!((mean - (at8(0) + at8(1)) / 2.0).abs() < 1e-9 * mean.abs().max(1.0), "{curve}");
+    assert_eq!(curve["points"][2]["n"], 2);
+    // No TD loss before the first update: the loss curve starts at the first test after it.
+    let loss_x: Vec<u64> = results["curves"][1]["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["t_env"].as_u64().unwrap())
+        .collect();
+    assert_eq!(loss_x, [4, 8]);
+    let report = fs::read_to_string(run.join("report.md")).unwrap();
+    for want in [
+        "Arms (training runs): rmix (2), vdn (2)",
+        "## final_return",
+        "| rmix | 2 |",
+        "| vdn | 2 |",
+        "Paired difference (arm - rmix)",
+        "## Learning curves",
+    ] {
+        assert!(report.contains(want), "report lacks {want:?}:\n{report}");
+    }
+    for f in ["learning-test_return", "learning-td_loss", "box-final_return"] {
+        for ext in ["png", "svg"] {
+            let bytes = fs::read(run.join("figures").join(format!("{f}.{ext}"))).unwrap();
+            assert!(bytes.len() > 1000, "{f}.{ext} is {} bytes", bytes.len());
+        }
+    }
+    for f in ["rmix.safetensors", "metrics.csv", "train_state.json", "sweep.json"] {
+        assert!(run.join("vdn/train-1").join(f).is_file(), "{f}");
+    }
+
+    // Again: every run is finished, nothing in a run directory is touched.
+    let runs_dir = |arm: &str| run.join(arm);
+    let before = [snapshot(&runs_dir("rmix")), snapshot(&runs_dir("vdn"))];
+    let again = rally(dir.path(), &["experiment", "mix.toml", "--out", "run", "-q"]);
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(
+        String::from_utf8_lossy(&again.stdout)
+            .contains("0 training runs run (0 continued from a checkpoint), 4 resumed"),
+        "{}",
+        text(&again)
+    );
+    assert_eq!(before, [snapshot(&runs_dir("rmix")), snapshot(&runs_dir("vdn"))]);
+    assert_eq!(json(&run.join("results.json")), results);
+
+    // A longer t_max continues every run from its checkpoint, exactly as a fresh longer sweep.
+    let longer = ["--set", "rmix.t_max=12", "-q"];
+    let cont = rally(dir.path(), &[&["experiment", "mix.toml", "--out", "run"][..], &longer].concat());
+    assert!(
+        String::from_utf8_lossy(&cont.stdout)
+            .contains("4 training runs run (4 continued from a checkpoint), 0 resumed"),
+        "{}",
+        text(&cont)
+    );
+    let fresh = rally(dir.path(), &[&["experiment", "mix.toml", "--out", "fresh"][..], &longer].concat());
+    assert!(fresh.status.success(), "{}", text(&fresh));
+    assert_eq!(json(&run.join("results.json")), json(&dir.path().join("fresh/results.json")));
+
+    // Another config (its hash differs) starts every run over.
+    let lr = rally(dir.path(), &["experiment", "mix.toml", "--out", "run", "--set", "rmix.lr=0.001", "-q"]);
+    assert!(
+        String::from_utf8_lossy(&lr.stdout)
+            .contains("4 training runs run (0 continued from a checkpoint), 0 resumed"),
+        "{}",
+        text(&lr)
+    );
+}
+
+#[test]
+fn a_training_sweep_in_two_shards_reports_once_both_are_in() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("mix.toml"), TRAIN.replace("train_seeds = 2", "train_seeds = 1")).unwrap();
+    for (shard, reported) in [("0/2", false), ("1/2", true)] {
+        let out = rally(dir.path(), &["experiment", "mix.toml", "--out", "s", "--shard", shard, "-q"]);
+        assert!(out.status.success(), "{}", text(&out));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("1 training runs run"), "{}", text(&out));
+        assert_eq!(dir.path().join("s/results.json").exists(), reported, "{shard}");
+    }
+    assert!(
+        dir.path().join("s/rmix/train-0/sweep.json").is_file()
+            && dir.path().join("s/vdn/train-0/sweep.json").is_file()
+    );
+}
+
+#[test]
+fn a_bad_train_value_or_episodes_for_a_training_sweep_is_one_line_and_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("bad.toml"), TRAIN.replace("train = \"rmix\"", "train = \"qmix\"")).unwrap();
+    let out = rally(dir.path(), &["experiment", "bad.toml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml") && err.contains("train = \"qmix\""), "{err}");
+    fs::write(dir.path().join("mix.toml"), TRAIN).unwrap();
+    let out = rally(dir.path(), &["experiment", "mix.toml", "--episodes", "3"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("train_seeds"), "{}", text(&out));
 }

@@ -1,11 +1,12 @@
 //! `rally experiment FILE`: resolve every arm of a declared sweep, run the (arm, seed) pairs not yet
 //! finished in the run directory ([`crate::runner::experiment::run_experiment`]), and print the
-//! report's path and a one-line summary per arm.
+//! report's path and a one-line summary per arm. A training sweep (`train = "rmix"`) runs
+//! (arm, training run) pairs instead of (arm, seed) episodes.
 
 use std::io::{self, Write};
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::Args;
 
 use crate::config::Sugar;
@@ -23,7 +24,8 @@ pub struct ExperimentArgs {
     /// Run directory; a half-finished sweep there is resumed [default: runs/experiment-NAME].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Episodes per arm, overriding the file's `episodes`.
+    /// Episodes per arm, overriding the file's `episodes` (not for training sweeps: their file's
+    /// `train_seeds` sets the runs per arm).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub episodes: Option<u64>,
     /// Base seed, overriding the file's `seed`.
@@ -59,6 +61,12 @@ fn parse_shard(s: &str) -> Result<Shard, String> {
 /// Runs `rally experiment`.
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let spec = ExperimentSpec::load(&args.file)?;
+    if spec.train.is_some() && args.episodes.is_some() {
+        bail!(
+            "--episodes counts evaluation episodes; {} is a training sweep (its `train_seeds` sets the runs per arm)",
+            args.file.display()
+        );
+    }
     let text = std::fs::read_to_string(&args.file)
         .with_context(|| format!("cannot read the experiment file {}", args.file.display()))?;
     let sugar: Vec<Sugar> = args.llm.sugar();
@@ -78,8 +86,14 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(()),
         other => other,
     };
+    let training = spec.train.is_some();
+    let (unit, continued) = if training {
+        ("training runs", format!(" ({} continued from a checkpoint)", run.continued))
+    } else {
+        ("episodes", String::new())
+    };
     say(format!(
-        "experiment {}: {} arms, {} episodes run, {} resumed from {}",
+        "experiment {}: {} arms, {} {unit} run{continued}, {} resumed from {}",
         spec.name,
         arms.len(),
         run.ran,
@@ -87,8 +101,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         out.display()
     ))?;
     if run.others > 0 {
+        let gather = if training { "ARM/train-K/ directories" } else { "episodes/" };
         say(format!(
-            "shard {shard}: {} pairs of other shards are not here yet; gather every shard's episodes/ into {} and run again without --shard for the report",
+            "shard {shard}: {} pairs of other shards are not here yet; gather every shard's {gather} into {} and run again without --shard for the report",
             run.others,
             out.display()
         ))?;
@@ -105,6 +120,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 arm.seeds.len()
             ))?;
         }
+    }
+    if training {
+        say(format!("training wall time, summed over the runs: {:.0} s", run.wall_seconds))?;
     }
     say(format!("report: {}", out.join("report.md").display()))?;
     Ok(())

@@ -4,12 +4,19 @@
 //!
 //! - `spec`: the experiment file and how each arm's config is layered;
 //! - `run`: the (arm, seed) pairs, their on-disk store and resumption, the figures;
-//! - `report`: the statistics and the markdown.
+//! - `report`: the statistics and the markdown;
+//! - `train`: training sweeps (`train = "rmix"`): (arm, run) pairs of `train_q`, their learning
+//!   curves.
 
 mod report;
 mod run;
 mod spec;
+mod train;
 
 pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff, quantile};
 pub use run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, pair_path, run_experiment};
-pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, config_number};
+pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, TrainKind, config_number};
+pub use train::{
+    LearningCurve, LearningPoint, SweepRunMarker, TRAIN_METRICS, TrainRun, learning_x, train_metrics,
+    train_run_dir,
+};

@@ -1,6 +1,8 @@
 //! The statistics of a sweep: per arm and metric the mean, std, 95% CI of the mean, median and
 //! IQR; per arm the paired differences against the baseline on the shared seeds (common random
-//! numbers make the pairs), with the CI of the mean difference; and the markdown report.
+//! numbers make the pairs), with the CI of the mean difference; and the markdown report. A
+//! training sweep's "seeds" are its training runs and its report also holds every run's metrics
+//! rows and the arms' mean learning curves.
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -8,6 +10,8 @@ use std::fmt::Write;
 use serde::Serialize;
 
 use crate::runner::{METRICS, MetricSummary};
+
+use super::train::{LearningCurve, TRAIN_METRICS, TrainRun};
 
 /// One metric of one arm.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -100,6 +104,12 @@ pub struct ExperimentReport {
     pub arms: Vec<ArmReport>,
     /// Every other arm against the baseline, per metric.
     pub paired: Vec<PairedDiff>,
+    /// Training sweeps: every run with its metrics rows (absent for evaluation sweeps).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub runs: Vec<TrainRun>,
+    /// Training sweeps: per arm, the mean learning curves over its runs with 95% CIs.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub curves: Vec<LearningCurve>,
 }
 
 impl ExperimentReport {
@@ -141,6 +151,8 @@ impl ExperimentReport {
             baseline: baseline.into(),
             arms,
             paired,
+            runs: Vec::new(),
+            curves: Vec::new(),
         }
     }
 
@@ -152,9 +164,14 @@ impl ExperimentReport {
         }
         let episodes: Vec<String> =
             self.arms.iter().map(|a| format!("{} ({})", a.name, a.seeds.len())).collect();
+        let (unit, seeds) = if self.runs.is_empty() {
+            ("episodes", "seeds")
+        } else {
+            ("training runs", "training seeds: run k of every arm has seed `seed + k`")
+        };
         let _ = writeln!(
             md,
-            "Arms (episodes): {}. Every arm ran the same seeds (common random numbers).\n",
+            "Arms ({unit}): {}. Every arm ran the same {seeds} (common random numbers).\n",
             episodes.join(", ")
         );
         let metrics: Vec<&str> = self
@@ -163,7 +180,7 @@ impl ExperimentReport {
             .map(|a| a.metrics.iter().map(|m| m.summary.metric.as_str()).collect())
             .unwrap_or_default();
         for (k, metric) in metrics.iter().enumerate() {
-            let what = METRICS.iter().find(|(m, _)| m == metric).map_or("", |(_, d)| d);
+            let what = METRICS.iter().chain(TRAIN_METRICS).find(|(m, _)| m == metric).map_or("", |(_, d)| d);
             let _ = writeln!(md, "## {metric}\n\n{what}\n");
             md.push_str(
                 "| arm | n | mean | std | 95% CI | median | IQR |\n|---|---:|---:|---:|---:|---:|---:|\n",
@@ -205,6 +222,9 @@ impl ExperimentReport {
             }
             md.push('\n');
         }
+        if !self.curves.is_empty() {
+            md.push_str(&super::train::curves_markdown(&self.curves));
+        }
         md
     }
 }
@@ -230,7 +250,7 @@ fn paired(arm: &ArmReport, base: &ArmReport, metrics: &[String]) -> Vec<PairedDi
 }
 
 /// A number for a table: 4 significant digits, plain for moderate magnitudes.
-fn num(v: f64) -> String {
+pub(super) fn num(v: f64) -> String {
     let a = v.abs();
     if !v.is_finite() {
         format!("{v}")

@@ -1,4 +1,4 @@
-//! Running a sweep: every (arm, seed) pair is one episode, all pairs of all arms run on one rayon
+//! Running an evaluation sweep (training sweeps: `train`): every (arm, seed) pair is one episode, all pairs of all arms run on one rayon
 //! pool, and each finished pair is written at once as `episodes/ARM/seed-S.json` (atomically), so
 //! an interrupted sweep resumes by skipping the pairs already on disk whose config hash matches.
 //!
@@ -69,6 +69,11 @@ pub struct ExperimentRun {
     pub figures: Vec<PathBuf>,
     /// Pairs neither finished nor in this shard (0 unless sharded).
     pub others: usize,
+    /// Training sweeps: of the runs run now, those continued from their last checkpoint.
+    pub continued: usize,
+    /// Training sweeps: the training wall time summed over every run reported, in s (not a
+    /// result: it differs run to run, so it is not in results.json).
+    pub wall_seconds: f64,
 }
 
 /// What an arm computes per seed: the results hash with the seed and episode count left out, so
@@ -98,6 +103,9 @@ pub fn run_experiment(
     arms: &[Arm],
     opts: &ExperimentOptions,
 ) -> anyhow::Result<ExperimentRun> {
+    if spec.train.is_some() {
+        return super::train::run_train_sweep(spec, arms, opts);
+    }
     let out = &opts.out;
     std::fs::create_dir_all(out.join("arms")).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("experiment.toml"), opts.spec_text.as_bytes())
@@ -135,7 +143,7 @@ pub fn run_experiment(
         .thread_name(|i| format!("rally-exp-{i}"))
         .build()
         .context("cannot start the experiment threads")?;
-    let progress = progress_bar(todo.len() as u64, opts.quiet);
+    let progress = progress_bar(todo.len() as u64, opts.quiet, "episodes");
     let ran: anyhow::Result<Vec<((usize, usize), PairRecord)>> = pool.install(|| {
         todo.par_iter()
             .map(|&(a, k)| {
@@ -172,7 +180,15 @@ pub fn run_experiment(
             &spec.metrics,
             Vec::new(),
         );
-        return Ok(ExperimentRun { report, ran: count, resumed, figures: Vec::new(), others });
+        return Ok(ExperimentRun {
+            report,
+            ran: count,
+            resumed,
+            figures: Vec::new(),
+            others,
+            continued: 0,
+            wall_seconds: 0.0,
+        });
     }
     let rows = arms
         .iter()
@@ -188,11 +204,11 @@ pub fn run_experiment(
     write_atomic(&out.join("report.md"), report.markdown().as_bytes())
         .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
     let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
-    Ok(ExperimentRun { report, ran: count, resumed, figures, others })
+    Ok(ExperimentRun { report, ran: count, resumed, figures, others, continued: 0, wall_seconds: 0.0 })
 }
 
 /// Draws the declared figures as PNG and SVG; returns the files written.
-fn draw_figures(
+pub(super) fn draw_figures(
     spec: &ExperimentSpec,
     arms: &[Arm],
     report: &ExperimentReport,
@@ -250,12 +266,14 @@ fn draw_figures(
     Ok(files)
 }
 
-fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
+/// A bar counting `unit` (hidden when quiet or stderr is not a terminal).
+pub(super) fn progress_bar(len: u64, quiet: bool, unit: &str) -> ProgressBar {
     if quiet || !std::io::stderr().is_terminal() {
         return ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden());
     }
     let bar = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {elapsed} (eta {eta})") {
+    let template = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
+    if let Ok(style) = ProgressStyle::with_template(&template) {
         bar.set_style(style);
     }
     bar

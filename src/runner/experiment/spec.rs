@@ -25,6 +25,20 @@
 //! metrics = ["reward"]
 //! ```
 //!
+//! A training sweep (`train = "rmix"` or `"cihrl"`) runs `train_seeds` independent trainings per
+//! arm instead of episodes: run k of every arm has config seed `seed + k`, and its metrics are
+//! those of [`TRAIN_METRICS`] (final, best and mean greedy test return, ...):
+//!
+//! ```toml
+//! name = "mixer"
+//! train = "rmix"
+//! train_seeds = 3               # default 3
+//! set = ["rmix.t_max=6000"]
+//! [[arms]]
+//! name = "vdn"
+//! set = ["rmix.mixer=\"vdn\""]
+//! ```
+//!
 //! An arm's layers, later wins: defaults <- its scenario <- the experiment's `config` files <- the
 //! arm's `config` files <- the experiment's `set` <- the arm's sugar and `set` <- the command
 //! line's `--config`, `--set` and LLM flags.
@@ -35,7 +49,10 @@ use anyhow::{Context, bail};
 use serde::Deserialize;
 
 use crate::config::{Config, Layers, Sugar, resolve};
+use crate::policy::ActionKind;
 use crate::runner::METRICS;
+
+use super::train::TRAIN_METRICS;
 
 /// One arm of a sweep.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
@@ -86,6 +103,46 @@ pub struct FigureSpec {
     pub x: Option<String>,
 }
 
+/// What a training sweep trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(try_from = "String")]
+pub enum TrainKind {
+    /// `rally train-rmix`: the RMIX (or VDN) role network, keys in `[rmix]`.
+    Rmix,
+    /// `rally train-cihrl`: the CIHRL goal network, keys in `[cihrl]`.
+    Cihrl,
+}
+
+impl TrainKind {
+    /// What the trained network chooses.
+    pub fn action_kind(self) -> ActionKind {
+        match self {
+            TrainKind::Rmix => ActionKind::Roles,
+            TrainKind::Cihrl => ActionKind::Goals,
+        }
+    }
+
+    /// "rmix" or "cihrl" (also the config section of the trainer's keys).
+    pub fn name(self) -> &'static str {
+        match self {
+            TrainKind::Rmix => "rmix",
+            TrainKind::Cihrl => "cihrl",
+        }
+    }
+}
+
+impl TryFrom<String> for TrainKind {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, String> {
+        match s.as_str() {
+            "rmix" => Ok(TrainKind::Rmix),
+            "cihrl" => Ok(TrainKind::Cihrl),
+            _ => Err(format!("train = {s:?}: expected \"rmix\" or \"cihrl\"")),
+        }
+    }
+}
+
 /// A parsed experiment file.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -95,15 +152,19 @@ pub struct ExperimentSpec {
     /// One line on what is measured.
     #[serde(default)]
     pub description: String,
-    /// Episodes per arm. Default 30.
+    /// Episodes per arm. Default 30. Unused by training sweeps.
     #[serde(default = "default_episodes")]
     pub episodes: usize,
+    /// Makes this a training sweep: every arm is a training run config of this trainer.
+    pub train: Option<TrainKind>,
+    /// Training sweeps: independent training runs per arm, run k with seed `seed + k`. Default 3.
+    pub train_seeds: Option<usize>,
     /// Base seed shared by every arm. Default 0.
     #[serde(default)]
     pub seed: u64,
     /// The arm others are compared against. Default: the first.
     pub baseline: Option<String>,
-    /// Metrics in the report. Default: all of [`METRICS`].
+    /// Metrics in the report. Default: all of [`METRICS`] ([`TRAIN_METRICS`] for a training sweep).
     #[serde(default)]
     pub metrics: Vec<String>,
     /// Config files layered under every arm (relative to the experiment file).
@@ -122,6 +183,9 @@ pub struct ExperimentSpec {
 fn default_episodes() -> usize {
     30
 }
+
+/// Training runs per arm when the file does not say.
+const DEFAULT_TRAIN_SEEDS: usize = 3;
 
 /// The command line's share of every arm's layers.
 #[derive(Clone, Debug, Default)]
@@ -179,13 +243,22 @@ impl ExperimentSpec {
         {
             bail!("baseline `{b}` is not one of the arms");
         }
+        match (spec.train, spec.train_seeds) {
+            (None, Some(_)) => {
+                bail!("train_seeds is for training sweeps: add `train = \"rmix\"` (or \"cihrl\")")
+            }
+            (Some(_), Some(0)) => bail!("train_seeds is 0: nothing to run"),
+            _ => {}
+        }
+        let known = spec.metric_table();
         if spec.metrics.is_empty() {
-            spec.metrics = METRICS.iter().map(|(m, _)| m.to_string()).collect();
+            spec.metrics = known.iter().map(|(m, _)| m.to_string()).collect();
         }
         for m in spec.metrics.iter().chain(spec.figures.iter().flat_map(|f| &f.metrics)) {
-            if !METRICS.iter().any(|(name, _)| name == m) {
-                let known: Vec<&str> = METRICS.iter().map(|(n, _)| *n).collect();
-                bail!("unknown metric `{m}` (known: {})", known.join(", "));
+            if !known.iter().any(|(name, _)| name == m) {
+                let names: Vec<&str> = known.iter().map(|(n, _)| *n).collect();
+                let what = if spec.train.is_some() { "metric of a training sweep" } else { "metric" };
+                bail!("unknown {what} `{m}` (known: {})", names.join(", "));
             }
         }
         for f in &spec.figures {
@@ -194,6 +267,16 @@ impl ExperimentSpec {
             }
         }
         Ok(spec)
+    }
+
+    /// The metrics this sweep can report: [`TRAIN_METRICS`] for a training sweep, else [`METRICS`].
+    pub fn metric_table(&self) -> &'static [(&'static str, &'static str)] {
+        if self.train.is_some() { TRAIN_METRICS } else { METRICS }
+    }
+
+    /// Training runs per arm (`train_seeds`, default 3).
+    pub fn train_seeds(&self) -> usize {
+        self.train_seeds.unwrap_or(DEFAULT_TRAIN_SEEDS)
     }
 
     /// The name of the baseline arm.
@@ -313,6 +396,35 @@ set = ["safety.enabled=false"]
         assert_eq!(config_number(b, "safety.enabled"), Some(0.0));
     }
 
+    /// Training sweeps: what a bad `train`, `train_seeds` or metric says.
+    const TRAIN_CASES: [(&str, &str); 4] = [
+        (
+            "name = \"x\"\ntrain = \"ppo\"\n[[arms]]\nname = \"a\"",
+            "train = \"ppo\": expected \"rmix\" or \"cihrl\"",
+        ),
+        ("name = \"x\"\ntrain_seeds = 2\n[[arms]]\nname = \"a\"", "train_seeds is for training sweeps"),
+        ("name = \"x\"\ntrain = \"rmix\"\ntrain_seeds = 0\n[[arms]]\nname = \"a\"", "train_seeds is 0"),
+        (
+            "name = \"x\"\ntrain = \"rmix\"\nmetrics = [\"reward\"]\n[[arms]]\nname = \"a\"",
+            "unknown metric of a training sweep `reward` (known: final_return, ",
+        ),
+    ];
+
+    #[test]
+    fn a_training_sweep_reports_training_metrics_and_runs_three_seeds_by_default() {
+        let text = "name = \"m\"\ntrain = \"cihrl\"\nseed = 7\n[[arms]]\nname = \"a\"\nset = [\"cihrl.mixer=\\\"vdn\\\"\"]\n[[arms]]\nname = \"b\"";
+        let spec = ExperimentSpec::parse(text).unwrap();
+        assert_eq!((spec.train, spec.train_seeds()), (Some(TrainKind::Cihrl), 3));
+        assert_eq!(spec.train.unwrap().action_kind(), ActionKind::Goals);
+        let names: Vec<&str> = TRAIN_METRICS.iter().map(|(m, _)| *m).collect();
+        assert_eq!(spec.metrics, names);
+        let arms = spec.resolve_arms(Path::new("."), &CliLayers::default(), None, None).unwrap();
+        assert_eq!((arms[0].config.cihrl.mixer.name(), arms[1].config.cihrl.mixer.name()), ("vdn", "rmix"));
+        assert_eq!(arms[0].config.seed, 7);
+        // An evaluation sweep's metrics stay the episode metrics.
+        assert_eq!(ExperimentSpec::parse(TWO).unwrap().metric_table().len(), METRICS.len());
+    }
+
     #[test]
     fn bad_files_say_what_is_wrong() {
         let cases = [
@@ -325,7 +437,7 @@ set = ["safety.enabled=false"]
             ("name = \"x\"\n[[arms]]\nname = \"a\"\nagnets = 3", "unknown field `agnets`"),
             ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[figures]]\nkind = \"curve\"", "needs `x`"),
         ];
-        for (text, want) in cases {
+        for (text, want) in cases.into_iter().chain(TRAIN_CASES) {
             let err = format!("{:#}", ExperimentSpec::parse(text).unwrap_err());
             assert!(err.contains(want), "{text:?}: {err}");
         }
