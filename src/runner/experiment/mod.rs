@@ -6,17 +6,17 @@
 //! - `run`: the (arm, seed) pairs, their on-disk store and resumption, the figures;
 //! - `report`: the statistics and the markdown;
 //! - `train`: training sweeps (`train = "rmix"`): (arm, run) pairs of `train_q`, their learning
-//!   curves.
+//!   summaries;
+//! - `learning`: their mean learning curves, figures and tables.
 
+mod learning;
 mod report;
 mod run;
 mod spec;
 mod train;
 
+pub use learning::{LearningCurve, LearningPoint, learning_x};
 pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff, quantile};
 pub use run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, pair_path, run_experiment};
 pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, TrainKind, config_number};
-pub use train::{
-    LearningCurve, LearningPoint, SweepRunMarker, TRAIN_METRICS, TrainRun, learning_x, train_metrics,
-    train_run_dir,
-};
+pub use train::{SweepRunMarker, TRAIN_METRICS, TrainRun, train_metrics, train_run_dir};

@@ -11,7 +11,8 @@ use serde::Serialize;
 
 use crate::runner::{METRICS, MetricSummary};
 
-use super::train::{LearningCurve, TRAIN_METRICS, TrainRun};
+use super::learning::LearningCurve;
+use super::train::{TRAIN_METRICS, TrainRun};
 
 /// One metric of one arm.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -223,7 +224,7 @@ impl ExperimentReport {
             md.push('\n');
         }
         if !self.curves.is_empty() {
-            md.push_str(&super::train::curves_markdown(&self.curves));
+            md.push_str(&super::learning::curves_markdown(&self.curves));
         }
         md
     }

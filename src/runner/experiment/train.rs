@@ -1,31 +1,28 @@
 //! Training sweeps (`train = "rmix"` or `"cihrl"` in the experiment file): every (arm, run k)
-//! pair is one [`train_q`] run with config seed `seed + k` in `OUT/ARM/train-K/`, all pairs on
-//! one rayon pool, each inside its own one-thread pool so candle's matrix products stay on that
-//! thread. A run whose marker (`sweep.json`: arm, run, seed, config hash) matches and whose last
+//! pair is one [`train_q`] run with config seed `seed + k` in `OUT/ARM/train-K/`, `--jobs` of
+//! them at a time, each inside its own one-thread rayon pool so candle's matrix products stay on
+//! that thread. A run whose marker (`sweep.json`: arm, run, seed, config hash) matches and whose last
 //! metrics row reached `t_max` is skipped; one that stopped earlier is continued exactly (as
 //! `train-rmix --resume` does), so raising `t_max` extends finished runs.
 //!
 //! The report summarises [`TRAIN_METRICS`] per arm with paired differences on the same k, keeps
-//! every run's metrics rows, and draws the arms' mean learning curves (test return and TD loss
-//! against t_env, 95% CI bars) as `figures/learning-COLUMN.png|svg`.
+//! every run's metrics rows, and draws the arms' mean learning curves (`learning`: test return
+//! and TD loss against t_env, 95% CI bars) as `figures/learning-COLUMN.png|svg`.
 
 use std::collections::BTreeMap;
-use std::fmt::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::learn::RmixConfig;
-use crate::record::{CurvePoint, CurveSeries, draw_curves};
-use crate::runner::{
-    MetricSummary, QMetricsRow, QTrainOptions, TrainSummary, checkpoint_path, to_json, train_q,
-};
+use crate::runner::{QMetricsRow, QTrainOptions, TrainSummary, checkpoint_path, to_json, train_q};
 
-use super::report::{ExperimentReport, num};
+use super::learning::{draw_learning, learning_curves};
+use super::report::ExperimentReport;
 use super::run::{ExperimentOptions, ExperimentRun, arm_hash, draw_figures, progress_bar};
 use super::spec::{Arm, ExperimentSpec, TrainKind};
 
@@ -37,13 +34,6 @@ pub const TRAIN_METRICS: &[(&str, &str)] = &[
     ("initial_return", "greedy test return of the untrained network"),
     ("random_return", "test return of uniformly random actions"),
     ("final_td_loss", "mean TD loss over the last test interval (scaled rewards)"),
-];
-
-/// The columns of the metrics rows drawn as learning curves: name, axis label, value.
-type Column = (&'static str, &'static str, fn(&QMetricsRow) -> f64);
-const CURVE_COLUMNS: [Column; 2] = [
-    ("test_return", "greedy test return", |r| r.test_return),
-    ("td_loss", "TD loss (scaled rewards)", |r| r.td_loss),
 ];
 
 /// The file in a run directory that says which sweep run it holds.
@@ -80,41 +70,9 @@ pub struct TrainRun {
     pub rows: Vec<QMetricsRow>,
 }
 
-/// One point of a mean learning curve.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct LearningPoint {
-    /// The test point ([`learning_x`]).
-    pub t_env: u64,
-    /// Runs with a value here.
-    pub n: usize,
-    /// Their mean.
-    pub mean: f64,
-    /// Lower bound of the 95% CI of the mean (none for one run).
-    pub ci95_low: Option<f64>,
-    /// Upper bound.
-    pub ci95_high: Option<f64>,
-}
-
-/// One arm's mean learning curve of one column of the metrics rows.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct LearningCurve {
-    /// The arm.
-    pub arm: String,
-    /// `test_return` or `td_loss`.
-    pub column: String,
-    /// Points in t_env order.
-    pub points: Vec<LearningPoint>,
-}
-
 /// The directory of run `k` of `arm`.
 pub fn train_run_dir(out: &Path, arm: &str, k: usize) -> PathBuf {
     out.join(arm).join(format!("train-{k}"))
-}
-
-/// The test point a metrics row belongs to, so runs whose episodes end at different steps line
-/// up: the last multiple of `test_interval` crossed, or `t_max` for the final row.
-pub fn learning_x(t_env: u64, test_interval: u64, t_max: u64) -> u64 {
-    if t_env >= t_max { t_max } else { t_env / test_interval.max(1) * test_interval.max(1) }
 }
 
 /// The [`TRAIN_METRICS`] of a finished run.
@@ -132,7 +90,7 @@ pub fn train_metrics(s: &TrainSummary) -> BTreeMap<String, f64> {
     TRAIN_METRICS.iter().map(|(m, _)| m.to_string()).zip(values).collect()
 }
 
-fn trainer(cfg: &Config, kind: TrainKind) -> &RmixConfig {
+pub(super) fn trainer(cfg: &Config, kind: TrainKind) -> &RmixConfig {
     match kind {
         TrainKind::Rmix => &cfg.rmix,
         TrainKind::Cihrl => &cfg.cihrl,
@@ -258,35 +216,56 @@ pub(super) fn run_train_sweep(
     }
     let resumed = done.iter().flatten().filter(|s| s.is_some()).count();
     let continued = todo.iter().filter(|j| j.resume).count();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs)
-        .thread_name(|i| format!("rally-exp-{i}"))
-        .build()
-        .context("cannot start the experiment threads")?;
+    // Plain threads, not a rayon pool: a rayon worker waiting in another pool's `install` steals
+    // more jobs meanwhile, which would start every training at once.
+    let workers = match opts.jobs {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        j => j,
+    };
     let progress = progress_bar(todo.len() as u64, opts.quiet, "training runs");
-    let ran: anyhow::Result<Vec<(usize, usize, TrainSummary)>> = pool.install(|| {
-        todo.par_iter()
-            .map(|job| {
-                let what =
-                    format!("arm `{}`, training run {} (seed {})", job.marker.arm, job.run, job.cfg.seed);
-                let s = train_one(job, kind).with_context(|| what.clone())?;
-                progress.inc(1);
-                if !opts.quiet {
-                    progress.suspend(|| {
-                        eprintln!(
-                            "{what}: final test return {:.1} ({:.0} s) in {}",
-                            s.final_return,
-                            s.wall_seconds,
-                            job.dir.display()
-                        )
-                    });
+    let (next, failed) = (AtomicUsize::new(0), AtomicBool::new(false));
+    let worker = || {
+        let mut mine = Vec::new();
+        while !failed.load(Ordering::Relaxed) {
+            let Some(job) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else { break };
+            let what = format!("arm `{}`, training run {} (seed {})", job.marker.arm, job.run, job.cfg.seed);
+            let result = train_one(job, kind).with_context(|| what.clone());
+            match &result {
+                Err(_) => failed.store(true, Ordering::Relaxed),
+                Ok(s) => {
+                    progress.inc(1);
+                    if !opts.quiet {
+                        progress.suspend(|| {
+                            eprintln!(
+                                "{what}: final test return {:.1} ({:.0} s) in {}",
+                                s.final_return,
+                                s.wall_seconds,
+                                job.dir.display()
+                            )
+                        });
+                    }
                 }
-                Ok((job.arm, job.run, s))
-            })
-            .collect()
+            }
+            mine.push((job.arm, job.run, result));
+        }
+        mine
+    };
+    let finished = std::thread::scope(|scope| -> anyhow::Result<Vec<_>> {
+        let mut handles = Vec::new();
+        for w in 0..workers.clamp(1, todo.len().max(1)) {
+            let thread = std::thread::Builder::new().name(format!("rally-exp-{w}"));
+            handles.push(thread.spawn_scoped(scope, worker).context("cannot start the experiment threads")?);
+        }
+        Ok(handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+            .collect())
     });
     progress.finish_and_clear();
-    let ran = ran?;
+    let mut ran = Vec::new();
+    for (a, k, result) in finished? {
+        ran.push((a, k, result?));
+    }
     let count = ran.len();
     for (a, k, s) in ran {
         done[a][k] = Some(s);
@@ -353,119 +332,9 @@ pub(super) fn run_train_sweep(
     Ok(run)
 }
 
-/// Per arm and curve column, the mean over the arm's runs at every test point.
-fn learning_curves(arms: &[Arm], done: &[Vec<TrainSummary>], kind: TrainKind) -> Vec<LearningCurve> {
-    let mut curves = Vec::new();
-    for (arm, runs) in arms.iter().zip(done) {
-        let t = trainer(&arm.config, kind);
-        for (column, _, value) in CURVE_COLUMNS {
-            let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-            for r in runs.iter().flat_map(|s| &s.rows) {
-                let v = value(r);
-                if v.is_finite() {
-                    at.entry(learning_x(r.t_env, t.test_interval, t.t_max)).or_default().push(v);
-                }
-            }
-            let points = at
-                .into_iter()
-                .map(|(t_env, values)| {
-                    let s = MetricSummary::of(column, &values);
-                    LearningPoint {
-                        t_env,
-                        n: values.len(),
-                        mean: s.mean,
-                        ci95_low: s.ci95_low,
-                        ci95_high: s.ci95_high,
-                    }
-                })
-                .collect();
-            curves.push(LearningCurve { arm: arm.name.clone(), column: column.to_string(), points });
-        }
-    }
-    curves
-}
-
-/// `figures/learning-COLUMN.png|svg`: one line per arm with 95% CI bars.
-fn draw_learning(
-    name: &str,
-    runs: usize,
-    curves: &[LearningCurve],
-    dir: &Path,
-) -> anyhow::Result<Vec<PathBuf>> {
-    let mut files = Vec::new();
-    for (column, label, _) in CURVE_COLUMNS {
-        let series: Vec<CurveSeries> = curves
-            .iter()
-            .filter(|c| c.column == column)
-            .map(|c| CurveSeries {
-                name: c.arm.clone(),
-                points: c
-                    .points
-                    .iter()
-                    .map(|p| CurvePoint {
-                        x: p.t_env as f64,
-                        mean: p.mean,
-                        low: p.ci95_low.unwrap_or(p.mean),
-                        high: p.ci95_high.unwrap_or(p.mean),
-                    })
-                    .collect(),
-            })
-            .collect();
-        let title = format!("{name}: {label}, mean of {runs} runs per arm (95% CI)");
-        for ext in ["png", "svg"] {
-            let path = dir.join(format!("learning-{column}.{ext}"));
-            draw_curves(&path, &title, "t_env (decision steps)", label, &series)?;
-            files.push(path);
-        }
-    }
-    Ok(files)
-}
-
-/// The report's learning-curve tables: per column, one row per test point, one column per arm.
-pub(super) fn curves_markdown(curves: &[LearningCurve]) -> String {
-    let mut md = String::from(
-        "## Learning curves\n\nMean over the training runs at each test point, 95% CI in brackets.\n\n",
-    );
-    for (column, label, _) in CURVE_COLUMNS {
-        let of: Vec<&LearningCurve> = curves.iter().filter(|c| c.column == column).collect();
-        let xs: std::collections::BTreeSet<u64> =
-            of.iter().flat_map(|c| c.points.iter().map(|p| p.t_env)).collect();
-        let _ = writeln!(md, "### {column}\n\n{label}\n");
-        let names: Vec<&str> = of.iter().map(|c| c.arm.as_str()).collect();
-        let _ = writeln!(md, "| t_env | {} |\n|---:|{}", names.join(" | "), "---:|".repeat(names.len()));
-        for x in xs {
-            let cells: Vec<String> = of
-                .iter()
-                .map(|c| match c.points.iter().find(|p| p.t_env == x) {
-                    None => "-".to_string(),
-                    Some(p) => match (p.ci95_low, p.ci95_high) {
-                        (Some(lo), Some(hi)) => format!("{} [{}, {}]", num(p.mean), num(lo), num(hi)),
-                        _ => num(p.mean),
-                    },
-                })
-                .collect();
-            let _ = writeln!(md, "| {x} | {} |", cells.join(" | "));
-        }
-        md.push('\n');
-    }
-    md
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rows_line_up_on_the_test_point_they_crossed() {
-        // Interval 4, t_max 10: tests fire when t crosses 4 and 8 and at the end.
-        assert_eq!(learning_x(0, 4, 10), 0);
-        assert_eq!(learning_x(4, 4, 10), 4);
-        assert_eq!(learning_x(5, 4, 10), 4, "an episode that overshot 4 still reports the 4 test");
-        assert_eq!(learning_x(9, 4, 10), 8);
-        assert_eq!(learning_x(10, 4, 10), 10);
-        assert_eq!(learning_x(12, 4, 10), 10, "the final row is t_max whatever the overshoot");
-        assert_eq!(learning_x(3, 0, 10), 3, "a zero interval does not divide by zero");
-    }
 
     #[test]
     fn run_metrics_follow_the_rows() {
