@@ -190,7 +190,8 @@ pub(super) fn run_train_sweep(
     let mut done: Vec<Vec<Option<TrainSummary>>> = vec![vec![None; n]; arms.len()];
     for (a, arm) in arms.iter().enumerate() {
         if kind == TrainKind::Rmix && arm.config.policy.roles < 2 {
-            bail!("arm `{}`: policy.roles = 1: with one role there is no role to learn", arm.name);
+            let roles = arm.config.policy.roles;
+            bail!("arm `{}`: policy.roles = {roles}: with one role there is no role to learn", arm.name);
         }
         let path = out.join("arms").join(format!("{}.toml", arm.name));
         write_atomic(&path, arm.config.to_toml_string().as_bytes())
