@@ -35,7 +35,9 @@ for f in "$MODEL" "$Q8"; do
     "$VENV/bin/python" - "$f" target/bench/llm_prompt.txt <<'PY'
 import os, sys, time, llama_cpp
 path, prompt = sys.argv[1], open(sys.argv[2], encoding="utf-8").read()
-m = llama_cpp.Llama(path, n_threads=1, n_threads_batch=1, n_ctx=2048, n_batch=512, verbose=False)
+# n_batch covers the whole prompt (one decode call, as candle's single forward); greedy tokens
+# come from llama.cpp's own sampler (without logits_all the Python side keeps no logits).
+m = llama_cpp.Llama(path, n_threads=1, n_threads_batch=1, n_ctx=2048, n_batch=2048, verbose=False)
 ids = m.tokenize(prompt.encode("utf-8"), add_bos=False, special=True)
 best_p, best_g = float("inf"), float("inf")
 for _ in range(3):
@@ -45,7 +47,7 @@ for _ in range(3):
     t1 = time.perf_counter()
     n = 0
     for _ in range(32):
-        tok = int(m.scores[m.n_tokens - 1].argmax())
+        tok = m.sample(top_k=1, temp=0.0)
         m.eval([tok])
         n += 1
     t2 = time.perf_counter()
