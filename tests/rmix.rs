@@ -4,7 +4,6 @@
 //! comparison command writes both curves.
 
 use std::path::Path;
-use std::process::Command;
 
 use rally::config::Config;
 use rally::policy::ActionKind;
@@ -92,8 +91,7 @@ fn a_resumed_run_continues_exactly() {
 fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     let dir = tempfile::tempdir().unwrap();
     let rally = |args: &[&str]| {
-        let out =
-            Command::new(env!("CARGO_BIN_EXE_rally")).args(args).current_dir(dir.path()).output().unwrap();
+        let out = crate::cli::rally(dir.path(), args);
         (
             out.status.code(),
             String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -101,6 +99,13 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
         )
     };
     let steps = "episode.steps=100";
+    // A tiny training: 100-step episodes, 8 decision steps, batches of 4.
+    let tiny = |test_interval: &'static str, head: &[&'static str]| {
+        let mut a = head.to_vec();
+        a.extend(["--quiet", "--set", steps, "--set", "rmix.t_max=8", "--set", test_interval]);
+        a.extend(["--set", "rmix.test_nepisode=1", "--set", "rmix.batch_size=4"]);
+        a
+    };
     let (code, _, err) = rally(&[
         "eval",
         "--policy",
@@ -116,24 +121,8 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
         "--quiet",
     ]);
     assert_eq!(code, Some(0), "{err}");
-    let (code, out, err) = rally(&[
-        "train-rmix",
-        "--offline",
-        "logs",
-        "--out",
-        "tr",
-        "--quiet",
-        "--set",
-        steps,
-        "--set",
-        "rmix.t_max=8",
-        "--set",
-        "rmix.test_interval=8",
-        "--set",
-        "rmix.test_nepisode=1",
-        "--set",
-        "rmix.batch_size=4",
-    ]);
+    let (code, out, err) =
+        rally(&tiny("rmix.test_interval=8", &["train-rmix", "--offline", "logs", "--out", "tr"]));
     assert_eq!(code, Some(0), "{err}");
     // 2 episodes x 2 decisions.
     assert!(out.contains("4 offline transitions"), "{out}");
@@ -181,23 +170,7 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     assert_eq!(code, Some(2));
     assert!(err.contains("nowhere.safetensors"), "{err}");
     // The comparison writes both curves.
-    let (code, _, err) = rally(&[
-        "train-rmix",
-        "--compare",
-        "--out",
-        "cmp",
-        "--quiet",
-        "--set",
-        steps,
-        "--set",
-        "rmix.t_max=8",
-        "--set",
-        "rmix.test_interval=4",
-        "--set",
-        "rmix.test_nepisode=1",
-        "--set",
-        "rmix.batch_size=4",
-    ]);
+    let (code, _, err) = rally(&tiny("rmix.test_interval=4", &["train-rmix", "--compare", "--out", "cmp"]));
     assert_eq!(code, Some(0), "{err}");
     let csv = std::fs::read_to_string(dir.path().join("cmp/curves.csv")).unwrap();
     assert!(csv.lines().any(|l| l.contains(",rmix,")) && csv.lines().any(|l| l.contains(",vdn,")), "{csv}");
