@@ -134,6 +134,8 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
         "1",
         "--set",
         steps,
+        "--roles-from",
+        "rmix",
         "--rmix-checkpoint",
         "tr/rmix.safetensors",
         "--out",
