@@ -30,7 +30,8 @@ pub enum RoleSource {
     /// The RMIX role network, k_i = argmax_k Q_i(o_i, g'_i, k) (the paper's method).
     Rmix,
     /// The rules reasoner's role rule (rank of the intent's score among the agents in reach).
-    /// The default until a trained `models/rmix.safetensors` ships.
+    /// The default: it fits every setting, and the shipped network is not significantly better
+    /// on the rules backend (README, "RMIX role network").
     #[default]
     Rules,
 }
@@ -67,8 +68,7 @@ pub struct PolicyConfig {
     pub kind: PolicyKind,
     /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
     pub roles: usize,
-    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rules
-    /// (until a trained `models/rmix.safetensors` ships).
+    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rules.
     pub roles_from: RoleSource,
     /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
     /// `models/rmix.safetensors`, built into the binary. Default "".

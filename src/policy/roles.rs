@@ -1,7 +1,7 @@
 //! The role seam, k_i = RL_HI(o_i; g'_i), and the paper's fallbacks for unusable answers.
 //!
-//! [`RoleSelector`] is where the RMIX role network plugs in; until it lands, [`RuleRoles`] fills
-//! it with the rules reasoner's role rule (rank of the intent's score among the agents in reach;
+//! [`RoleSelector`] is where the RMIX role network ([`super::RmixRoles`]) plugs in; by default
+//! [`RuleRoles`] fills it with the rules reasoner's role rule (rank of the intent's score among the agents in reach;
 //! the agent nearest the seen pursuer may become the Decoy). [`role_fallback`] applies RALLY's
 //! contingency rules: a Commander keeps its intent; a Coordinator defers to a valid Commander in
 //! reach, else keeps its own; an Executor follows any Commander or Coordinator in reach, else its
@@ -21,7 +21,7 @@ pub trait RoleSelector: Send {
     fn roles(&mut self, ctx: &DecisionContext<'_>, intents: &[GoalId], roles: usize) -> Vec<Role>;
 }
 
-/// The rules reasoner's role rule (the stand-in for RMIX).
+/// The rules reasoner's role rule (the default role source; the alternative to RMIX).
 #[derive(Clone, Debug, Default)]
 pub struct RuleRoles {
     reasoner: RulesReasoner,
