@@ -46,7 +46,8 @@ pub struct RmixConfig {
     /// updates. Default 0.01.
     pub target_update_interval_or_tau: f64,
     /// Exploration rate at the start. Default 0.2 (pymarl's 1.0 fills the buffer with uniformly
-    /// random role mixes, the worst assignments of this task, and the greedy roles drift into them).
+    /// random role mixes, the worst assignments of this task, and the greedy roles trained on it
+    /// ended below random roles).
     pub epsilon_start: f64,
     /// Exploration rate after the anneal. Default 0.05.
     pub epsilon_finish: f64,
