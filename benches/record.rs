@@ -9,9 +9,9 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rally::config::Config;
-use rally::policy::make_policy;
+use rally::policy::{make_policy, make_pursuer};
 use rally::record::{Finisher, McapSink, RecordConfig, Recorder};
-use rally::runner::{RecordingObserver, episode_meta, make_pursuer, run_episode};
+use rally::runner::{RecordingObserver, episode_meta, run_episode};
 
 fn episode(c: &mut Criterion) {
     let cfg = Config::default();
@@ -22,8 +22,8 @@ fn episode(c: &mut Criterion) {
     group.sample_size(20);
     group.bench_function("episode_off", |b| {
         b.iter(|| {
-            let mut p = make_policy(&cfg.policy);
-            let mut e = make_pursuer(cfg.pursuer.kind);
+            let mut p = make_policy(&cfg.policy).unwrap();
+            let mut e = make_pursuer(&cfg.pursuer).unwrap();
             black_box(run_episode(&env_cfg, p.as_mut(), e.as_mut(), 3, &mut ()))
         })
     });
@@ -33,8 +33,8 @@ fn episode(c: &mut Criterion) {
     ] {
         group.bench_function(name, |b| {
             b.iter(|| {
-                let mut p = make_policy(&cfg.policy);
-                let mut e = make_pursuer(cfg.pursuer.kind);
+                let mut p = make_policy(&cfg.policy).unwrap();
+                let mut e = make_pursuer(&cfg.pursuer).unwrap();
                 let file = McapSink::create(&dir.path().join("bench.mcap"), &rc).unwrap();
                 let mut o = RecordingObserver::new(
                     Recorder::new(rc.clone(), Some(file), None),

@@ -11,8 +11,8 @@ use rally::config::Config;
 use rally::control::{Qp, SafetyFilter};
 use rally::env::{GreedyPursuer, SwarmEnv};
 use rally::math::vec2;
-use rally::policy::make_policy;
-use rally::runner::{make_pursuer, run_episode};
+use rally::policy::{make_policy, make_pursuer};
+use rally::runner::run_episode;
 
 fn env_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("env_step");
@@ -49,8 +49,8 @@ fn episode(c: &mut Criterion) {
         g.throughput(Throughput::Elements(cfg.episode.steps as u64));
         g.bench_function(format!("rules_{agents}_agents_1000_steps_{tag}"), |b| {
             b.iter(|| {
-                let mut p = make_policy(&cfg.policy);
-                let mut e = make_pursuer(cfg.pursuer.kind);
+                let mut p = make_policy(&cfg.policy).unwrap();
+                let mut e = make_pursuer(&cfg.pursuer).unwrap();
                 black_box(run_episode(&env_cfg, p.as_mut(), e.as_mut(), 3, &mut ()))
             })
         });

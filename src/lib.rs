@@ -1,10 +1,11 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` ->
+//! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` ->
 //! `policy`/`record` -> `sft` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
+pub mod check;
 pub mod math;
 pub mod rng;
 pub mod fsio;

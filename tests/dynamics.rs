@@ -9,8 +9,8 @@ use rally::config::Config;
 use rally::dynamics::DynamicsKind;
 use rally::env::{EpisodeInfo, StepOutcome, SwarmEnv};
 use rally::math::{Real, Vec2, hausdorff};
-use rally::policy::{Decision, make_policy};
-use rally::runner::{EpisodeObserver, make_pursuer, run_episode};
+use rally::policy::{Decision, make_policy, make_pursuer};
+use rally::runner::{EpisodeObserver, run_episode};
 use rally::world::PursuerKind;
 
 const AGENTS: usize = 8;
@@ -38,7 +38,7 @@ fn config(kind: DynamicsKind) -> Config {
 fn replay(kind: DynamicsKind, seed: u64, goals: &[Vec<usize>]) -> (EpisodeInfo, Vec<Vec<Vec2>>) {
     let cfg = config(kind);
     let mut env = SwarmEnv::new(cfg.env(), seed);
-    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    let mut pursuer = make_pursuer(&cfg.pursuer).unwrap();
     let mut round = 0;
     let mut positions = Vec::new();
     while !env.done() {
@@ -58,7 +58,8 @@ fn replay(kind: DynamicsKind, seed: u64, goals: &[Vec<usize>]) -> (EpisodeInfo, 
 fn point_mass_and_px4_reach_the_same_targets_with_a_bounded_path_difference() {
     for seed in [1u64, 2, 3, 7] {
         let cfg = config(DynamicsKind::PointMass);
-        let (mut policy, mut pursuer) = (make_policy(&cfg.policy), make_pursuer(cfg.pursuer.kind));
+        let (mut policy, mut pursuer) =
+            (make_policy(&cfg.policy).unwrap(), make_pursuer(&cfg.pursuer).unwrap());
         let mut goals = Goals::default();
         run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut goals);
         let (a, pa) = replay(DynamicsKind::PointMass, seed, &goals.0);

@@ -5,8 +5,8 @@ use rally::config::Config;
 use rally::control::ideal_shape;
 use rally::env::{EnvConfig, IdlePursuer, SwarmEnv, collision_penalty};
 use rally::math::{Vec2, vec2};
-use rally::policy::{Decision, make_policy};
-use rally::runner::{EpisodeObserver, make_pursuer, run_episode};
+use rally::policy::{Decision, make_policy, make_pursuer};
+use rally::runner::{EpisodeObserver, run_episode};
 use rally::world::PursuerKind;
 
 /// A quiet scene: no obstacles, pursuer parked, no repulsions, so bodies placed exactly on their
@@ -52,8 +52,8 @@ fn active_goal(env: &SwarmEnv, k: usize) -> usize {
 fn same_seed_gives_bit_identical_episodes() {
     let cfg = Config::default();
     let run = |seed| {
-        let mut p = make_policy(&cfg.policy);
-        let mut e = make_pursuer(cfg.pursuer.kind);
+        let mut p = make_policy(&cfg.policy).unwrap();
+        let mut e = make_pursuer(&cfg.pursuer).unwrap();
         let mut c = cfg.env();
         c.episode.steps = 300;
         run_episode(&c, p.as_mut(), e.as_mut(), seed, &mut ())
@@ -92,8 +92,8 @@ fn changing_the_policy_does_not_change_the_scene() {
     b.episode.steps = 60;
     let scene = |cfg: &Config| {
         let mut s = Scene::default();
-        let mut p = make_policy(&cfg.policy);
-        let mut e = make_pursuer(cfg.pursuer.kind);
+        let mut p = make_policy(&cfg.policy).unwrap();
+        let mut e = make_pursuer(&cfg.pursuer).unwrap();
         let r = run_episode(&cfg.env(), p.as_mut(), e.as_mut(), 11, &mut s);
         (s.0.unwrap(), r)
     };

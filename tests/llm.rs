@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use rally::config::Config;
 use rally::env::{Role, SwarmEnv};
 use rally::llm::{BackendKind, CacheMode, Constrained, LlmConfig, LlmService, ReplayBook, Slot, Stage};
-use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, RoleSource, make_policy};
-use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
+use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, RoleSource, make_policy, make_pursuer};
+use rally::runner::{EpisodeObserver, EpisodeResult, run_episode};
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
 
@@ -55,7 +55,7 @@ fn run(cfg: &Config, llm: &LlmConfig) -> (EpisodeResult, Vec<(usize, Vec<Decisio
 
 fn run_with(cfg: &Config, factory: &PolicyFactory) -> (EpisodeResult, Vec<(usize, Vec<Decision>)>) {
     let mut policy = factory.make();
-    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    let mut pursuer = make_pursuer(&cfg.pursuer).unwrap();
     let mut rounds = Rounds::default();
     let r = run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), cfg.seed, &mut rounds);
     (r, rounds.0)
@@ -93,9 +93,9 @@ fn every_llm_policy_runs_offline_with_the_rules_backend() {
         (PolicyKind::Conavgpt, 1),
     ] {
         let cfg = config(6, 2, kind);
-        let mut p = make_policy(&cfg.policy);
+        let mut p = make_policy(&cfg.policy).unwrap();
         assert_eq!(p.name(), kind.name());
-        let r = run_episode(&cfg.env(), p.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 3, &mut ());
+        let r = run_episode(&cfg.env(), p.as_mut(), make_pursuer(&cfg.pursuer).unwrap().as_mut(), 3, &mut ());
         assert_eq!(r.decisions, 2, "{kind:?}");
         assert_eq!((r.llm.calls, r.llm.parsed), (2 * per_round, 2 * per_round), "{kind:?}: {:?}", r.llm);
         assert_eq!(r.llm.total_fallbacks() + r.llm.role_fallbacks, 0, "{kind:?}");
@@ -444,7 +444,7 @@ fn observers_see_every_llm_call_with_prompt_reply_and_verdict() {
     let factory = PolicyFactory::new(&cfg.policy, &openai(&server.url()), &cfg.env()).unwrap();
     let mut policy = factory.make();
     let mut calls = Calls::default();
-    run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 3, &mut calls);
+    run_episode(&cfg.env(), policy.as_mut(), make_pursuer(&cfg.pursuer).unwrap().as_mut(), 3, &mut calls);
     assert_eq!(calls.0.len(), 12);
     for c in &calls.0 {
         assert_eq!((c.source, c.verdict, c.attempts), ("network", rally::llm::Verdict::Parsed, 1));

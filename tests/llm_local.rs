@@ -17,9 +17,9 @@ use rally::llm::{
     Ask, BackendKind, ChatMessage, LlmConfig, NeighbourView, PromptSet, Reading, Round, Shape, Stage,
     TaskFacts, read_intent, read_recommendation, render_messages,
 };
-use rally::policy::{PolicyFactory, PolicyKind};
+use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
 use rally::rng::{Stream, substream};
-use rally::runner::{EpisodeObserver, make_pursuer, run_episode};
+use rally::runner::{EpisodeObserver, run_episode};
 
 struct Quiet;
 impl EpisodeObserver for Quiet {}
@@ -223,7 +223,8 @@ fn llm_local_plays_a_short_rally_episode_with_only_legal_answers() {
     assert_eq!(llm.check(), Ok(()));
     let factory = PolicyFactory::new(&cfg.policy, &llm, &cfg.env()).unwrap();
     let mut policy = factory.make();
-    let r = run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 1, &mut Quiet);
+    let r =
+        run_episode(&cfg.env(), policy.as_mut(), make_pursuer(&cfg.pursuer).unwrap().as_mut(), 1, &mut Quiet);
     assert_eq!(r.decisions, 2, "the run did not finish");
     assert_eq!((r.llm.calls, r.llm.failed), (16, 0), "{:?}", r.llm.errors);
     assert_eq!((r.llm.parsed, r.llm.illegal), (16, 0), "a constrained answer did not parse");

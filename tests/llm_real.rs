@@ -12,8 +12,8 @@ use rally::env::{Role, SwarmEnv};
 use rally::llm::{
     BackendKind, CacheMode, Constrained, LlmConfig, LlmSummary, Reading, Stage, read_recommendation,
 };
-use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind};
-use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
+use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, make_pursuer};
+use rally::runner::{EpisodeObserver, EpisodeResult, run_episode};
 
 /// The server URL, or `None` (after saying how to get one).
 fn server(test: &str) -> Option<String> {
@@ -66,7 +66,13 @@ fn play(url: &str, constrained: Constrained) -> (Config, EpisodeResult, Vec<Vec<
     let factory = PolicyFactory::new(&cfg.policy, &llm, &cfg.env()).unwrap();
     let mut policy = factory.make();
     let mut rounds = Rounds::default();
-    let r = run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), 1, &mut rounds);
+    let r = run_episode(
+        &cfg.env(),
+        policy.as_mut(),
+        make_pursuer(&cfg.pursuer).unwrap().as_mut(),
+        1,
+        &mut rounds,
+    );
     (cfg, r, rounds.0)
 }
 

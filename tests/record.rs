@@ -17,8 +17,7 @@ use rally::record::{
     decode_scene, plot_rewards, read_messages, render_frames, render_gif, role_rgb, sim_nanos,
 };
 use rally::runner::{
-    EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, make_pursuer,
-    run_episode,
+    EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, run_episode,
 };
 
 /// A small evaluation: `episodes` episodes of `steps` steps, a decision every 25 steps.
@@ -359,8 +358,8 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
     let feed = server.feed(sim_nanos(1000, cfg.episode.dt), 0.0);
     let mut observer =
         RecordingObserver::new(Recorder::new(cfg.record.clone(), None, Some(feed)), episode_meta(&cfg, 9));
-    let mut policy = rally::policy::make_policy(&cfg.policy);
-    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    let mut policy = rally::policy::make_policy(&cfg.policy).unwrap();
+    let mut pursuer = rally::policy::make_pursuer(&cfg.pursuer).unwrap();
     run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), 9, &mut observer);
     assert_eq!(observer.finish(None).unwrap(), None, "no file");
 

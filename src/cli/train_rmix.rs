@@ -3,12 +3,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Args;
 
 use crate::config::{Sugar, resolve};
 use crate::policy::{ActionKind, section};
-use crate::runner::{QTrainOptions, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, train_q};
+use crate::runner::{
+    QTrainOptions, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, thread_pool, train_q,
+};
 
 use super::LayerArgs;
 
@@ -66,11 +68,7 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
         resume: args.resume,
         verbose: !args.quiet,
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(usize::from(args.threads))
-        .thread_name(|i| format!("rally-train-{i}"))
-        .build()
-        .context("cannot start the training threads")?;
+    let pool = thread_pool(usize::from(args.threads), "train")?;
     // Inside the pool, candle's matrix products share its threads instead of one per core.
     let runs: Vec<TrainSummary> = pool.install(|| {
         if args.compare { compare_mixers(&cfg, &opts) } else { train_q(&cfg, &opts).map(|s| vec![s]) }

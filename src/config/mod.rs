@@ -5,16 +5,19 @@
 //!
 //! - `layers`: [`Layers`], [`resolve`], provenance, the built-in scenarios;
 //! - `validate`: [`Config::validate`], the allowed range of every value;
-//! - `error`: [`ConfigError`], one line per error, naming file, line and key.
+//! - `error`: [`ConfigError`], one line per error, naming file, line and key;
+//! - `run`: the sections of the commands themselves, [`EvalConfig`] and [`CollectConfig`].
 
 mod error;
 mod layers;
+mod run;
 mod validate;
 
 pub use error::ConfigError;
 pub use layers::{
     DEFAULT_LAYER, Layers, Resolved, Sugar, parse_set, resolve, resolve_traced, scenario_names, scenario_text,
 };
+pub use run::{CollectConfig, EvalConfig};
 pub use validate::MAX_AGENTS;
 
 use serde::{Deserialize, Serialize};
@@ -28,7 +31,6 @@ use crate::learn::RmixConfig;
 use crate::llm::LlmConfig;
 use crate::policy::PolicyConfig;
 use crate::record::RecordConfig;
-use crate::runner::{CollectConfig, EvalConfig};
 use crate::sft::SftConfig;
 use crate::world::{
     ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig,

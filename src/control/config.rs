@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, int_in, non_negative, positive};
 use crate::math::Real;
 
 /// The `[control]` section.
@@ -56,5 +57,23 @@ impl Default for ControlConfig {
             separation_range: 0.6,
             separation_gain: 3.0,
         }
+    }
+}
+
+impl ControlConfig {
+    /// The first value outside its range (keys inside `[control]`).
+    pub fn check(&self) -> Check {
+        int_in("max_group", self.max_group, 1, crate::world::MAX_AGENTS)?;
+        positive("formation_radius", self.formation_radius)?;
+        non_negative("min_slot_spacing", self.min_slot_spacing)?;
+        positive("ring_spacing", self.ring_spacing)?;
+        non_negative("kp", self.kp)?;
+        non_negative("kd", self.kd)?;
+        non_negative("pursuer_radius", self.pursuer_radius)?;
+        non_negative("pursuer_gain", self.pursuer_gain)?;
+        non_negative("obstacle_range", self.obstacle_range)?;
+        non_negative("obstacle_gain", self.obstacle_gain)?;
+        non_negative("separation_range", self.separation_range)?;
+        non_negative("separation_gain", self.separation_gain)
     }
 }

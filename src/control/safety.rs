@@ -18,6 +18,7 @@ use crate::world::World;
 
 use super::qp::Qp;
 use super::qp2d::project_2d;
+use crate::check::{Check, int_in, non_negative};
 
 /// Which solver the safety filter's QP uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -261,5 +262,18 @@ impl SafetyFilter {
             }
         }
         self.rows = rows;
+    }
+}
+
+impl SafetyConfig {
+    /// The first value outside its range (keys inside `[safety]`).
+    pub fn check(&self) -> Check {
+        non_negative("range", self.range)?;
+        non_negative("margin", self.margin)?;
+        non_negative("k0", self.k0)?;
+        non_negative("k1", self.k1)?;
+        non_negative("brake_gain", self.brake_gain)?;
+        int_in("max_rows", self.max_rows, 1, 1024)?;
+        non_negative("intervention_eps", self.intervention_eps)
     }
 }

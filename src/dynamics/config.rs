@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, float_in, within};
+
 use super::point_mass::PointMassConfig;
 use super::px4_config::Px4Config;
 use super::quadrotor::QuadrotorConfig;
@@ -34,23 +36,12 @@ pub struct DynamicsConfig {
     pub px4: Px4Config,
 }
 
-/// A parameter outside its allowed range, as found by `QuadrotorConfig::check` / `Px4Config::check`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct InvalidParam {
-    /// The key inside its section, e.g. `mpc_thr_hover`.
-    pub key: &'static str,
-    /// The offending value.
-    pub value: f64,
-    /// The rule it breaks, e.g. `in (0, 1)`.
-    pub rule: &'static str,
-}
-
-/// `Err` naming `key` unless `ok`.
-pub(crate) fn require(
-    ok: bool,
-    key: &'static str,
-    value: f64,
-    rule: &'static str,
-) -> Result<(), InvalidParam> {
-    if ok { Ok(()) } else { Err(InvalidParam { key, value, rule }) }
+impl DynamicsConfig {
+    /// The first value outside its range (keys inside `[dynamics]`).
+    pub fn check(&self) -> Check {
+        let damping = self.point_mass.damping;
+        within("point_mass", float_in("damping", damping, 0.0, 1.0, true))?;
+        within("quadrotor", self.quadrotor.check())?;
+        within("px4", self.px4.check())
+    }
 }

@@ -17,7 +17,7 @@ mod quadrotor;
 #[cfg(test)]
 mod tests;
 
-pub use config::{DynamicsConfig, DynamicsKind, InvalidParam};
+pub use config::{DynamicsConfig, DynamicsKind};
 pub use low_level::{LowLevel, LowLevelMetrics, Telemetry, make_low_level};
 pub use mixer::{Airmode, MixerOutput, QuadXMixer};
 pub use point_mass::{PointMass, PointMassConfig};

@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::config::{InvalidParam, require};
 use super::mixer::Airmode;
+use crate::check::{Check, require};
 use crate::math::Real;
 
 /// PX4 parameters of the cascade. Field names are PX4's in lower case; `_deg` marks a PX4
@@ -128,7 +128,7 @@ impl Default for Px4Config {
 
 impl Px4Config {
     /// The first parameter outside its allowed range.
-    pub fn check(&self) -> Result<(), InvalidParam> {
+    pub fn check(&self) -> Check {
         let fin = |v: Real| v.is_finite();
         let nonneg = |v: Real| v.is_finite() && v >= 0.0;
         require(fin(self.altitude), "altitude", self.altitude, "finite")?;

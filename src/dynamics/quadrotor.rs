@@ -15,7 +15,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::config::{InvalidParam, require};
+use crate::check::{Check, require};
 use crate::math::Real;
 
 /// A 3D vector (NED positions in m, velocities in m/s, FRD rates in rad/s).
@@ -78,7 +78,7 @@ impl Default for QuadrotorConfig {
 
 impl QuadrotorConfig {
     /// The first parameter outside its allowed range.
-    pub fn check(&self) -> Result<(), InvalidParam> {
+    pub fn check(&self) -> Check {
         let pos = |v: Real| v.is_finite() && v > 0.0;
         let nonneg = |v: Real| v.is_finite() && v >= 0.0;
         require(pos(self.mass), "mass", self.mass, "finite and > 0")?;

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, int_in, non_negative, positive};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::math::Real;
@@ -81,4 +82,27 @@ pub struct EnvConfig {
     pub dynamics: DynamicsConfig,
     /// The reward.
     pub reward: RewardConfig,
+}
+
+impl EpisodeConfig {
+    /// The first value outside its range (keys inside `[episode]`).
+    pub fn check(&self) -> Check {
+        int_in("steps", self.steps, 1, 10_000_000)?;
+        int_in("decision_interval", self.decision_interval, 1, 10_000_000)?;
+        positive("dt", self.dt)
+    }
+}
+
+impl RewardConfig {
+    /// The first value outside its range (keys inside `[reward]`).
+    pub fn check(&self) -> Check {
+        let w = &self.weights;
+        non_negative("weights.formation", w.formation)?;
+        non_negative("weights.navigation", w.navigation)?;
+        non_negative("weights.completion", w.completion)?;
+        non_negative("weights.enemy", w.enemy)?;
+        non_negative("weights.collision", w.collision)?;
+        positive("enemy_radius", self.enemy_radius)?;
+        non_negative("inactive_goal_urgency", self.inactive_goal_urgency)
+    }
 }

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail, float_in, int_in, non_negative, positive};
 use crate::policy::{PursuerNetConfig, PursuerRewardConfig};
 
 /// PPO hyper-parameters (key names as in CleanRL / pymarl where they exist).
@@ -67,5 +68,41 @@ impl Default for PpoConfig {
             net: PursuerNetConfig::default(),
             reward: PursuerRewardConfig::default(),
         }
+    }
+}
+
+impl PpoConfig {
+    /// The first value outside its range (keys inside `[ppo]`).
+    pub fn check(&self) -> Check {
+        int_in("steps", self.steps, 1, 1 << 40)?;
+        int_in("envs", self.envs, 1, 4096)?;
+        int_in("jobs", self.jobs, 0, 1024)?;
+        int_in("epochs", self.epochs, 1, 1000)?;
+        int_in("minibatch", self.minibatch, 1, 1 << 24)?;
+        positive("lr", self.lr)?;
+        float_in("gamma", self.gamma, 0.0, 1.0, false)?;
+        float_in("gae_lambda", self.gae_lambda, 0.0, 1.0, false)?;
+        if !(self.clip > 0.0 && self.clip < 1.0) {
+            fail("clip", self.clip, "in (0, 1)")?;
+        }
+        non_negative("value_clip", self.value_clip)?;
+        non_negative("vf_coef", self.vf_coef)?;
+        non_negative("ent_coef", self.ent_coef)?;
+        non_negative("max_grad_norm", self.max_grad_norm)?;
+        int_in("checkpoint_every", self.checkpoint_every, 1, 1 << 30)?;
+        let n = &self.net;
+        int_in("net.neighbours", n.neighbours, 0, 64)?;
+        int_in("net.rays", n.rays, 0, 64)?;
+        positive("net.ray_range", n.ray_range)?;
+        if n.hidden.is_empty() || n.hidden.iter().any(|&w| !(1..=4096).contains(&w)) {
+            fail("net.hidden", format!("{:?}", n.hidden), "a non-empty list of widths in [1, 4096]")?;
+        }
+        float_in("net.init_log_std", n.init_log_std as f64, -10.0, 2.0, false)?;
+        let rw = &self.reward;
+        non_negative("reward.progress", rw.progress)?;
+        non_negative("reward.near_bonus", rw.near_bonus)?;
+        positive("reward.near_radius", rw.near_radius)?;
+        non_negative("reward.contact_penalty", rw.contact_penalty)?;
+        non_negative("reward.contact_gap", rw.contact_gap)
     }
 }

@@ -8,6 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
@@ -109,8 +110,8 @@ impl RmixConfig {
     }
 
     /// Checks the ranges; `(key, value, rule)` of the first violation, keys relative to the section.
-    pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
-        let bad = |k, v: String, r| Err((k, v, r));
+    pub fn check(&self) -> Check {
+        let bad = |k: &str, v: String, r: &str| fail(k, v, r);
         let unit = |v: f64| v.is_finite() && (0.0..=1.0).contains(&v);
         if !(1..=4096).contains(&self.mixing_embed_dim) {
             return bad("mixing_embed_dim", self.mixing_embed_dim.to_string(), "in [1, 4096]");
@@ -191,6 +192,6 @@ mod tests {
     fn defaults_pass_and_a_bad_tau_is_named() {
         assert!(RmixConfig::default().check().is_ok());
         let c = RmixConfig { target_update_interval_or_tau: 2.5, ..Default::default() };
-        assert_eq!(c.check().unwrap_err().0, "target_update_interval_or_tau");
+        assert_eq!(c.check().unwrap_err().key, "target_update_interval_or_tau");
     }
 }

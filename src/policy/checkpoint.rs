@@ -9,11 +9,15 @@
 
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
+
 use crate::env::{EnvConfig, Role};
 use crate::llm::LlmError;
 use crate::nn::{NnError, ParamStore};
 use crate::rng::{Stream, substream};
+use crate::world::{SensorConfig, TargetConfig, UavConfig};
 
+use super::PolicyConfig;
 use super::qnet::{ActionKind, FeatureScale, FeatureSpec, QNet, QNetConfig};
 
 /// The shipped RMIX role network (trained by the README's `rally train-rmix` command).
@@ -108,7 +112,95 @@ pub fn load_agent_net(
     from_parts(kind, path, &bytes, &toml, env, roles)
 }
 
-/// Builds the network the config text `toml` describes and loads the `agent.` tensors of `bytes`.
+/// The typed header of a Q-network checkpoint: the `[checkpoint]` table a trainer appends to
+/// `NAME.toml` after the run's resolved config, holding what a loader needs to rebuild the
+/// network (its feature layout and its shape) without reading the run config by key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QCheckpointHeader {
+    /// The feature layout and action count the network was trained with.
+    pub spec: FeatureSpec,
+    /// The agent network's shape.
+    pub agent: QNetConfig,
+}
+
+/// The run-config sections an older checkpoint (before the header) is read from, typed.
+#[derive(Deserialize)]
+struct TrainedRun {
+    policy: PolicyConfig,
+    targets: TargetConfig,
+    sensors: SensorConfig,
+    uav: UavConfig,
+    #[serde(default)]
+    rmix: AgentSection,
+    #[serde(default)]
+    cihrl: AgentSection,
+}
+
+#[derive(Default, Deserialize)]
+struct AgentSection {
+    #[serde(default)]
+    agent: QNetConfig,
+}
+
+/// The file `NAME.toml`: the run config plus, from this version on, the header.
+#[derive(Deserialize)]
+struct CheckpointFile {
+    checkpoint: Option<QCheckpointHeader>,
+}
+
+impl QCheckpointHeader {
+    /// The header as the `[checkpoint]` TOML tables, to append to a run config's text.
+    pub fn to_toml(&self) -> String {
+        #[derive(Serialize)]
+        struct Wrap<'a> {
+            checkpoint: &'a QCheckpointHeader,
+        }
+        // Plain data always serialises; an empty string would only drop the header.
+        toml::to_string(&Wrap { checkpoint: self }).unwrap_or_default()
+    }
+
+    /// The header of the checkpoint config text `text` of a network of `kind`; a file without
+    /// one (written before headers) gives it from its typed run config.
+    pub fn read(kind: ActionKind, text: &str) -> Result<Self, String> {
+        let file: CheckpointFile =
+            toml::from_str(text).map_err(|e| format!("its config is not TOML: {e}"))?;
+        if let Some(h) = file.checkpoint {
+            if h.spec.kind != kind {
+                return Err(format!("holds a {:?} network, not a {kind:?} one", h.spec.kind));
+            }
+            return Ok(h);
+        }
+        Self::from_run(kind, text)
+    }
+
+    /// The header the run config in `text` implies (what a checkpoint written before headers
+    /// gives), read typed from its `[policy]`, `[targets]`, `[sensors]`, `[uav]` and agent section.
+    pub fn from_run(kind: ActionKind, text: &str) -> Result<Self, String> {
+        let run: TrainedRun =
+            toml::from_str(text).map_err(|e| format!("its run config does not read: {e}"))?;
+        let agent = match kind {
+            ActionKind::Roles => run.rmix.agent,
+            ActionKind::Goals => run.cihrl.agent,
+        };
+        let goals = run.targets.xs.len() * run.targets.ys.len();
+        let spec = FeatureSpec {
+            kind,
+            targets: run.targets.active,
+            rays: run.sensors.rays,
+            goals,
+            agents: agent.agent_id.then_some(run.uav.count),
+            actions: match kind {
+                ActionKind::Roles => Role::set(run.policy.roles).len(),
+                ActionKind::Goals => goals,
+            },
+        };
+        Ok(Self { spec, agent })
+    }
+}
+
+/// Builds the network the checkpoint config text `toml` describes (its [`QCheckpointHeader`])
+/// and loads the `agent.` tensors of `bytes`.
 pub fn from_parts(
     kind: ActionKind,
     path: &Path,
@@ -118,37 +210,9 @@ pub fn from_parts(
     roles: usize,
 ) -> Result<QNet, PolicyError> {
     let bad = |reason: String| PolicyError::Checkpoint { path: path.to_path_buf(), reason };
-    let cfg: toml::Value = toml::from_str(toml).map_err(|e| bad(format!("its config is not TOML: {e}")))?;
-    let get = |key: &str| key.split('.').try_fold(&cfg, |v, k| v.get(k));
-    let int = |key: &str| -> Result<usize, PolicyError> {
-        get(key)
-            .and_then(toml::Value::as_integer)
-            .map(|v| v.max(0) as usize)
-            .ok_or_else(|| bad(format!("its config has no `{key}`")))
-    };
-    let len = |key: &str| -> Result<usize, PolicyError> {
-        get(key)
-            .and_then(toml::Value::as_array)
-            .map(Vec::len)
-            .ok_or_else(|| bad(format!("its config has no `{key}`")))
-    };
-    let net_cfg: QNetConfig = match get(&format!("{}.agent", section(kind))) {
-        Some(v) => v.clone().try_into().map_err(|e| bad(format!("bad `{}.agent`: {e}", section(kind))))?,
-        None => QNetConfig::default(),
-    };
-    let trained_roles = int("policy.roles")?;
-    let goals = len("targets.xs")? * len("targets.ys")?;
-    let trained = FeatureSpec {
-        kind,
-        targets: int("targets.active")?,
-        rays: int("sensors.rays")?,
-        goals,
-        agents: if net_cfg.agent_id { Some(int("uav.count")?) } else { None },
-        actions: match kind {
-            ActionKind::Roles => Role::set(trained_roles).len(),
-            ActionKind::Goals => goals,
-        },
-    };
+    let QCheckpointHeader { spec: trained, agent: net_cfg } =
+        QCheckpointHeader::read(kind, toml).map_err(bad)?;
+    let bad = |reason: String| PolicyError::Checkpoint { path: path.to_path_buf(), reason };
     let run = run_spec(kind, env, roles, net_cfg.agent_id);
     let mismatch = [
         ("targets.active", trained.targets, run.targets),
@@ -190,6 +254,30 @@ mod tests {
         store.save(&path).unwrap();
         std::fs::write(crate::nn::checkpoint_config_path(&path), TOML).unwrap();
         (dir, path)
+    }
+
+    #[test]
+    fn a_header_round_trips_and_agrees_with_the_run_config_it_replaces() {
+        let env = EnvConfig::default();
+        let header = QCheckpointHeader {
+            spec: run_spec(ActionKind::Roles, &env, 3, false),
+            agent: QNetConfig::default(),
+        };
+        let text = format!("{TOML}\n{}", header.to_toml());
+        assert_eq!(QCheckpointHeader::read(ActionKind::Roles, &text).unwrap(), header);
+        // The same facts read from the run config alone (a checkpoint written before headers).
+        assert_eq!(QCheckpointHeader::read(ActionKind::Roles, TOML).unwrap(), header);
+        let err = QCheckpointHeader::read(ActionKind::Goals, &text).unwrap_err();
+        assert!(err.contains("Roles"), "{err}");
+    }
+
+    #[test]
+    fn the_shipped_networks_carry_the_header_their_run_config_implies() {
+        for (kind, (_, text)) in [(ActionKind::Roles, SHIPPED_RMIX), (ActionKind::Goals, SHIPPED_CIHRL)] {
+            let file: CheckpointFile = toml::from_str(text).unwrap();
+            let header = file.checkpoint.expect("a [checkpoint] header");
+            assert_eq!(header, QCheckpointHeader::from_run(kind, text).unwrap(), "{kind:?}");
+        }
     }
 
     #[test]

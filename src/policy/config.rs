@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, int_in, non_negative, positive};
 use crate::llm::RulesConfig;
 
 /// Which high-level policy decides.
@@ -89,5 +90,16 @@ impl Default for PolicyConfig {
             cihrl_checkpoint: String::new(),
             rules: RulesConfig::default(),
         }
+    }
+}
+
+impl PolicyConfig {
+    /// The first value outside its range (keys inside `[policy]`).
+    pub fn check(&self) -> Check {
+        int_in("roles", self.roles, 1, 4)?;
+        non_negative("rules.urgency_weight", self.rules.urgency_weight)?;
+        non_negative("rules.distance_weight", self.rules.distance_weight)?;
+        non_negative("rules.threat_weight", self.rules.threat_weight)?;
+        positive("rules.threat_radius", self.rules.threat_radius)
     }
 }

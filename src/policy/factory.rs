@@ -2,16 +2,20 @@
 //! sharing a single [`LlmService`] (client, limits, cache) between all of a run's episodes, and
 //! the trained networks the policy needs (the RMIX role network for `rally` / `one-stage` with
 //! `roles_from = "rmix"`, the CIHRL goal network for `cihrl`), loaded once and checked against
-//! the run's observation layout.
+//! the run's observation layout; and [`PursuerFactory`], the same for the `[pursuer]` section
+//! (its PPO checkpoint read once). Neither ever stands in a default for something that fails to
+//! load: a bad checkpoint is an error before any episode runs.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
-use crate::env::EnvConfig;
+use crate::env::{EnvConfig, GreedyPursuer, IdlePursuer, PursuerPolicy};
 use crate::llm::{LlmConfig, LlmService, TaskFacts};
+use crate::world::{PursuerConfig, PursuerKind};
 
 use super::checkpoint::{PolicyError, load_agent_net, run_scale};
 use super::cihrl::CihrlPolicy;
 use super::llm_policy::LlmPolicy;
+use super::pursuer::PursuerCheckpoint;
 use super::qnet::{ActionKind, QNet};
 use super::rmix_roles::RmixRoles;
 use super::roles::RuleRoles;
@@ -110,4 +114,51 @@ impl PolicyFactory {
             _ => Box::new(RulesPolicy::new(self.cfg.clone())),
         }
     }
+}
+
+/// Makes the pursuers of a run from the `[pursuer]` section: `ppo` plays `pursuer.checkpoint`
+/// (`""` or `"builtin"`: the shipped one), read once here; `greedy` and `none` need nothing.
+#[derive(Clone, Debug)]
+pub struct PursuerFactory {
+    kind: PursuerKind,
+    checkpoint: Option<PursuerCheckpoint>,
+}
+
+impl PursuerFactory {
+    /// A factory for `cfg`; fails when the PPO checkpoint cannot be read or does not fit.
+    pub fn new(cfg: &PursuerConfig) -> Result<Self, PolicyError> {
+        let checkpoint = match cfg.kind {
+            PursuerKind::Ppo if cfg.checkpoint.is_empty() || cfg.checkpoint == "builtin" => {
+                Some(builtin_pursuer()?.clone())
+            }
+            PursuerKind::Ppo => Some(PursuerCheckpoint::load(&cfg.checkpoint)?),
+            PursuerKind::Greedy | PursuerKind::None => None,
+        };
+        Ok(Self { kind: cfg.kind, checkpoint })
+    }
+
+    /// The pursuer kind this factory makes.
+    pub fn kind(&self) -> PursuerKind {
+        self.kind
+    }
+
+    /// A fresh pursuer for one episode.
+    pub fn make(&self) -> Box<dyn PursuerPolicy> {
+        match (&self.checkpoint, self.kind) {
+            (Some(c), _) => Box::new(c.pursuer()),
+            (None, PursuerKind::None) => Box::new(IdlePursuer),
+            (None, _) => Box::new(GreedyPursuer::new()),
+        }
+    }
+}
+
+/// The embedded checkpoint, loaded once per process (a test checks that it loads).
+fn builtin_pursuer() -> Result<&'static PursuerCheckpoint, PolicyError> {
+    static BUILTIN: OnceLock<Result<PursuerCheckpoint, String>> = OnceLock::new();
+    BUILTIN.get_or_init(|| PursuerCheckpoint::load("builtin").map_err(|e| e.to_string())).as_ref().map_err(
+        |reason| PolicyError::Checkpoint {
+            path: "builtin:models/pursuer.safetensors".into(),
+            reason: reason.clone(),
+        },
+    )
 }

@@ -17,28 +17,27 @@ mod roles;
 mod rules;
 
 pub use checkpoint::{
-    PolicyError, SHIPPED_CIHRL, SHIPPED_RMIX, from_parts, load_agent_net, run_scale, run_spec, section,
+    PolicyError, QCheckpointHeader, SHIPPED_CIHRL, SHIPPED_RMIX, from_parts, load_agent_net, run_scale,
+    run_spec, section,
 };
 pub use cihrl::CihrlPolicy;
 pub use config::{PolicyConfig, PolicyKind, RoleSource};
-pub use factory::{PolicyFactory, task_facts};
+pub use factory::{PolicyFactory, PursuerFactory, task_facts};
 pub use llm_policy::LlmPolicy;
 pub use pursuer::{
     ACTION_DIM, BUILTIN_CONFIG, BUILTIN_WEIGHTS, DenseMlp, DensePolicy, Features, PpoPursuer,
-    PursuerCheckpoint, PursuerNet, PursuerNetConfig, PursuerRewardConfig, action_to_accel, gaussian_log_prob,
-    net_config_of, pursuer_clearance, pursuer_reward, ray_cast,
+    PursuerCheckpoint, PursuerCheckpointHeader, PursuerNet, PursuerNetConfig, PursuerRewardConfig,
+    action_to_accel, gaussian_log_prob, net_config_of, pursuer_clearance, pursuer_reward, ray_cast,
 };
 pub use qnet::{ActionKind, FeatureScale, FeatureSpec, QNet, QNetConfig, argmax};
 pub use rmix_roles::RmixRoles;
 pub use roles::{RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
 
-use std::sync::Arc;
-
 use serde::Serialize;
 
 use crate::env::{Observation, Role};
-use crate::llm::{CallTrace, LlmConfig, LlmService, LlmStats, TaskFacts};
+use crate::llm::{CallTrace, LlmConfig, LlmStats};
 use crate::math::Vec2;
 use crate::world::GoalId;
 
@@ -114,16 +113,15 @@ pub trait HighLevelPolicy: Send {
 
 /// The policy `cfg` names for a run with the default environment layout; LLM policies answer
 /// with the built-in `rules` backend (use a [`PolicyFactory`] for the `[llm]` section's backend
-/// and another environment). Should a trained network not load, the rules policy stands in.
-pub fn make_policy(cfg: &PolicyConfig) -> Box<dyn HighLevelPolicy> {
-    if let Ok(f) = PolicyFactory::new(cfg, &LlmConfig::default(), &crate::env::EnvConfig::default()) {
-        return f.make();
-    }
-    if cfg.kind.uses_llm() {
-        // The rules backend with the built-in prompts cannot fail to build (a unit test loads them).
-        if let Ok(s) = LlmService::new(&LlmConfig::default(), &cfg.rules) {
-            return Box::new(LlmPolicy::new(cfg, Arc::new(s), TaskFacts::default()));
-        }
-    }
-    Box::new(RulesPolicy::new(cfg.clone()))
+/// and another environment). Fails as [`PolicyFactory::new`] does: a trained network that does
+/// not load is an error, never replaced by another policy.
+pub fn make_policy(cfg: &PolicyConfig) -> Result<Box<dyn HighLevelPolicy>, PolicyError> {
+    Ok(PolicyFactory::new(cfg, &LlmConfig::default(), &crate::env::EnvConfig::default())?.make())
+}
+
+/// A pursuer for `cfg` (see [`PursuerFactory`]; build the factory once for many episodes).
+pub fn make_pursuer(
+    cfg: &crate::world::PursuerConfig,
+) -> Result<Box<dyn crate::env::PursuerPolicy>, PolicyError> {
+    Ok(PursuerFactory::new(cfg)?.make())
 }

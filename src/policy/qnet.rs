@@ -42,7 +42,8 @@ pub enum ActionKind {
 }
 
 /// The sizes that fix the feature layout and the action count.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FeatureSpec {
     /// What the actions are.
     pub kind: ActionKind,
@@ -53,6 +54,7 @@ pub struct FeatureSpec {
     /// Goal grid points |G|.
     pub goals: usize,
     /// Agents n when the agent id is an input, else None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agents: Option<usize>,
     /// Number of actions (roles of `policy.roles`, or |G|).
     pub actions: usize,

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, require};
+
 /// The `[record]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -31,18 +33,11 @@ impl Default for RecordConfig {
 }
 
 impl RecordConfig {
-    /// Checks the ranges: `(key, value, rule)` of the first value out of range.
-    pub fn check(&self) -> Result<(), (&'static str, String, String)> {
-        if self.scene_every == 0 {
-            return Err(("record.scene_every", "0".into(), "at least 1".into()));
-        }
-        if !(1..=19).contains(&self.zstd_level) {
-            return Err(("record.zstd_level", self.zstd_level.to_string(), "in [1, 19]".into()));
-        }
-        if !(4..=65_536).contains(&self.chunk_kib) {
-            return Err(("record.chunk_kib", self.chunk_kib.to_string(), "in [4, 65536]".into()));
-        }
-        Ok(())
+    /// The first value outside its range (keys inside `[record]`).
+    pub fn check(&self) -> Check {
+        require(self.scene_every >= 1, "scene_every", self.scene_every, "at least 1")?;
+        require((1..=19).contains(&self.zstd_level), "zstd_level", self.zstd_level, "in [1, 19]")?;
+        require((4..=65_536).contains(&self.chunk_kib), "chunk_kib", self.chunk_kib, "in [4, 65536]")
     }
 
     /// Whether a `/scene` update is logged after step `step` of an episode of `steps` steps
@@ -64,11 +59,11 @@ mod tests {
     #[test]
     fn out_of_range_values_name_their_key() {
         let bad = RecordConfig { scene_every: 0, ..RecordConfig::default() };
-        assert_eq!(bad.check().unwrap_err().0, "record.scene_every");
+        assert_eq!(bad.check().unwrap_err().key, "scene_every");
         let bad = RecordConfig { zstd_level: 0, ..RecordConfig::default() };
-        assert_eq!(bad.check().unwrap_err().0, "record.zstd_level");
+        assert_eq!(bad.check().unwrap_err().key, "zstd_level");
         let bad = RecordConfig { chunk_kib: 1, ..RecordConfig::default() };
-        assert_eq!(bad.check().unwrap_err().0, "record.chunk_kib");
+        assert_eq!(bad.check().unwrap_err().key, "chunk_kib");
     }
 
     #[test]

@@ -32,10 +32,10 @@ use crate::llm::CallTrace;
 use crate::policy::Decision;
 use crate::record::{EpisodeLog, Finisher, McapSink, Recorder};
 
-use super::episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
-use super::policies::policy_factory;
+use super::episode::{EpisodeObserver, EpisodeResult};
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
 use super::run_dir::{to_json, write_atomic};
+use super::setup::RunSetup;
 
 /// The episode-log folder of a collection directory.
 pub const EPISODES_DIR: &str = "episodes";
@@ -244,15 +244,10 @@ pub fn collect(cfg: &Config, opts: &CollectOptions) -> anyhow::Result<CollectRep
     let seed_of = |k: usize| cfg.seed.wrapping_add(k as u64);
     let already: Vec<u64> = (0..n).map(seed_of).filter(|s| done.contains_key(s)).collect();
     let todo: Vec<usize> = (0..n).filter(|&k| !done.contains_key(&seed_of(k))).collect();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.eval.jobs)
-        .thread_name(|i| format!("rally-collect-{i}"))
-        .build()
-        .context("cannot start the collection threads")?;
+    // One setup: every episode shares the client's concurrency and rate limits and the cache,
+    // and the pursuer's checkpoint is read (and checked) before the first episode.
+    let setup = RunSetup::new(cfg, cfg.eval.jobs, "collect")?;
     let finisher = Finisher::start()?;
-    // One factory: every episode shares the client's concurrency and rate limits and the cache.
-    let factory = policy_factory(cfg)?;
-    let env_cfg = cfg.env();
     let progress = Progress::default();
     let stop = opts.stop.as_ref();
     let start = Instant::now();
@@ -265,10 +260,8 @@ pub fn collect(cfg: &Config, opts: &CollectOptions) -> anyhow::Result<CollectRep
         let recorder = Recorder::new(cfg.record.clone(), Some(sink), None);
         let inner = RecordingObserver::new(recorder, episode_meta(cfg, seed));
         let mut observer = CollectObserver { inner, progress: &progress, stop, finished: false };
-        let mut policy = factory.make();
-        let mut pursuer = make_pursuer(cfg.pursuer.kind);
         progress.running.fetch_add(1, Ordering::Relaxed);
-        run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut observer);
+        setup.run(seed, &mut observer);
         progress.running.fetch_sub(1, Ordering::Relaxed);
         if !observer.finished {
             // Dropping the recorder closes the `.partial` log as a readable, unfinished file.
@@ -285,7 +278,7 @@ pub fn collect(cfg: &Config, opts: &CollectOptions) -> anyhow::Result<CollectRep
             let (progress, finished_flag) = (&progress, &finished_flag);
             s.spawn(move || report_progress(cfg, progress, stop, finished_flag, every, n, already_n, start));
         }
-        let ran = pool.install(|| todo.par_iter().map(|&k| one(k)).collect());
+        let ran = setup.pool().install(|| todo.par_iter().map(|&k| one(k)).collect());
         finished_flag.store(true, Ordering::SeqCst);
         ran
     });

@@ -1,17 +1,11 @@
 //! The hierarchical episode loop: pi_H every `decision_interval` steps, pi_M and pi_L every step.
 
-use std::sync::OnceLock;
-
-use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{
-    EnvConfig, EpisodeInfo, GreedyPursuer, IdlePursuer, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv,
-};
+use crate::env::{EnvConfig, EpisodeInfo, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv};
 use crate::llm::{CallTrace, LlmStats};
 use crate::math::Real;
-use crate::policy::{Decision, DecisionContext, HighLevelPolicy, PursuerCheckpoint};
-use crate::world::{PursuerConfig, PursuerKind};
+use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
 
 /// Sees an episode as it runs (recorders, progress, tests). Every method has an empty default.
 pub trait EpisodeObserver {
@@ -55,62 +49,6 @@ pub struct EpisodeResult {
     /// LLM figures (all zero for policies that ask no LLM); cache hits, retries and latencies
     /// are kept but not serialised, so cached re-runs give identical results.
     pub llm: LlmStats,
-}
-
-/// The pursuer policy `kind` names; `ppo` plays the built-in checkpoint (use
-/// [`PursuerFactory`] for `pursuer.checkpoint`).
-pub fn make_pursuer(kind: PursuerKind) -> Box<dyn PursuerPolicy> {
-    match kind {
-        PursuerKind::Ppo => match builtin_pursuer() {
-            Some(c) => Box::new(c.pursuer()),
-            None => {
-                // The embedded checkpoint is checked by a test; should it ever fail, chase greedily.
-                debug_assert!(false, "the built-in pursuer checkpoint does not load");
-                Box::new(GreedyPursuer::new())
-            }
-        },
-        PursuerKind::Greedy => Box::new(GreedyPursuer::new()),
-        PursuerKind::None => Box::new(IdlePursuer),
-    }
-}
-
-/// The embedded checkpoint, loaded once per process.
-fn builtin_pursuer() -> Option<&'static PursuerCheckpoint> {
-    static BUILTIN: OnceLock<Option<PursuerCheckpoint>> = OnceLock::new();
-    BUILTIN.get_or_init(|| PursuerCheckpoint::load("builtin").ok()).as_ref()
-}
-
-/// Makes the pursuers of a run from the `[pursuer]` section; a PPO checkpoint is read once, here,
-/// so a bad `pursuer.checkpoint` fails before any episode runs.
-#[derive(Clone, Debug)]
-pub struct PursuerFactory {
-    kind: PursuerKind,
-    checkpoint: Option<PursuerCheckpoint>,
-}
-
-impl PursuerFactory {
-    /// A factory for `cfg`; fails when the PPO checkpoint cannot be read or does not fit.
-    pub fn new(cfg: &PursuerConfig) -> anyhow::Result<Self> {
-        let checkpoint = match cfg.kind {
-            PursuerKind::Ppo if cfg.checkpoint.is_empty() || cfg.checkpoint == "builtin" => {
-                Some(builtin_pursuer().cloned().context("the built-in pursuer checkpoint does not load")?)
-            }
-            PursuerKind::Ppo => Some(
-                PursuerCheckpoint::load(&cfg.checkpoint)
-                    .with_context(|| format!("pursuer.checkpoint = {:?}", cfg.checkpoint))?,
-            ),
-            _ => None,
-        };
-        Ok(Self { kind: cfg.kind, checkpoint })
-    }
-
-    /// A fresh pursuer for one episode.
-    pub fn make(&self) -> Box<dyn PursuerPolicy> {
-        match &self.checkpoint {
-            Some(c) => Box::new(c.pursuer()),
-            None => make_pursuer(self.kind),
-        }
-    }
 }
 
 /// Runs one episode of `seed` to its step limit, or until the observer stops it (then the

@@ -21,12 +21,11 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::policy::PolicyFactory;
 use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
-use super::episode::{EpisodeResult, PursuerFactory, run_episode};
-use super::policies::policy_factory;
+use super::episode::EpisodeResult;
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
+use super::setup::RunSetup;
 use super::shard::Shard;
 use super::stats::{MetricSummary, summarize};
 
@@ -96,7 +95,7 @@ pub fn results_hash(cfg: &Config) -> String {
     c.eval.jobs = 0;
     c.record = RecordConfig::default();
     // Collection prices and the export's Check do not change what an episode computes either.
-    c.collect = crate::runner::CollectConfig::default();
+    c.collect = crate::config::CollectConfig::default();
     c.sft = crate::sft::SftConfig::default();
     c.hash()
 }
@@ -106,13 +105,9 @@ fn run_recorded(
     cfg: &Config,
     opts: &RecordOptions,
     finisher: Option<&Finisher>,
-    factory: &PolicyFactory,
-    pursuers: &PursuerFactory,
+    setup: &RunSetup,
     k: usize,
 ) -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
-    let env_cfg = cfg.env();
-    let mut policy = factory.make();
-    let mut pursuer = pursuers.make();
     let seed = cfg.seed.wrapping_add(k as u64);
     let file = match &opts.dir {
         Some(dir) => Some(McapSink::create(&episode_log_path(dir, k, seed), &opts.config)?),
@@ -123,7 +118,7 @@ fn run_recorded(
     let feed = opts.live.as_ref().map(|s| s.feed(offset, opts.live_speed));
     let recorder = Recorder::new(opts.config.clone(), file, feed);
     let mut observer = RecordingObserver::new(recorder, episode_meta(cfg, seed));
-    let result = run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut observer);
+    let result = setup.run(seed, &mut observer);
     Ok((result, observer.finish(finisher)?))
 }
 
@@ -165,11 +160,9 @@ pub fn evaluate_shard(
         bail!("shard {shard} owns no episode: eval.episodes is {total}");
     }
     let n = owned.len();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.eval.jobs)
-        .thread_name(|i| format!("rally-eval-{i}"))
-        .build()
-        .context("cannot start the evaluation threads")?;
+    // One setup per run: LLM policies share one client (its limits) and one cache; the networks
+    // and the pursuer's checkpoint are loaded once, and a bad one fails before any episode.
+    let setup = RunSetup::new(cfg, cfg.eval.jobs, "eval")?;
     let finisher = match &rec.dir {
         Some(dir) => {
             std::fs::create_dir_all(dir)
@@ -178,21 +171,14 @@ pub fn evaluate_shard(
         }
         None => None,
     };
-    // One factory per run: LLM policies share one client (its limits) and one cache.
-    let factory = policy_factory(cfg)?;
-    let pursuers = PursuerFactory::new(&cfg.pursuer)?;
-    let env_cfg = cfg.env();
     let progress = progress_bar(n as u64, opts.quiet);
     let start = Instant::now();
     let recording = rec.dir.is_some() || rec.live.is_some();
     let one = |k: usize| -> anyhow::Result<(EpisodeResult, Option<PathBuf>)> {
         let out = if recording {
-            run_recorded(cfg, rec, finisher.as_ref(), &factory, &pursuers, k)?
+            run_recorded(cfg, rec, finisher.as_ref(), &setup, k)?
         } else {
-            let mut policy = factory.make();
-            let mut pursuer = pursuers.make();
-            let seed = cfg.seed.wrapping_add(k as u64);
-            (run_episode(&env_cfg, policy.as_mut(), pursuer.as_mut(), seed, &mut ()), None)
+            (setup.run(cfg.seed.wrapping_add(k as u64), &mut ()), None)
         };
         progress.inc(1);
         Ok(out)
@@ -202,7 +188,7 @@ pub fn evaluate_shard(
     let ran: anyhow::Result<Vec<(EpisodeResult, Option<PathBuf>)>> = if rec.live.is_some() {
         owned.iter().copied().map(one).collect()
     } else {
-        pool.install(|| owned.par_iter().copied().map(one).collect())
+        setup.pool().install(|| owned.par_iter().copied().map(one).collect())
     };
     progress.finish_and_clear();
     // Every log is durable and renamed before the report says it exists.
@@ -218,7 +204,7 @@ pub fn evaluate_shard(
         steps: cfg.episode.steps,
         config_hash: results_hash(cfg),
         wall_seconds: start.elapsed().as_secs_f64(),
-        threads: if rec.live.is_some() { 1 } else { pool.current_num_threads() },
+        threads: if rec.live.is_some() { 1 } else { setup.pool().current_num_threads() },
         logs: logs.into_iter().flatten().collect(),
         summary: summarize(&episodes),
         episodes,
@@ -243,7 +229,7 @@ fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runner::EvalConfig;
+    use crate::config::EvalConfig;
 
     fn small(jobs: usize) -> Config {
         let mut cfg = Config { seed: 11, ..Config::default() };

@@ -6,7 +6,6 @@
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
 mod collect;
-mod config;
 mod episode;
 pub mod experiment;
 mod eval;
@@ -15,6 +14,7 @@ mod policies;
 mod pursuer_rollout;
 mod recording;
 mod run_dir;
+mod setup;
 mod shard;
 mod stats;
 mod train_pursuer;
@@ -25,8 +25,7 @@ mod transitions;
 pub use collect::{
     COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
 };
-pub use config::{CollectConfig, EvalConfig};
-pub use episode::{EpisodeObserver, EpisodeResult, PursuerFactory, make_pursuer, run_episode};
+pub use episode::{EpisodeObserver, EpisodeResult, run_episode};
 pub use eval::{
     EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
 };
@@ -35,6 +34,7 @@ pub use policies::{load_replay_book, policy_factory};
 pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
+pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize};
 pub use train_plot::{compare_mixers, plot_run};

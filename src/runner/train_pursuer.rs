@@ -23,11 +23,12 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::learn::{PpoTrainer, UpdateStats, explained_variance};
+use crate::policy::PursuerCheckpointHeader;
 use crate::record::{Curve, plot_curves};
 use crate::rng::{Stream, substream};
 
-use super::policies::policy_factory;
 use super::pursuer_rollout::collect_rollout;
+use super::setup::RunSetup;
 
 /// The checkpoint's file name in the run directory.
 pub const PURSUER_CHECKPOINT: &str = "pursuer.safetensors";
@@ -161,13 +162,8 @@ pub fn train_pursuer(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainR
         rows = csv.lines().skip(1).take(done).map(str::to_string).collect();
     }
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(p.jobs)
-        .thread_name(|i| format!("rally-ppo-{i}"))
-        .build()
-        .context("cannot start the rollout threads")?;
-    let factory = policy_factory(cfg)?;
-    let env_cfg = cfg.env();
+    // The pursuer is the network being trained: the setup's pursuer factory goes unused.
+    let setup = RunSetup::new(cfg, p.jobs, "ppo")?;
     let bar = progress_bar((total_updates * per_update) as u64, (done * per_update) as u64, opts.quiet);
     let start = Instant::now();
     let mut report = TrainReport { checkpoint: ckpt.clone(), ..TrainReport::default() };
@@ -184,8 +180,16 @@ pub fn train_pursuer(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainR
             .collect();
         let t0 = Instant::now();
         let (gamma, lambda) = (p.gamma as f32, p.gae_lambda as f32);
-        let mut rollout =
-            collect_rollout(&pool, &env_cfg, &factory, &policy, &p.reward, gamma, lambda, &episodes);
+        let mut rollout = collect_rollout(
+            setup.pool(),
+            setup.env(),
+            setup.policies(),
+            &policy,
+            &p.reward,
+            gamma,
+            lambda,
+            &episodes,
+        );
         let t1 = Instant::now();
         let ev = explained_variance(&rollout.values, &rollout.returns);
         rollout.normalise_advantages();
@@ -238,8 +242,9 @@ fn save_checkpoint(
     let ckpt = dir.join(PURSUER_CHECKPOINT);
     trainer.net.save(&ckpt)?;
     let beside = crate::nn::checkpoint_config_path(&ckpt);
-    write_atomic(&beside, config_text.as_bytes())
-        .with_context(|| format!("cannot write {}", beside.display()))?;
+    let header = PursuerCheckpointHeader { net: trainer.net.config().clone() };
+    let text = format!("{config_text}\n{}", header.to_toml());
+    write_atomic(&beside, text.as_bytes()).with_context(|| format!("cannot write {}", beside.display()))?;
     trainer.adam.save(&dir.join("adam.safetensors"))?;
     let mut csv = String::from(METRICS_HEADER);
     csv.push('\n');

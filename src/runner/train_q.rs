@@ -11,7 +11,7 @@
 //! as the uninterrupted run would.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -21,15 +21,15 @@ use crate::config::Config;
 use crate::env::SwarmEnv;
 use crate::fsio::write_atomic;
 use crate::learn::{QLearner, QStats, ReplayBuffer, RmixConfig, side_path};
-use crate::llm::LlmService;
 use crate::nn::{load_tensors, save_tensors};
 use crate::policy::{
-    ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, RmixRoles, RuleRoles,
-    run_scale, run_spec, section, task_facts,
+    ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, QCheckpointHeader,
+    RmixRoles, RoleSource, RuleRoles, run_scale, run_spec, section, task_facts,
 };
 use crate::rng::{Rng, Stream, substream};
 
-use super::episode::{make_pursuer, run_episode};
+use super::episode::run_episode;
+use super::setup::RunSetup;
 use super::transitions::{TransitionCollector, expand_logs, offline_transitions};
 
 /// Training episodes use seeds `seed + TRAIN_SEEDS + e`, test episodes `seed + TEST_SEEDS + k`:
@@ -125,7 +125,9 @@ struct Trainer<'a> {
     tcfg: &'a RmixConfig,
     kind: ActionKind,
     learner: QLearner,
-    service: Option<Arc<LlmService>>,
+    /// The trainer's own policy (`rally` with rules roles for RMIX, `rules` for CIHRL) gives the
+    /// LLM service; the pursuer and the environment are the run's.
+    setup: RunSetup,
     policy_cfg: PolicyConfig,
 }
 
@@ -133,7 +135,7 @@ impl Trainer<'_> {
     fn policy(&self, epsilon: f64, rng: Rng) -> Box<dyn HighLevelPolicy> {
         let scale = run_scale(&self.cfg.env());
         let net = self.learner.agent().clone();
-        match &self.service {
+        match self.setup.policies().service() {
             Some(s) => {
                 let rules = RuleRoles::new(s.reasoner().clone());
                 let roles = RmixRoles::new(net, scale, rules).exploring(epsilon, rng);
@@ -159,9 +161,9 @@ impl Trainer<'_> {
     /// One episode of `seed`; its reward and transitions.
     fn episode(&self, seed: u64, epsilon: f64, rng: Rng) -> (f64, TransitionCollector) {
         let mut policy = self.policy(epsilon, rng);
-        let mut pursuer = make_pursuer(self.cfg.pursuer.kind);
+        let mut pursuer = self.setup.pursuers().make();
         let mut c = self.collector();
-        let r = run_episode(&self.cfg.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut c);
+        let r = run_episode(self.setup.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut c);
         (r.reward, c)
     }
 
@@ -195,14 +197,15 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
     let spec = run_spec(kind, &env, cfg.policy.roles, tcfg.agent.agent_id);
     let learner = QLearner::new(tcfg, spec, n, state_dim, cfg.seed).context("cannot build the networks")?;
     let mut buffer = ReplayBuffer::new(tcfg.buffer_size, state_dim, n, spec.dim());
-    let service = match kind {
-        ActionKind::Roles => Some(Arc::new(
-            LlmService::new(&cfg.llm, &cfg.policy.rules).context("cannot set up the LLM backend")?,
-        )),
-        ActionKind::Goals => None,
-    };
     let policy_cfg = PolicyConfig { kind: PolicyKind::Rally, ..cfg.policy.clone() };
-    let mut tr = Trainer { cfg, tcfg, kind, learner, service, policy_cfg };
+    let mut own = cfg.clone();
+    own.policy = match kind {
+        ActionKind::Roles => PolicyConfig { roles_from: RoleSource::Rules, ..policy_cfg.clone() },
+        ActionKind::Goals => PolicyConfig { kind: PolicyKind::Rules, ..cfg.policy.clone() },
+    };
+    // Episodes run on the calling thread: the setup's pool holds one idle thread.
+    let setup = RunSetup::new(&own, 1, "train")?;
+    let mut tr = Trainer { cfg, tcfg, kind, learner, setup, policy_cfg };
     let ckpt = checkpoint_path(&opts.out, kind);
     let state_path = opts.out.join("train_state.json");
     let start = Instant::now();
@@ -339,8 +342,10 @@ fn save(
     save_tensors(&side_path(&ckpt, "buffer"), &buffer.to_tensors()?)
         .context("cannot write the replay buffer")?;
     let toml = crate::nn::checkpoint_config_path(&ckpt);
-    write_atomic(&toml, cfg.to_toml_string().as_bytes())
-        .with_context(|| format!("cannot write {}", toml.display()))?;
+    let agent = if kind == ActionKind::Roles { &cfg.rmix.agent } else { &cfg.cihrl.agent };
+    let header = QCheckpointHeader { spec: *learner.agent().spec(), agent: agent.clone() };
+    let text = format!("{}\n{}", cfg.to_toml_string(), header.to_toml());
+    write_atomic(&toml, text.as_bytes()).with_context(|| format!("cannot write {}", toml.display()))?;
     let json = serde_json::to_string_pretty(summary)? + "\n";
     write_atomic(&out.join("train_state.json"), json.as_bytes()).context("cannot write train_state.json")?;
     write_atomic(&out.join("metrics.csv"), metrics_csv(&summary.rows).as_bytes())

@@ -20,10 +20,12 @@ use anyhow::{Context, bail};
 use crate::config::Config;
 use crate::env::{Role, StepOutcome, SwarmEnv};
 use crate::learn::Transition;
-use crate::policy::{ActionKind, Decision, DecisionContext, FeatureScale, FeatureSpec, HighLevelPolicy};
+use crate::policy::{
+    ActionKind, Decision, DecisionContext, FeatureScale, FeatureSpec, HighLevelPolicy, PursuerFactory,
+};
 use crate::record::EpisodeLog;
 
-use super::episode::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
+use super::episode::{EpisodeObserver, EpisodeResult, run_episode};
 
 /// Collects the transitions of one episode.
 #[derive(Clone, Debug)]
@@ -218,7 +220,10 @@ pub fn offline_transitions(path: &Path, train: &Config, kind: ActionKind) -> any
     let mut collector =
         TransitionCollector::new(spec, scale, train.policy.roles, cfg.comm.hops, tcfg.reward_scale);
     let mut policy = Scripted { rounds, next: 0 };
-    let mut pursuer = make_pursuer(cfg.pursuer.kind);
+    // The log's own pursuer: another checkpoint would not replay the logged episode.
+    let mut pursuer = PursuerFactory::new(&cfg.pursuer)
+        .with_context(|| format!("{}: its pursuer.checkpoint", path.display()))?
+        .make();
     let result = run_episode(&env, &mut policy, pursuer.as_mut(), log.start.seed, &mut collector);
     if let Some(end) = &log.end {
         let tol = 1e-6 * end.reward.abs().max(1.0);

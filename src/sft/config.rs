@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail};
+
 /// The weights w_1..w_4 of the four Check terms (the paper's Table III: 0.45, 0.25, 0.2, 0.1).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -69,9 +71,9 @@ impl Default for SftConfig {
 }
 
 impl SftConfig {
-    /// Checks the ranges: the first violation as (dotted key, value, rule).
-    pub fn check(&self) -> Result<(), (String, String, String)> {
-        let bad = |key: &str, value: String, rule: &str| Err((format!("sft.{key}"), value, rule.to_string()));
+    /// The first value outside its range (keys inside `[sft]`).
+    pub fn check(&self) -> Check {
+        let bad = |key: &str, value: String, rule: &str| fail(key, value, rule);
         let w = &self.weights;
         for (key, v) in [
             ("weights.goal", w.goal),
@@ -90,7 +92,7 @@ impl SftConfig {
             return bad("reward_min", self.reward_min.to_string(), "finite");
         }
         if self.tokens_min > self.tokens_max {
-            return bad("tokens_min", self.tokens_min.to_string(), "<= sft.tokens_max");
+            return bad("tokens_min", self.tokens_min.to_string(), "<= tokens_max");
         }
         if !(self.chars_per_token.is_finite() && self.chars_per_token > 0.0) {
             return bad("chars_per_token", self.chars_per_token.to_string(), "finite and > 0");
@@ -109,11 +111,11 @@ mod tests {
         let key = |f: &dyn Fn(&mut SftConfig)| {
             let mut c = SftConfig::default();
             f(&mut c);
-            c.check().unwrap_err().0
+            c.check().unwrap_err().key
         };
-        assert_eq!(key(&|c| c.weights.length = -0.1), "sft.weights.length");
-        assert_eq!(key(&|c| c.threshold = f64::NAN), "sft.threshold");
-        assert_eq!(key(&|c| c.tokens_min = 500), "sft.tokens_min");
-        assert_eq!(key(&|c| c.chars_per_token = 0.0), "sft.chars_per_token");
+        assert_eq!(key(&|c| c.weights.length = -0.1), "weights.length");
+        assert_eq!(key(&|c| c.threshold = f64::NAN), "threshold");
+        assert_eq!(key(&|c| c.tokens_min = 500), "tokens_min");
+        assert_eq!(key(&|c| c.chars_per_token = 0.0), "chars_per_token");
     }
 }

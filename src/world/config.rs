@@ -5,7 +5,11 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail, float_in, int_in, non_negative, positive};
 use crate::math::Real;
+
+/// Largest swarm accepted by `uav.count`.
+pub const MAX_AGENTS: usize = 4096;
 
 /// The square arena, centred at the origin and closed by walls.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -224,4 +228,82 @@ pub struct WorldConfig {
     pub sensors: SensorConfig,
     /// Neighbour radius and hops.
     pub comm: CommConfig,
+}
+
+impl ArenaConfig {
+    /// The first value outside its range (keys inside `[arena]`).
+    pub fn check(&self) -> Check {
+        positive("half_width", self.half_width)?;
+        positive("wall_thickness", self.wall_thickness)
+    }
+}
+
+impl UavConfig {
+    /// The first value outside its range (keys inside `[uav]`; the spawn box against the arena
+    /// is checked by the whole config).
+    pub fn check(&self) -> Check {
+        int_in("count", self.count, 1, MAX_AGENTS)?;
+        positive("radius", self.radius)?;
+        positive("max_speed", self.max_speed)?;
+        positive("max_accel", self.max_accel)?;
+        non_negative("spawn_gap", self.spawn_gap)
+    }
+}
+
+impl PursuerConfig {
+    /// The first value outside its range (keys inside `[pursuer]`).
+    pub fn check(&self) -> Check {
+        positive("radius", self.radius)?;
+        positive("max_speed", self.max_speed)?;
+        positive("max_accel", self.max_accel)?;
+        non_negative("spawn_min_distance", self.spawn_min_distance)?;
+        int_in("cluster_size", self.cluster_size, 1, MAX_AGENTS)?;
+        positive("cluster_link", self.cluster_link)?;
+        non_negative("chase_gain", self.chase_gain)?;
+        positive("avoid_range", self.avoid_range)?;
+        non_negative("avoid_gain", self.avoid_gain)
+    }
+}
+
+impl ObstacleConfig {
+    /// The first value outside its range (keys inside `[obstacles]`; the extra discs against
+    /// the arena are checked by the whole config).
+    pub fn check(&self) -> Check {
+        float_in("density", self.density, 0.0, 0.2, false)?;
+        positive("radius", self.radius)?;
+        non_negative("target_clearance", self.target_clearance)?;
+        non_negative("spawn_clearance", self.spawn_clearance)?;
+        non_negative("min_gap", self.min_gap)
+    }
+}
+
+impl TargetConfig {
+    /// The first value outside its range (keys inside `[targets]`; the grid against the arena
+    /// and the formation sizes against `[control]` are checked by the whole config).
+    pub fn check(&self) -> Check {
+        let points = self.xs.len().saturating_mul(self.ys.len());
+        if !(1..=points).contains(&self.active) {
+            fail("active", self.active, format!("in [1, {points}] (the number of grid points)"))?;
+        }
+        float_in("urgency_decay", self.urgency_decay, 0.0, 1.0, false)?;
+        positive("cover_radius", self.cover_radius)?;
+        positive("max_formation_error", self.max_formation_error)
+    }
+}
+
+impl SensorConfig {
+    /// The first value outside its range (keys inside `[sensors]`).
+    pub fn check(&self) -> Check {
+        positive("obs_radius", self.obs_radius)?;
+        int_in("rays", self.rays, 1, 1024)?;
+        positive("ray_range", self.ray_range)
+    }
+}
+
+impl CommConfig {
+    /// The first value outside its range (keys inside `[comm]`).
+    pub fn check(&self) -> Check {
+        positive("radius", self.radius)?;
+        int_in("hops", self.hops, 1, MAX_AGENTS)
+    }
 }

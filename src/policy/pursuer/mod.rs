@@ -28,18 +28,43 @@ pub const BUILTIN_WEIGHTS: &[u8] = include_bytes!("../../../models/pursuer.safet
 /// The shipped checkpoint's training config (`models/pursuer.toml`).
 pub const BUILTIN_CONFIG: &str = include_str!("../../../models/pursuer.toml");
 
-/// The `[ppo.net]` section of a checkpoint's config text (defaults where it has none).
-pub fn net_config_of(toml_text: &str, path: &Path) -> NnResult<PursuerNetConfig> {
-    let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
-    let value: toml::Table =
-        toml::from_str(toml_text).map_err(|e| bad(format!("config is not TOML: {e}")))?;
-    match value.get("ppo").and_then(|p| p.get("net")) {
-        Some(net) => net
-            .clone()
-            .try_into::<PursuerNetConfig>()
-            .map_err(|e| bad(format!("bad [ppo.net] in its config: {e}"))),
-        None => Ok(PursuerNetConfig::default()),
+/// The typed header of a pursuer checkpoint: the `[checkpoint]` table `rally train-pursuer`
+/// appends to `NAME.toml` after the run's resolved config.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PursuerCheckpointHeader {
+    /// The network's shape.
+    pub net: PursuerNetConfig,
+}
+
+impl PursuerCheckpointHeader {
+    /// The header as the `[checkpoint]` TOML tables, to append to a run config's text.
+    pub fn to_toml(&self) -> String {
+        #[derive(serde::Serialize)]
+        struct Wrap<'a> {
+            checkpoint: &'a PursuerCheckpointHeader,
+        }
+        toml::to_string(&Wrap { checkpoint: self }).unwrap_or_default()
     }
+}
+
+/// The network shape a checkpoint's config text names: its header, or (a checkpoint written
+/// before headers) its run config's `[ppo.net]`, defaults where it has none.
+pub fn net_config_of(toml_text: &str, path: &Path) -> NnResult<PursuerNetConfig> {
+    #[derive(serde::Deserialize)]
+    struct File {
+        checkpoint: Option<PursuerCheckpointHeader>,
+        #[serde(default)]
+        ppo: Ppo,
+    }
+    #[derive(Default, serde::Deserialize)]
+    struct Ppo {
+        #[serde(default)]
+        net: PursuerNetConfig,
+    }
+    let bad = |reason: String| NnError::Checkpoint { path: path.to_path_buf(), reason };
+    let file: File = toml::from_str(toml_text).map_err(|e| bad(format!("its config does not read: {e}")))?;
+    Ok(file.checkpoint.map_or(file.ppo.net, |h| h.net))
 }
 
 /// A loaded checkpoint, shared by the pursuers of a run.

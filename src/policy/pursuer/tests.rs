@@ -122,3 +122,13 @@ fn the_builtin_checkpoint_loads_and_acts() {
     let acts = views_actions(&mut p);
     assert!(acts.iter().all(|a| a.iter().all(|x| x.is_finite())));
 }
+
+#[test]
+fn the_shipped_pursuer_carries_the_header_its_run_config_implies() {
+    let text = super::BUILTIN_CONFIG;
+    let header = text.split("\n[checkpoint.net]").nth(1).expect("a [checkpoint.net] header");
+    let run_part = text.replace(&format!("\n[checkpoint.net]{header}"), "");
+    let path = std::path::Path::new("pursuer.toml");
+    assert_eq!(super::net_config_of(text, path).unwrap(), super::net_config_of(&run_part, path).unwrap());
+    assert_ne!(run_part, text);
+}

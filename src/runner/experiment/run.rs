@@ -17,8 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::record::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};
-use crate::runner::episode::{make_pursuer, run_episode};
-use crate::runner::policies::policy_factory;
+use crate::runner::setup::{RunSetup, thread_pool};
 use crate::runner::stats::metric_values;
 use crate::runner::{METRICS, Shard, results_hash, to_json};
 
@@ -133,16 +132,15 @@ pub fn run_experiment(
         done.push(row);
     }
     let resumed = done.iter().flatten().filter(|r| r.is_some()).count();
-    // Policy factories are built up front so a bad LLM setup fails before any episode runs.
-    let factories = arms
+    // Every arm's setup is built up front on one shared pool, so a bad LLM setup, network or
+    // pursuer checkpoint of any arm fails before any episode runs.
+    let pool = thread_pool(opts.jobs, "exp")?;
+    let setups = arms
         .iter()
-        .map(|arm| policy_factory(&arm.config).with_context(|| format!("arm `{}`", arm.name)))
+        .map(|arm| {
+            RunSetup::with_pool(&arm.config, pool.clone()).with_context(|| format!("arm `{}`", arm.name))
+        })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs)
-        .thread_name(|i| format!("rally-exp-{i}"))
-        .build()
-        .context("cannot start the experiment threads")?;
     let progress = progress_bar(todo.len() as u64, opts.quiet, "episodes");
     let ran: anyhow::Result<Vec<((usize, usize), PairRecord)>> = pool.install(|| {
         todo.par_iter()
@@ -150,9 +148,7 @@ pub fn run_experiment(
                 let arm = &arms[a];
                 let cfg = &arm.config;
                 let seed = cfg.seed.wrapping_add(k as u64);
-                let mut policy = factories[a].make();
-                let mut pursuer = make_pursuer(cfg.pursuer.kind);
-                let result = run_episode(&cfg.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut ());
+                let result = setups[a].run(seed, &mut ());
                 let metrics =
                     METRICS.iter().map(|(m, _)| m.to_string()).zip(metric_values(&result)).collect();
                 let rec = PairRecord { arm: arm.name.clone(), seed, config_hash: arm_hash(cfg), metrics };

@@ -19,7 +19,9 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::learn::RmixConfig;
-use crate::runner::{QMetricsRow, QTrainOptions, TrainSummary, checkpoint_path, to_json, train_q};
+use crate::runner::{
+    QMetricsRow, QTrainOptions, TrainSummary, checkpoint_path, thread_pool, to_json, train_q,
+};
 
 use super::learning::{draw_learning, learning_curves};
 use super::report::ExperimentReport;
@@ -166,12 +168,7 @@ fn train_one(job: &Job, kind: TrainKind) -> anyhow::Result<TrainSummary> {
         resume: job.resume,
         verbose: false,
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .thread_name(|_| "rally-train".to_string())
-        .build()
-        .context("cannot start a training thread")?;
-    pool.install(|| train_q(&job.cfg, &opts))
+    thread_pool(1, "train")?.install(|| train_q(&job.cfg, &opts))
 }
 
 /// Runs every (arm, run) pair not yet finished in `opts.out`, then writes the report and figures.

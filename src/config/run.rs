@@ -1,6 +1,7 @@
 //! The `[eval]` section (how many episodes, on how many threads) and the `[collect]` section
 //! (what `rally collect-gpt`'s teacher calls cost).
 
+use crate::check::{Check, int_in, non_negative};
 use serde::{Deserialize, Serialize};
 
 /// The `[eval]` section.
@@ -42,5 +43,21 @@ impl CollectConfig {
     pub fn spend(&self, prompt: u64, completion: u64) -> f64 {
         (prompt as f64 * self.price_prompt_per_mtok + completion as f64 * self.price_completion_per_mtok)
             / 1e6
+    }
+}
+
+impl EvalConfig {
+    /// The first value outside its range (keys inside `[eval]`).
+    pub fn check(&self) -> Check {
+        int_in("episodes", self.episodes, 1, 1_000_000)?;
+        int_in("jobs", self.jobs, 0, 1024)
+    }
+}
+
+impl CollectConfig {
+    /// The first value outside its range (keys inside `[collect]`).
+    pub fn check(&self) -> Check {
+        non_negative("price_prompt_per_mtok", self.price_prompt_per_mtok)?;
+        non_negative("price_completion_per_mtok", self.price_completion_per_mtok)
     }
 }

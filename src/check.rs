@@ -1,0 +1,96 @@
+//! [`Invalid`]: a configuration value outside its allowed range, the one error every
+//! `XxxConfig::check()` returns, with the small checks they share (integer and float ranges).
+//!
+//! Keys are relative to the section a `check()` belongs to (`steps`, not `episode.steps`); the
+//! caller that knows the section adds it with [`Invalid::within`], and
+//! [`crate::config::Config::validate`] turns the result into a `ConfigError` naming the layer
+//! that set the key.
+//!
+//! Rank 0: uses nothing of the crate.
+
+/// A value that breaks its rule: `key = value must be rule`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{key} = {value} must be {rule}")]
+pub struct Invalid {
+    /// The dotted key (relative to the section until [`Invalid::within`] adds it).
+    pub key: String,
+    /// The offending value, as TOML-ish text.
+    pub value: String,
+    /// The rule, naming the allowed range, e.g. `in [1, 4096]`.
+    pub rule: String,
+}
+
+/// The result of a check.
+pub type Check = Result<(), Invalid>;
+
+impl Invalid {
+    /// `key = value` breaks `rule`.
+    pub fn new(key: impl Into<String>, value: impl ToString, rule: impl Into<String>) -> Self {
+        Self { key: key.into(), value: value.to_string(), rule: rule.into() }
+    }
+
+    /// The same error with its key inside `section` (`steps` -> `episode.steps`).
+    pub fn within(mut self, section: &str) -> Self {
+        if !section.is_empty() {
+            self.key = format!("{section}.{}", self.key);
+        }
+        self
+    }
+}
+
+/// Adds `section` to the key of a failed check.
+pub fn within(section: &str, check: Check) -> Check {
+    check.map_err(|e| e.within(section))
+}
+
+/// `Err` unless `ok`.
+pub fn require(ok: bool, key: &str, value: impl ToString, rule: impl Into<String>) -> Check {
+    if ok { Ok(()) } else { fail(key, value, rule) }
+}
+
+/// The error for `key = value`, which must satisfy `rule`.
+pub fn fail(key: &str, value: impl ToString, rule: impl Into<String>) -> Check {
+    Err(Invalid::new(key, value, rule))
+}
+
+/// An integer in `[lo, hi]`.
+pub fn int_in(key: &str, v: usize, lo: usize, hi: usize) -> Check {
+    require((lo..=hi).contains(&v), key, v, format!("in [{lo}, {hi}]"))
+}
+
+/// A finite float > 0.
+pub fn positive(key: &str, v: f64) -> Check {
+    require(v.is_finite() && v > 0.0, key, v, "finite and > 0")
+}
+
+/// A finite float >= 0.
+pub fn non_negative(key: &str, v: f64) -> Check {
+    require(v.is_finite() && v >= 0.0, key, v, "finite and >= 0")
+}
+
+/// A float in `[lo, hi]`, or in `[lo, hi)` when `open_hi`.
+pub fn float_in(key: &str, v: f64, lo: f64, hi: f64, open_hi: bool) -> Check {
+    let ok = v >= lo && if open_hi { v < hi } else { v <= hi };
+    require(ok, key, v, format!("in [{lo}, {hi}{}", if open_hi { ")" } else { "]" }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_check_names_its_key_inside_the_section() {
+        let e = within("episode", int_in("steps", 0, 1, 10)).unwrap_err();
+        assert_eq!(e, Invalid::new("episode.steps", 0, "in [1, 10]"));
+        assert_eq!(e.to_string(), "episode.steps = 0 must be in [1, 10]");
+    }
+
+    #[test]
+    fn ranges_include_their_ends_unless_open() {
+        assert!(float_in("x", 1.0, 0.0, 1.0, false).is_ok());
+        assert!(float_in("x", 1.0, 0.0, 1.0, true).is_err());
+        assert!(positive("x", f64::NAN).is_err());
+        assert!(non_negative("x", 0.0).is_ok());
+        assert!(positive("x", 0.0).is_err());
+    }
+}
