@@ -4,36 +4,15 @@
 use std::fs;
 use std::io::Read;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::Stdio;
 
 use rally::config::Config;
 use serde_json::Value;
 
+use crate::support::{command, ok, rally};
+
 /// Short episodes keep these tests fast in every profile.
 const SHORT: &[&str] = &["--set", "episode.steps=100"];
-
-/// Runs `rally ARGS` in `dir` with a closed stdin (shared by the other binary tests).
-pub(crate) fn rally(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::null())
-        .output()
-        .expect("cannot start the rally binary")
-}
-
-/// Runs `rally ARGS`, asserts success, and returns stdout.
-pub(crate) fn ok(dir: &Path, args: &[&str]) -> String {
-    let out = rally(dir, args);
-    assert!(
-        out.status.success(),
-        "rally {args:?} failed ({:?})\n--- stdout\n{}\n--- stderr\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).expect("stdout is not UTF-8")
-}
 
 /// `rally eval --format json --out OUT ARGS... --set episode.steps=100`, parsed.
 fn eval_json(dir: &Path, out: &str, args: &[&str]) -> Value {
@@ -206,11 +185,8 @@ fn errors_name_what_is_wrong() {
 #[test]
 fn closed_stdout_is_not_an_error() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(["eval", "--episodes", "2", "--format", "json", "--out", "run"])
+    let mut child = command(tmp.path(), ["eval", "--episodes", "2", "--format", "json", "--out", "run"])
         .args(SHORT)
-        .current_dir(tmp.path())
-        .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -15,6 +15,7 @@ use rally::record::{EpisodeLog, read_messages};
 use serde_json::Value;
 
 use super::mock_server::{Behaviour, MockServer, smart_answer, user_message};
+use crate::support::{command, json, jsonl, success, text};
 
 const KEY: &str = "sk-collect-secret-4242";
 /// 4 UAVs, 100 steps: decision rounds at steps 0 and 50, 2 stages: 16 calls per episode.
@@ -50,32 +51,23 @@ fn base_args(url: &str, episodes: &str) -> Vec<String> {
     .collect()
 }
 
-fn command(dir: &Path, args: &[String]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rally"));
-    c.args(args).current_dir(dir).env("RALLY_COLLECT_KEY", KEY).stdin(Stdio::null());
+/// `rally ARGS` in `dir` with the teacher's API key in the environment.
+fn with_key(dir: &Path, args: &[String]) -> Command {
+    let mut c = command(dir, args);
+    c.env("RALLY_COLLECT_KEY", KEY);
     c
 }
 
 fn run(dir: &Path, args: &[String]) -> Output {
-    command(dir, args).output().expect("cannot start the rally binary")
+    with_key(dir, args).output().expect("cannot start the rally binary")
 }
 
 fn spawn(dir: &Path, args: &[String]) -> Child {
-    command(dir, args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("cannot start rally")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    with_key(dir, args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("cannot start rally")
 }
 
 fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "failed\n--- stdout\n{}\n--- stderr\n{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
+    success(out, "rally")
 }
 
 /// Waits (up to a minute, so a broken run fails instead of hanging) until `cond` holds.
@@ -135,14 +127,6 @@ fn assert_nowhere(dir: &Path, needle: &str) {
             assert!(!text(&t).contains(needle), "the key is in {name}");
         }
     }
-}
-
-fn jsonl(path: &Path) -> Vec<Value> {
-    fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]

@@ -4,9 +4,8 @@
 
 use std::fs;
 use std::path::Path;
-use std::process::Output;
 
-use crate::cli::rally;
+use crate::support::{json, rally, streams};
 
 use rally::env::SwarmEnv;
 use rally::runner::experiment::{CliLayers, ExperimentSpec, PairRecord, pair_path};
@@ -39,22 +38,14 @@ x = "policy.roles"
 metrics = ["reward"]
 "#;
 
-fn text(o: &Output) -> String {
-    format!(
-        "stdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
 #[test]
 fn a_two_arm_sweep_writes_the_report_figures_and_resumes_only_what_is_missing() {
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("two.toml"), SWEEP).unwrap();
     let out = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "--jobs", "2", "-q"]);
-    assert!(out.status.success(), "{}", text(&out));
+    assert!(out.status.success(), "{}", streams(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("2 arms, 4 episodes run, 0 resumed"), "{}", text(&out));
+    assert!(stdout.contains("2 arms, 4 episodes run, 0 resumed"), "{}", streams(&out));
     let run = dir.path().join("run");
     let results: serde_json::Value =
         serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
@@ -90,8 +81,12 @@ fn a_two_arm_sweep_writes_the_report_figures_and_resumes_only_what_is_missing() 
     rec.metrics.insert("reward".into(), 12345.0);
     fs::write(&marked, serde_json::to_vec(&rec).unwrap()).unwrap();
     let again = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "-q"]);
-    assert!(again.status.success(), "{}", text(&again));
-    assert!(String::from_utf8_lossy(&again.stdout).contains("1 episodes run, 3 resumed"), "{}", text(&again));
+    assert!(again.status.success(), "{}", streams(&again));
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("1 episodes run, 3 resumed"),
+        "{}",
+        streams(&again)
+    );
     let results: serde_json::Value =
         serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
     assert_eq!(results["arms"][0]["values"]["reward"][0], 12345.0, "the finished pair was not re-run");
@@ -100,7 +95,11 @@ fn a_two_arm_sweep_writes_the_report_figures_and_resumes_only_what_is_missing() 
     rec.config_hash = "0000".into();
     fs::write(&marked, serde_json::to_vec(&rec).unwrap()).unwrap();
     let third = rally(dir.path(), &["experiment", "two.toml", "--out", "run", "-q"]);
-    assert!(String::from_utf8_lossy(&third.stdout).contains("1 episodes run, 3 resumed"), "{}", text(&third));
+    assert!(
+        String::from_utf8_lossy(&third.stdout).contains("1 episodes run, 3 resumed"),
+        "{}",
+        streams(&third)
+    );
     let results: serde_json::Value =
         serde_json::from_slice(&fs::read(run.join("results.json")).unwrap()).unwrap();
     assert_eq!(results["arms"][0]["values"]["reward"][0], original);
@@ -130,7 +129,7 @@ fn a_bad_experiment_file_is_one_line_and_exit_2() {
     fs::write(dir.path().join("bad.toml"), "name = \"x\"\n[[arms]]\nname = \"a\"\nset = [\"uav.count=0\"]\n")
         .unwrap();
     let out = rally(dir.path(), &["experiment", "bad.toml"]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", streams(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("bad.toml") && err.contains("arm `a`") && err.contains("uav.count"), "{err}");
@@ -166,19 +165,23 @@ fn two_shards_then_an_unsharded_pass_give_the_unsharded_results_byte_for_byte() 
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("two.toml"), SWEEP).unwrap();
     let whole = rally(dir.path(), &["experiment", "two.toml", "--out", "whole", "-q"]);
-    assert!(whole.status.success(), "{}", text(&whole));
+    assert!(whole.status.success(), "{}", streams(&whole));
     for shard in ["0/2", "1/2"] {
         let out = rally(dir.path(), &["experiment", "two.toml", "--out", "sharded", "--shard", shard, "-q"]);
-        assert!(out.status.success(), "{}", text(&out));
+        assert!(out.status.success(), "{}", streams(&out));
         let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(stdout.contains("2 episodes run"), "{shard}: {}", text(&out));
+        assert!(stdout.contains("2 episodes run"), "{shard}: {}", streams(&out));
         // The first shard alone cannot report; the second finds every pair on disk and does.
         let first = shard == "0/2";
-        assert_eq!(stdout.contains("not here yet"), first, "{}", text(&out));
+        assert_eq!(stdout.contains("not here yet"), first, "{}", streams(&out));
         assert_eq!(dir.path().join("sharded/results.json").exists(), !first);
     }
     let last = rally(dir.path(), &["experiment", "two.toml", "--out", "sharded", "-q"]);
-    assert!(String::from_utf8_lossy(&last.stdout).contains("0 episodes run, 4 resumed"), "{}", text(&last));
+    assert!(
+        String::from_utf8_lossy(&last.stdout).contains("0 episodes run, 4 resumed"),
+        "{}",
+        streams(&last)
+    );
     let read = |d: &str| fs::read(dir.path().join(d).join("results.json")).unwrap();
     assert_eq!(read("whole"), read("sharded"));
     assert_eq!(
@@ -186,7 +189,7 @@ fn two_shards_then_an_unsharded_pass_give_the_unsharded_results_byte_for_byte() 
         fs::read(dir.path().join("sharded/report.md")).unwrap()
     );
     let bad = rally(dir.path(), &["experiment", "two.toml", "--shard", "2/2"]);
-    assert_eq!(bad.status.code(), Some(2), "{}", text(&bad));
+    assert_eq!(bad.status.code(), Some(2), "{}", streams(&bad));
 }
 
 /// Two mixers, two training runs each: 2 decisions per 100-step episode, tests at t_env 0, 4, 8.
@@ -226,16 +229,12 @@ fn snapshot(dir: &Path) -> Vec<(std::path::PathBuf, Vec<u8>, std::time::SystemTi
     files
 }
 
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&fs::read(path).unwrap()).unwrap()
-}
-
 #[test]
 fn a_training_sweep_reports_both_mixers_skips_finished_runs_and_extends_unfinished_ones() {
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("mix.toml"), TRAIN).unwrap();
     let out = rally(dir.path(), &["experiment", "mix.toml", "--out", "run", "--jobs", "2", "-q"]);
-    assert!(out.status.success(), "{}", text(&out));
+    assert!(out.status.success(), "{}", streams(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("2 arms, 4 training runs run (0 continued from a checkpoint), 0 resumed"),
@@ -300,12 +299,12 @@ fn a_training_sweep_reports_both_mixers_skips_finished_runs_and_extends_unfinish
     let runs_dir = |arm: &str| run.join(arm);
     let before = [snapshot(&runs_dir("rmix")), snapshot(&runs_dir("vdn"))];
     let again = rally(dir.path(), &["experiment", "mix.toml", "--out", "run", "-q"]);
-    assert!(again.status.success(), "{}", text(&again));
+    assert!(again.status.success(), "{}", streams(&again));
     assert!(
         String::from_utf8_lossy(&again.stdout)
             .contains("0 training runs run (0 continued from a checkpoint), 4 resumed"),
         "{}",
-        text(&again)
+        streams(&again)
     );
     assert_eq!(before, [snapshot(&runs_dir("rmix")), snapshot(&runs_dir("vdn"))]);
     assert_eq!(json(&run.join("results.json")), results);
@@ -317,10 +316,10 @@ fn a_training_sweep_reports_both_mixers_skips_finished_runs_and_extends_unfinish
         String::from_utf8_lossy(&cont.stdout)
             .contains("4 training runs run (4 continued from a checkpoint), 0 resumed"),
         "{}",
-        text(&cont)
+        streams(&cont)
     );
     let fresh = rally(dir.path(), &[&["experiment", "mix.toml", "--out", "fresh"][..], &longer].concat());
-    assert!(fresh.status.success(), "{}", text(&fresh));
+    assert!(fresh.status.success(), "{}", streams(&fresh));
     assert_eq!(json(&run.join("results.json")), json(&dir.path().join("fresh/results.json")));
 
     // Another config (its hash differs) starts every run over.
@@ -329,7 +328,7 @@ fn a_training_sweep_reports_both_mixers_skips_finished_runs_and_extends_unfinish
         String::from_utf8_lossy(&lr.stdout)
             .contains("4 training runs run (0 continued from a checkpoint), 0 resumed"),
         "{}",
-        text(&lr)
+        streams(&lr)
     );
 }
 
@@ -339,8 +338,8 @@ fn a_training_sweep_in_two_shards_reports_once_both_are_in() {
     fs::write(dir.path().join("mix.toml"), TRAIN.replace("train_seeds = 2", "train_seeds = 1")).unwrap();
     for (shard, reported) in [("0/2", false), ("1/2", true)] {
         let out = rally(dir.path(), &["experiment", "mix.toml", "--out", "s", "--shard", shard, "-q"]);
-        assert!(out.status.success(), "{}", text(&out));
-        assert!(String::from_utf8_lossy(&out.stdout).contains("1 training runs run"), "{}", text(&out));
+        assert!(out.status.success(), "{}", streams(&out));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("1 training runs run"), "{}", streams(&out));
         assert_eq!(dir.path().join("s/results.json").exists(), reported, "{shard}");
     }
     assert!(
@@ -354,12 +353,12 @@ fn a_bad_train_value_or_episodes_for_a_training_sweep_is_one_line_and_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     fs::write(dir.path().join("bad.toml"), TRAIN.replace("train = \"rmix\"", "train = \"qmix\"")).unwrap();
     let out = rally(dir.path(), &["experiment", "bad.toml"]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", streams(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("bad.toml") && err.contains("train = \"qmix\""), "{err}");
     fs::write(dir.path().join("mix.toml"), TRAIN).unwrap();
     let out = rally(dir.path(), &["experiment", "mix.toml", "--episodes", "3"]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("train_seeds"), "{}", text(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", streams(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("train_seeds"), "{}", streams(&out));
 }

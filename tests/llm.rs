@@ -12,6 +12,7 @@ use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, RoleSource, m
 use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
+use crate::support::small_config;
 
 /// Collects every decision round.
 #[derive(Default)]
@@ -25,11 +26,7 @@ impl EpisodeObserver for Rounds {
 
 /// `n` agents, `decisions` decision rounds of 50 steps, `kind`.
 fn config(n: usize, decisions: usize, kind: PolicyKind) -> Config {
-    let mut cfg = Config { seed: 3, ..Config::default() };
-    cfg.uav.count = n;
-    cfg.episode.steps = 50 * decisions;
-    cfg.policy.kind = kind;
-    cfg
+    small_config(3, n, 50 * decisions, kind)
 }
 
 /// An `openai` backend on `url` with fast failure settings and the cache off.

@@ -4,35 +4,23 @@
 
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-
-use serde_json::Value;
+use std::process::Output;
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
+use crate::support::{command, json, success, text};
 
 const SHORT: &[&str] = &["--agents", "4", "--episodes", "2", "--set", "episode.steps=100", "--quiet"];
 
+/// `rally ARGS` plus [`SHORT`], with the environment variables `env`.
 fn rally(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rally"));
-    c.args(args).args(SHORT).current_dir(dir).stdin(Stdio::null());
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c.output().expect("cannot start the rally binary")
+    command(dir, args).args(SHORT).envs(env.iter().copied()).output().expect("cannot start the rally binary")
 }
 
+/// [`rally`], asserted to succeed; stdout and stderr.
 fn ok(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> (String, String) {
     let out = rally(dir, args, env);
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    );
-    assert!(out.status.success(), "rally {args:?} failed\n--- stdout\n{stdout}\n--- stderr\n{stderr}");
-    (stdout, stderr)
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&fs::read_to_string(path).unwrap()).unwrap()
+    let stdout = success(&out, &format!("rally {args:?}"));
+    (stdout, text(&out.stderr))
 }
 
 #[test]

@@ -3,7 +3,7 @@
 //! directory, a bad `pursuer.checkpoint` is a one-line error, and the shipped checkpoint keeps the
 //! swarm under threat longer than the scripted greedy pursuer.
 
-use crate::cli::rally;
+use crate::support::rally;
 use std::path::Path;
 
 use rally::config::Config;

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::Stdio;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -20,6 +20,8 @@ use rally::runner::{
     EvalOptions, EvalReport, RecordOptions, RecordingObserver, episode_meta, evaluate_with, make_pursuer,
     run_episode,
 };
+
+use crate::support::{command, rally, text};
 
 /// A small evaluation: `episodes` episodes of `steps` steps, a decision every 25 steps.
 fn config(episodes: usize, steps: usize, scene_every: usize) -> Config {
@@ -398,20 +400,6 @@ fn the_live_view_streams_scene_and_state_to_a_foxglove_client() {
     }
 }
 
-/// Runs `rally ARGS` in `dir`.
-fn rally(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::null())
-        .output()
-        .expect("cannot start the rally binary")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
 /// A minimal MCAP file from "another program": one JSON channel of its own.
 fn foreign_mcap(path: &Path) {
     let file = fs::File::create(path).unwrap();
@@ -518,16 +506,13 @@ fn a_killed_run_leaves_finished_logs_intact_and_the_partial_one_readable() {
     let logs = d.join("logs");
     for attempt in 0..3 {
         let _ = fs::remove_dir_all(&logs);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rally"))
-            .args(["eval", "--episodes", "400", "--jobs", "1", "--set", "episode.steps=2000", "--set"])
-            .arg("record.chunk_kib=32")
-            .args(["--record", "logs", "--out", "run", "-q"])
-            .current_dir(d)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child =
+            command(d, ["eval", "--episodes", "400", "--jobs", "1", "--set", "episode.steps=2000"])
+                .args(["--set", "record.chunk_kib=32", "--record", "logs", "--out", "run", "-q"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap();
         // Kill once two logs are finished and the third has a chunk or two on disk.
         let deadline = Instant::now() + Duration::from_secs(60);
         let killed = loop {

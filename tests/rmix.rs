@@ -91,7 +91,7 @@ fn a_resumed_run_continues_exactly() {
 fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     let dir = tempfile::tempdir().unwrap();
     let rally = |args: &[&str]| {
-        let out = crate::cli::rally(dir.path(), args);
+        let out = crate::support::rally(dir.path(), args);
         (
             out.status.code(),
             String::from_utf8_lossy(&out.stdout).into_owned(),

@@ -2,7 +2,7 @@
 //! give byte-for-byte the unsharded run's results.json; gaps, overlaps and foreign runs are
 //! one-line errors.
 
-use crate::cli::{ok, rally};
+use crate::support::{ok, rally};
 use std::fs;
 use std::path::Path;
 
