@@ -5,7 +5,9 @@
 //! that every answer was parsed or fell back by its role, and that the run finished; with
 //! constrained decoding (a GBNF grammar) every answer must parse.
 //!
-//! Without `RALLY_LLM_URL` the tests print a loud line saying how to run them, and pass.
+//! The tests are `#[ignore]`d (a bare `cargo test` lists them as ignored); `tests/run.sh` runs
+//! them with `--include-ignored`, and run so without `RALLY_LLM_URL` they FAIL, saying how to run
+//! them.
 
 use rally::config::Config;
 use rally::env::{Role, SwarmEnv};
@@ -15,25 +17,18 @@ use rally::llm::{
 use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind};
 use rally::runner::{EpisodeObserver, EpisodeResult, make_pursuer, run_episode};
 
-/// The server URL, or `None` (after saying how to get one).
-fn server(test: &str) -> Option<String> {
-    match std::env::var("RALLY_LLM_URL").ok().filter(|u| !u.trim().is_empty()) {
-        Some(url) => {
-            assert!(
-                url.starts_with("http://127.0.0.1:"),
-                "RALLY_LLM_URL must be a server on 127.0.0.1, not {url}"
-            );
-            Some(url)
-        }
-        None => {
-            eprintln!(
-                "\n!!!! SKIPPED {test}: RALLY_LLM_URL is not set, so no real LLM was called. \
-                 Run `bash tests/run.sh` (it builds a llama.cpp server with SmolLM2-135M, \
-                 starts it on 127.0.0.1 and sets RALLY_LLM_URL) to run this test. !!!!\n"
-            );
-            None
-        }
-    }
+use crate::support::{command, json, need_env, small_config, streams};
+
+/// The server URL, or a failing test that says how to get one.
+fn server() -> String {
+    let url = need_env(
+        "RALLY_LLM_URL",
+        "The real-LLM tests need an OpenAI-compatible server on 127.0.0.1. Run `bash tests/run.sh` (it \
+         builds a llama.cpp server with SmolLM2-135M, starts it on 127.0.0.1 and sets RALLY_LLM_URL), \
+         or set RALLY_LLM_URL=http://127.0.0.1:PORT/v1",
+    );
+    assert!(url.starts_with("http://127.0.0.1:"), "RALLY_LLM_URL must be a server on 127.0.0.1, not {url}");
+    url
 }
 
 #[derive(Default)]
@@ -47,10 +42,7 @@ impl EpisodeObserver for Rounds {
 
 /// One rally episode of 4 agents and 2 decision rounds against `url`.
 fn play(url: &str, constrained: Constrained) -> (Config, EpisodeResult, Vec<Vec<Decision>>) {
-    let mut cfg = Config { seed: 1, ..Config::default() };
-    cfg.uav.count = 4;
-    cfg.episode.steps = 100;
-    cfg.policy.kind = PolicyKind::Rally;
+    let cfg = small_config(1, 4, 100, PolicyKind::Rally);
     let llm = LlmConfig {
         backend: BackendKind::Openai,
         model: "smollm2-135m-instruct".into(),
@@ -118,8 +110,9 @@ fn check_fallbacks(cfg: &Config, r: &EpisodeResult, rounds: &[Vec<Decision>]) {
 }
 
 #[test]
+#[ignore = "needs RALLY_LLM_URL (an OpenAI-compatible server on 127.0.0.1; tests/run.sh starts one)"]
 fn a_real_llm_plays_a_short_rally_episode() {
-    let Some(url) = server("a_real_llm_plays_a_short_rally_episode") else { return };
+    let url = server();
     let (cfg, r, rounds) = play(&url, Constrained::Off);
     report("free text", &r, &rounds);
     assert_eq!(r.decisions, 2, "the run did not finish");
@@ -132,8 +125,9 @@ fn a_real_llm_plays_a_short_rally_episode() {
 }
 
 #[test]
+#[ignore = "needs RALLY_LLM_URL (an OpenAI-compatible server on 127.0.0.1; tests/run.sh starts one)"]
 fn a_real_llm_under_a_grammar_only_answers_legally() {
-    let Some(url) = server("a_real_llm_under_a_grammar_only_answers_legally") else { return };
+    let url = server();
     let (cfg, r, rounds) = play(&url, Constrained::LlamaGrammar);
     report("llama grammar", &r, &rounds);
     assert_eq!((r.decisions, r.llm.calls, r.llm.failed), (2, 16, 0));
@@ -143,33 +137,19 @@ fn a_real_llm_under_a_grammar_only_answers_legally() {
 }
 
 #[test]
+#[ignore = "needs RALLY_LLM_URL (an OpenAI-compatible server on 127.0.0.1; tests/run.sh starts one)"]
 fn rally_eval_plays_a_short_episode_through_llm_openai() {
-    let Some(url) = server("rally_eval_plays_a_short_episode_through_llm_openai") else { return };
+    let url = server();
     let tmp = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(["eval", "--policy", "rally", "--llm", "openai", "--endpoint", &url, "--model", "smollm2"])
-        .args(["--agents", "3", "--episodes", "1", "--llm-cache", "off", "--out", "run", "--quiet"])
-        .args([
-            "--set",
-            "episode.steps=100",
-            "--set",
-            "llm.max_tokens=64",
-            "--set",
-            "llm.request_timeout=300",
-        ])
-        .args(["--set", "llm.api_key_env=\"\""])
-        .current_dir(tmp.path())
-        .stdin(std::process::Stdio::null())
+    let out = command(tmp.path(), ["eval", "--policy", "rally", "--llm", "openai", "--endpoint", &url])
+        .args(["--model", "smollm2", "--agents", "3", "--episodes", "1", "--llm-cache", "off"])
+        .args(["--out", "run", "--quiet", "--set", "episode.steps=100", "--set", "llm.max_tokens=64"])
+        .args(["--set", "llm.request_timeout=300", "--set", "llm.api_key_env=\"\""])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!(
-        "rally eval --llm openai against the real LLM:\n{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    eprintln!("rally eval --llm openai against the real LLM:\n{}", streams(&out));
     assert!(out.status.success(), "rally eval failed");
-    let llm: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("run/llm.json")).unwrap()).unwrap();
+    let llm = json(&tmp.path().join("run/llm.json"));
     let t = &llm["total"];
     assert_eq!((t["calls"].as_u64(), t["failed"].as_u64()), (Some(12), Some(0)), "{llm}");
     assert_eq!(t["parsed"].as_u64().unwrap() + t["illegal"].as_u64().unwrap(), 12);
@@ -185,8 +165,9 @@ fn rally_eval_plays_a_short_episode_through_llm_openai() {
 }
 
 #[test]
+#[ignore = "needs RALLY_LLM_URL (an OpenAI-compatible server on 127.0.0.1; tests/run.sh starts one)"]
 fn rally_experiment_runs_a_sweep_through_llm_openai() {
-    let Some(url) = server("rally_experiment_runs_a_sweep_through_llm_openai") else { return };
+    let url = server();
     let tmp = tempfile::tempdir().unwrap();
     let sweep = r#"
 name = "real-llm"
@@ -206,23 +187,15 @@ name = "rules"
 policy = "rules"
 "#;
     std::fs::write(tmp.path().join("sweep.toml"), sweep).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rally"))
-        .args(["experiment", "sweep.toml", "--out", "run", "--jobs", "1", "--quiet"])
+    let out = command(tmp.path(), ["experiment", "sweep.toml", "--out", "run", "--jobs", "1", "--quiet"])
         .args(["--llm", "openai", "--endpoint", &url, "--model", "smollm2", "--llm-cache", "off"])
         .args(["--set", "llm.max_tokens=64", "--set", "llm.request_timeout=300"])
         .args(["--set", "llm.api_key_env=\"\""])
-        .current_dir(tmp.path())
-        .stdin(std::process::Stdio::null())
         .output()
         .unwrap();
-    eprintln!(
-        "rally experiment --llm openai against the real LLM:\n{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    eprintln!("rally experiment --llm openai against the real LLM:\n{}", streams(&out));
     assert!(out.status.success(), "rally experiment failed");
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("run/results.json")).unwrap()).unwrap();
+    let results = json(&tmp.path().join("run/results.json"));
     let mean = |arm: &str, metric: &str| {
         let a = results["arms"].as_array().unwrap().iter().find(|a| a["name"] == arm).unwrap();
         let m = a["metrics"].as_array().unwrap().iter().find(|m| m["metric"] == metric).unwrap();

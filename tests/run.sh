@@ -5,10 +5,13 @@
 #      ~/.cache/rally-venv/ keyed by the versions, so a machine that keeps it builds it once
 #      (the llama.cpp compile takes ~7 min on 2 cores);
 #   2. starts the server on 127.0.0.1 (one thread, no request interruption) and waits for it;
-#   3. runs the real-LLM tests with RALLY_LLM_URL pointing at it, showing what the model
-#      answered; then the embedded-backend tests (`llm_local`, candle in-process) with RALLY_GGUF
-#      naming the same GGUF (the wheel's file, reused: no separate `pip download` step); then
-#      `cargo test --release` for everything else;
+#   3. runs the real-LLM tests (`llm_real::`) with RALLY_LLM_URL pointing at it, showing what the
+#      model answered; then the embedded-backend tests (`llm_local::`, candle in-process) with
+#      RALLY_GGUF naming the same GGUF (the wheel's file, reused: no separate `pip download` step);
+#      then `cargo test --release` for everything else. Those two modules are `#[ignore]`d (a bare
+#      `cargo test --release` lists them as ignored), so every run here passes `--include-ignored`;
+#      the last one skips exactly the two modules the first two ran, so no test runs twice and
+#      none is left out;
 #   4. stops the server by its PID, whatever happened.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -66,7 +69,7 @@ echo "tests/run.sh: LLM server (PID $SERVER_PID) at $URL with $(basename "$MODEL
 
 # The real-LLM tests first, showing the model's answers; then the embedded backend on the same
 # GGUF (one candle thread: the server and the other tests share the cores); then the rest.
-export RALLY_GGUF="$MODEL"
-RALLY_LLM_URL="$URL" cargo test --release --test tests llm_real -- --nocapture --test-threads 1
-CANDLE_NUM_THREADS=1 RAYON_NUM_THREADS=1 cargo test --release --test tests llm_local -- --nocapture --test-threads 1
-RALLY_LLM_URL="$URL" cargo test --release -- --skip llm_real --skip llm_local
+RALLY_LLM_URL="$URL" cargo test --release --test tests llm_real:: -- --include-ignored --nocapture --test-threads 1
+RALLY_GGUF="$MODEL" CANDLE_NUM_THREADS=1 RAYON_NUM_THREADS=1 \
+    cargo test --release --test tests llm_local:: -- --include-ignored --nocapture --test-threads 1
+cargo test --release -- --include-ignored --skip llm_real:: --skip llm_local::
