@@ -6,12 +6,16 @@
 //! - `layers`: [`Layers`], [`resolve`], provenance, the built-in scenarios;
 //! - `validate`: [`Config::validate`], the allowed range of every value;
 //! - `error`: [`ConfigError`], one line per error, naming file, line and key.
+//!
+//! [`Config::first_difference`] names the first key (sorted order) at which two configs differ,
+//! both values as TOML, so a refusal (`--resume` with other flags) can say what differs.
 
 mod error;
 mod layers;
 mod validate;
 
 pub use error::ConfigError;
+use layers::to_table;
 pub use layers::{
     DEFAULT_LAYER, Layers, Resolved, Sugar, parse_set, resolve, resolve_traced, scenario_names, scenario_text,
 };
@@ -19,6 +23,7 @@ pub use validate::MAX_AGENTS;
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use toml::{Table, Value};
 
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
@@ -126,5 +131,104 @@ impl Config {
     pub fn hash(&self) -> String {
         let digest = Sha256::digest(self.to_toml_string().as_bytes());
         digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The first key (dotted path, e.g. `episode.steps`) whose value differs between `self` and
+    /// `other`, with `self`'s value and `other`'s, each rendered as TOML; `None` when they are equal.
+    pub fn first_difference(&self, other: &Config) -> Option<(String, String, String)> {
+        table_difference(&to_table(self), &to_table(other), "")
+    }
+}
+
+/// How a key that one side does not have is shown.
+const UNSET: &str = "(unset)";
+
+/// The first difference between two tables under `prefix` (keys in sorted order).
+fn table_difference(a: &Table, b: &Table, prefix: &str) -> Option<(String, String, String)> {
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter().find_map(|key| {
+        let path = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        match (a.get(key), b.get(key)) {
+            (Some(Value::Table(x)), Some(Value::Table(y))) => table_difference(x, y, &path),
+            (Some(x), Some(y)) if x == y => None,
+            (x, y) => Some((path, render(x), render(y))),
+        }
+    })
+}
+
+/// A value as TOML (inline form for tables and arrays), or `(unset)`.
+fn render(v: Option<&Value>) -> String {
+    match v {
+        None => UNSET.to_string(),
+        Some(v) => v.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn defaults() -> Config {
+        Config::default()
+    }
+
+    #[test]
+    fn equal_configs_have_no_difference() {
+        assert_eq!(defaults().first_difference(&defaults()), None);
+        let mut a = defaults();
+        a.uav.count = 11;
+        assert_eq!(a.first_difference(&a.clone()), None);
+    }
+
+    #[test]
+    fn a_nested_key_is_named_by_its_dotted_path_with_both_values() {
+        let mut a = defaults();
+        a.episode.steps = 1000;
+        let mut b = a.clone();
+        b.episode.steps = 200;
+        assert_eq!(
+            a.first_difference(&b),
+            Some(("episode.steps".to_string(), "1000".to_string(), "200".to_string()))
+        );
+    }
+
+    #[test]
+    fn strings_and_lists_are_shown_as_toml() {
+        let a = defaults();
+        let mut b = defaults();
+        b.llm.model = "other-model".into();
+        let (key, x, y) = a.first_difference(&b).unwrap();
+        assert_eq!(key, "llm.model");
+        assert_eq!(y, "\"other-model\"");
+        assert_eq!(x, format!("\"{}\"", a.llm.model));
+        let mut c = defaults();
+        c.llm.endpoints = vec!["http://127.0.0.1:1/v1".into()];
+        let (key, _, y) = a.first_difference(&c).unwrap();
+        assert_eq!((key.as_str(), y.as_str()), ("llm.endpoints", "[\"http://127.0.0.1:1/v1\"]"));
+    }
+
+    #[test]
+    fn the_first_difference_in_sorted_key_order_is_named() {
+        let a = defaults();
+        let mut b = defaults();
+        b.uav.count = a.uav.count + 1;
+        b.episode.steps = a.episode.steps + 1;
+        b.seed = a.seed + 1;
+        // `episode` sorts before `seed` and `uav`.
+        assert_eq!(a.first_difference(&b).unwrap().0, "episode.steps");
+        // The difference is symmetric in the key, the values swap.
+        let (k1, x1, y1) = a.first_difference(&b).unwrap();
+        let (k2, x2, y2) = b.first_difference(&a).unwrap();
+        assert_eq!((k1, x1, y1), (k2, y2, x2));
+    }
+
+    #[test]
+    fn a_key_only_one_side_has_shows_as_unset() {
+        let a = Table::new();
+        let mut b = Table::new();
+        b.insert("x".into(), Value::Integer(3));
+        assert_eq!(table_difference(&a, &b, "s"), Some(("s.x".into(), UNSET.into(), "3".into())));
     }
 }
