@@ -302,10 +302,23 @@ fn collect_gpt_sigterm_finishes_the_calls_in_flight_and_says_how_to_resume() {
     assert!(round0.iter().all(|d| d.calls.len() == 2 && d.calls.iter().all(|c| c.reply.is_some())));
     assert!(server.hits() <= 8, "no call of round 1 was started");
 
-    ok(&run(
-        tmp.path(),
-        &["collect-gpt".into(), "--resume".into(), "--out".into(), "col".into(), "--quiet".into()],
-    ));
+    // --resume with other config flags is refused, naming the first key that differs; with the
+    // original flags (here with another thread count, which changes no result) it goes on.
+    let with =
+        |extra: &[&str]| [&args[..], &extra.iter().map(|s| s.to_string()).collect::<Vec<_>>()].concat();
+    let refused = run(tmp.path(), &with(&["--resume", "--set", "episode.steps=200"]));
+    let err = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1
+            && err.contains("--resume: col was made with episode.steps = 100, these flags give 200"),
+        "{err}"
+    );
+    assert_eq!(names(&logs), ["episode-0000-seed-0.mcap.partial"], "a refused resume runs nothing");
+    let mut two_jobs = with(&["--resume"]);
+    let j = two_jobs.iter().position(|a| a == "--jobs").unwrap();
+    two_jobs[j + 1] = "2".into();
+    ok(&run(tmp.path(), &two_jobs));
     assert_eq!(names(&logs), ["episode-0000-seed-0.mcap", "episode-0001-seed-1.mcap"]);
     assert_nowhere(tmp.path(), KEY);
 }

@@ -115,6 +115,22 @@ fn train_pursuer_cli_writes_a_checkpoint_that_eval_loads_and_bad_ones_fail_in_on
         stdout.contains("1 updates, 300 env steps") && stdout.contains("pursuer.safetensors"),
         "{stdout}"
     );
+    // --resume with the original config flags trains on to the raised budget; other flags are
+    // refused in one line naming the first key that differs.
+    let resume = ["train-pursuer", "--resume", "run", "--out", "run", "--set", "episode.steps=150"];
+    let resume = [&resume[..], &["--set", "ppo.envs=2", "-q"]].concat();
+    let out = rally(d, &[&resume[..], &["--steps", "600"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("2 updates"), "{stdout}");
+    let bad = rally(d, &[&resume[..], &["--set", "episode.steps=100"]].concat());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1
+            && err.contains("run was made with episode.steps = 150, these flags give 100"),
+        "{err}"
+    );
     let ckpt = "pursuer.checkpoint=run/pursuer.safetensors";
     let ok = rally(d, &["eval", "-q", "--episodes", "2", "--set", "episode.steps=50", "--set", ckpt]);
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));

@@ -126,6 +126,18 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     assert_eq!(code, Some(0), "{err}");
     // 2 episodes x 2 decisions.
     assert!(out.contains("4 offline transitions"), "{out}");
+    // --resume with the original flags (and a raised budget) goes on; other flags are refused,
+    // naming the first key that differs.
+    let original =
+        tiny("rmix.test_interval=8", &["train-rmix", "--offline", "logs", "--out", "tr", "--resume"]);
+    let (code, _, err) = rally(&[&original[..], &["--set", "rmix.t_max=16"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (code, _, err) = rally(&[&original[..], &["--set", "episode.steps=50"]].concat());
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1 && err.contains("tr was made with episode.steps = 100, these flags give 50"),
+        "{err}"
+    );
     let (code, out, err) = rally(&[
         "eval",
         "--policy",

@@ -16,9 +16,10 @@ use anyhow::{Context, bail};
 use clap::Args;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
-use crate::config::{Layers, resolve};
+use crate::config::{Layers, resolve, resolve_traced};
 use crate::runner::{CollectOptions, RunDir, collect};
 
+use super::resume::{RUN_ONLY, any_config_flag, resume_config};
 use super::{LayerArgs, LlmArgs};
 
 /// What collect-gpt sets unless a later layer (`--set`, a flag) says otherwise: the paper's
@@ -45,7 +46,8 @@ pub struct CollectGptArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Continue the collection in DIR with its config.toml: finished episodes (by seed) are
-    /// skipped, unfinished ones run again. No other config flag may be given.
+    /// skipped, unfinished ones run again. Config flags may be repeated if they give the same
+    /// config (thread counts and prices may differ); other ones are refused, naming the key.
     #[arg(long)]
     pub resume: bool,
     /// Few-shot examples per call (llm.few_shot), from prompts/few_shot.md [default: 1].
@@ -89,23 +91,13 @@ pub fn run(args: CollectGptArgs) -> anyhow::Result<()> {
     let dir = RunDir::create(&args.out)?;
     let saved = dir.path().join(RunDir::CONFIG);
     let cfg = if args.resume {
-        let given = args.layers.layers();
-        let changes = given.scenario.is_some()
-            || !given.files.is_empty()
-            || !given.sets.is_empty()
-            || !given.sugar.is_empty()
-            || !args.llm.sugar().is_empty()
-            || args.few_shot.is_some();
-        if changes {
-            bail!(
-                "with --resume the configuration is {}; leave out the config flags (--set, --config, --episodes, ...)",
-                saved.display()
-            );
-        }
         if !saved.is_file() {
             bail!("{} is not a collection to resume (no {})", dir.path().display(), RunDir::CONFIG);
         }
-        resolve(&Layers { files: vec![saved.clone()], ..Layers::default() })?
+        let given =
+            any_config_flag(&args.layers.layers()) || !args.llm.sugar().is_empty() || args.few_shot.is_some();
+        let fresh = if given { Some(resolve_traced(&fresh_layers(&args))?) } else { None };
+        resume_config(dir.path(), &saved, fresh, RUN_ONLY)?
     } else {
         let cfg = resolve(&fresh_layers(&args))?;
         if saved.exists() {

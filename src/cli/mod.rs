@@ -1,6 +1,7 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `train_pursuer.rs`).
+//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `train_pursuer.rs`,
+//! `train_rmix.rs`); `resume.rs` holds the one `--resume` rule for config flags.
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -13,6 +14,7 @@ mod export_sft;
 mod llm_args;
 mod merge;
 mod replay;
+mod resume;
 mod train_pursuer;
 mod train_rmix;
 

@@ -5,11 +5,14 @@
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
+use anyhow::bail;
 use clap::Args;
 
-use crate::runner::{TrainOptions, default_run_dir, train_pursuer};
+use crate::config::resolve_traced;
+use crate::runner::{RunDir, TrainOptions, default_run_dir, train_pursuer};
 
 use super::LayerArgs;
+use super::resume::{RUN_ONLY, any_config_flag, resume_config};
 
 /// `rally train-pursuer`: PPO for the pursuer; the swarm plays `policy.kind` (rules by default).
 #[derive(Clone, Debug, Args)]
@@ -21,9 +24,11 @@ pub struct TrainPursuerArgs {
     #[arg(long, value_name = "N", value_parser = super::positive)]
     pub steps: Option<u64>,
     /// Run directory: config.toml, metrics.csv, curve.png, the checkpoint [default: runs/train-pursuer-<UTC timestamp>].
-    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    /// With --resume DIR it may be given as that same DIR (the original command's flags).
+    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Continue the run in DIR from its last checkpoint, with its config.toml (then --set layers);
+    /// Continue the run in DIR from its last checkpoint, with its config.toml; config flags may be
+    /// repeated if they give that config (only ppo.steps, thread counts and [record] may differ);
     /// --steps may raise the budget.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
@@ -34,11 +39,25 @@ pub struct TrainPursuerArgs {
 
 /// Runs `rally train-pursuer`.
 pub fn run(args: TrainPursuerArgs) -> anyhow::Result<()> {
-    let mut layers = args.layers.clone();
-    if let Some(dir) = &args.resume {
-        layers.configs.insert(0, dir.join("config.toml"));
+    if let (Some(dir), Some(out)) = (&args.resume, &args.out)
+        && dir != out
+    {
+        bail!("--out {} and --resume {} name different run directories", out.display(), dir.display());
     }
-    let cfg = layers.resolve()?;
+    let cfg = match &args.resume {
+        Some(dir) => {
+            let saved = dir.join(RunDir::CONFIG);
+            if !saved.is_file() {
+                bail!("{} is not a training run to resume (no {})", dir.display(), RunDir::CONFIG);
+            }
+            let layers = args.layers.layers();
+            let fresh = if any_config_flag(&layers) { Some(resolve_traced(&layers)?) } else { None };
+            // ppo.steps is the budget, which a resume may raise (so may --steps).
+            let free: Vec<&str> = RUN_ONLY.iter().copied().chain(["record", "ppo.steps"]).collect();
+            resume_config(dir, &saved, fresh, &free)?
+        }
+        None => args.layers.resolve()?,
+    };
     let out = match (&args.resume, &args.out) {
         (Some(d), _) | (None, Some(d)) => d.clone(),
         (None, None) => default_run_dir(Path::new("runs"), "train-pursuer"),

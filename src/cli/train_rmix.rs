@@ -6,11 +6,12 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::Args;
 
-use crate::config::{Sugar, resolve};
+use crate::config::{Sugar, resolve, resolve_traced};
 use crate::policy::{ActionKind, section};
 use crate::runner::{QTrainOptions, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, train_q};
 
 use super::LayerArgs;
+use super::resume::{RUN_ONLY, any_config_flag, resume_config};
 
 /// Flags of `train-rmix` / `train-cihrl`.
 #[derive(Debug, Args)]
@@ -25,7 +26,9 @@ pub struct TrainArgs {
     /// whose recorded decisions seed the replay buffer before online training.
     #[arg(long, value_name = "LOGS", num_args = 1..)]
     pub offline: Vec<PathBuf>,
-    /// Continue the run in --out from its last checkpoint (exactly, as if never stopped).
+    /// Continue the run in --out from its last checkpoint (exactly, as if never stopped), with the
+    /// config saved beside it. Config flags may be repeated if they give that config; only the
+    /// budget (`t_max`), thread counts and `[record]` may differ.
     #[arg(long, requires = "out")]
     pub resume: bool,
     /// Mixer (rmix.mixer / cihrl.mixer): rmix or vdn.
@@ -51,11 +54,24 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
         let key = format!("{name}.mixer");
         layers.sugar.push(Sugar { flag: "--mixer".into(), key, value: toml::Value::String(m.clone()) });
     }
-    let cfg = resolve(&layers)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), &format!("train-{name}")));
+    let cfg = if args.resume {
+        // The config saved beside the checkpoint (rmix.toml / cihrl.toml).
+        let saved = checkpoint_path(&out, kind).with_extension("toml");
+        if !saved.is_file() {
+            bail!("{} has no checkpoint to resume (no {})", out.display(), saved.display());
+        }
+        let fresh = if any_config_flag(&layers) { Some(resolve_traced(&layers)?) } else { None };
+        // The budget may be raised: `--resume --set rmix.t_max=60000` trains on to 60000 steps.
+        let budget = format!("{name}.t_max");
+        let free: Vec<&str> = RUN_ONLY.iter().copied().chain(["record", budget.as_str()]).collect();
+        resume_config(&out, &saved, fresh, &free)?
+    } else {
+        resolve(&layers)?
+    };
     if !args.resume && !args.compare && checkpoint_path(&out, kind).exists() {
         bail!("{} already holds a checkpoint: pass --resume to continue it, or another --out", out.display());
     }
