@@ -15,6 +15,7 @@ use rally::record::{EpisodeLog, read_messages};
 use serde_json::Value;
 
 use super::mock_server::{Behaviour, MockServer, smart_answer, user_message};
+use crate::support::{command, json, jsonl, success, text};
 
 const KEY: &str = "sk-collect-secret-4242";
 /// 4 UAVs, 100 steps: decision rounds at steps 0 and 50, 2 stages: 16 calls per episode.
@@ -50,32 +51,23 @@ fn base_args(url: &str, episodes: &str) -> Vec<String> {
     .collect()
 }
 
-fn command(dir: &Path, args: &[String]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rally"));
-    c.args(args).current_dir(dir).env("RALLY_COLLECT_KEY", KEY).stdin(Stdio::null());
+/// `rally ARGS` in `dir` with the teacher's API key in the environment.
+fn with_key(dir: &Path, args: &[String]) -> Command {
+    let mut c = command(dir, args);
+    c.env("RALLY_COLLECT_KEY", KEY);
     c
 }
 
 fn run(dir: &Path, args: &[String]) -> Output {
-    command(dir, args).output().expect("cannot start the rally binary")
+    with_key(dir, args).output().expect("cannot start the rally binary")
 }
 
 fn spawn(dir: &Path, args: &[String]) -> Child {
-    command(dir, args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("cannot start rally")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    with_key(dir, args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("cannot start rally")
 }
 
 fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "failed\n--- stdout\n{}\n--- stderr\n{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
+    success(out, "rally")
 }
 
 /// Waits (up to a minute, so a broken run fails instead of hanging) until `cond` holds.
@@ -135,14 +127,6 @@ fn assert_nowhere(dir: &Path, needle: &str) {
             assert!(!text(&t).contains(needle), "the key is in {name}");
         }
     }
-}
-
-fn jsonl(path: &Path) -> Vec<Value> {
-    fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -318,10 +302,23 @@ fn collect_gpt_sigterm_finishes_the_calls_in_flight_and_says_how_to_resume() {
     assert!(round0.iter().all(|d| d.calls.len() == 2 && d.calls.iter().all(|c| c.reply.is_some())));
     assert!(server.hits() <= 8, "no call of round 1 was started");
 
-    ok(&run(
-        tmp.path(),
-        &["collect-gpt".into(), "--resume".into(), "--out".into(), "col".into(), "--quiet".into()],
-    ));
+    // --resume with other config flags is refused, naming the first key that differs; with the
+    // original flags (here with another thread count, which changes no result) it goes on.
+    let with =
+        |extra: &[&str]| [&args[..], &extra.iter().map(|s| s.to_string()).collect::<Vec<_>>()].concat();
+    let refused = run(tmp.path(), &with(&["--resume", "--set", "episode.steps=200"]));
+    let err = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1
+            && err.contains("--resume: col was made with episode.steps = 100, these flags give 200"),
+        "{err}"
+    );
+    assert_eq!(names(&logs), ["episode-0000-seed-0.mcap.partial"], "a refused resume runs nothing");
+    let mut two_jobs = with(&["--resume"]);
+    let j = two_jobs.iter().position(|a| a == "--jobs").unwrap();
+    two_jobs[j + 1] = "2".into();
+    ok(&run(tmp.path(), &two_jobs));
     assert_eq!(names(&logs), ["episode-0000-seed-0.mcap", "episode-0001-seed-1.mcap"]);
     assert_nowhere(tmp.path(), KEY);
 }

@@ -91,7 +91,7 @@ fn a_resumed_run_continues_exactly() {
 fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     let dir = tempfile::tempdir().unwrap();
     let rally = |args: &[&str]| {
-        let out = crate::cli::rally(dir.path(), args);
+        let out = crate::support::rally(dir.path(), args);
         (
             out.status.code(),
             String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -126,6 +126,18 @@ fn recorded_episodes_seed_the_buffer_and_the_checkpoint_drives_eval() {
     assert_eq!(code, Some(0), "{err}");
     // 2 episodes x 2 decisions.
     assert!(out.contains("4 offline transitions"), "{out}");
+    // --resume with the original flags (and a raised budget) goes on; other flags are refused,
+    // naming the first key that differs.
+    let original =
+        tiny("rmix.test_interval=8", &["train-rmix", "--offline", "logs", "--out", "tr", "--resume"]);
+    let (code, _, err) = rally(&[&original[..], &["--set", "rmix.t_max=16"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (code, _, err) = rally(&[&original[..], &["--set", "episode.steps=50"]].concat());
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1 && err.contains("tr was made with episode.steps = 100, these flags give 50"),
+        "{err}"
+    );
     let (code, out, err) = rally(&[
         "eval",
         "--policy",
