@@ -12,54 +12,7 @@ use crate::world::GoalId;
 use super::error::LlmError;
 use super::prompt::{PromptSet, Vars};
 use super::sentence::format_point;
-
-/// Which call of a decision round.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Stage {
-    /// RALLY stage 1, LLM_init(X_task, Y_init(o_i), M_CoT) -> g'_i.
-    Init,
-    /// RALLY stage 2, LLM_cons(X_task, M_CoT, Y_cons(z_i)) -> g_i.
-    Cons,
-    /// The one-stage ablation: o_i and the role -> g_i.
-    OneStage,
-    /// DITTO: o_i -> (own role, g_i).
-    Ditto,
-    /// CoNavGPT: the global state -> every g_i.
-    Central,
-}
-
-impl Stage {
-    /// All stages, in index order.
-    pub const ALL: [Stage; 5] = [Stage::Init, Stage::Cons, Stage::OneStage, Stage::Ditto, Stage::Central];
-
-    /// Stable index (the order of [`Stage::ALL`]).
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    /// Name in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Init => "init",
-            Stage::Cons => "cons",
-            Stage::OneStage => "one-stage",
-            Stage::Ditto => "ditto",
-            Stage::Central => "central",
-        }
-    }
-
-    /// The user-part template.
-    fn template(self) -> &'static str {
-        match self {
-            Stage::Init => "y_init",
-            Stage::Cons => "y_cons",
-            Stage::OneStage => "one_stage",
-            Stage::Ditto => "ditto",
-            Stage::Central => "conavgpt",
-        }
-    }
-}
+use super::stage::Stage;
 
 /// Task constants the prompts state that a decision context does not carry.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -5,7 +5,7 @@
 //! `Retry-After`), a concurrency limit and a rate limit shared by every caller, and token usage
 //! and latency per call.
 //!
-//! ureq is synchronous: the calls of one stage run on scoped threads (see `backend.rs`), which on
+//! ureq is synchronous: the calls of one stage run on worker threads (see `servers.rs`), which on
 //! a handful of agents costs less than an async runtime and keeps the client a plain struct.
 
 use std::collections::hash_map::RandomState;

@@ -13,9 +13,9 @@
 
 use crate::math::{Real, Vec2};
 
-use super::ask::Stage;
 use super::error::LlmError;
 use super::parse::{Reading, read_intent, read_recommendation};
+use super::stage::Stage;
 
 /// One example: the question and the answer a teacher should give.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -1,7 +1,9 @@
 //! Language-level reasoning: the answer sentences the prompts ask for and their tolerant
-//! parsers, the prompt templates, the built-in `rules` reasoner that writes the sentences without
-//! an LLM, the OpenAI-compatible client with its response cache, the recorded answers of the
-//! `replay` backend, and the LLM figures of an episode.
+//! parsers, the prompt templates, and [`LlmService`], which answers a stage's calls from one of
+//! the backends behind the crate-private `Backend` trait: the built-in `rules` reasoner (with the
+//! rules CoNavGPT planner) that writes the sentences without an LLM, the OpenAI-compatible client
+//! with its response cache and concurrent fan-out, the recorded answers of the `replay` backend,
+//! and the in-process GGUF model (`local`). Also the LLM figures of an episode.
 //!
 //! Rank 5: uses `env` (observation types). `client.rs` is the only file naming the HTTP crate,
 //! `cache.rs` the only one naming SQLite.
@@ -19,10 +21,13 @@ mod prompt;
 mod replay;
 mod rules;
 mod sentence;
+mod servers;
+mod service;
+mod stage;
 mod stats;
 
-pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, Stage, TaskFacts, render_messages};
-pub use backend::{Answer, LlmService, Source};
+pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, TaskFacts, render_messages};
+pub use backend::{Answer, Source};
 pub use cache::{ResponseCache, cache_key};
 pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
@@ -35,6 +40,8 @@ pub use rules::{Intent, Message, RulesConfig, RulesReasoner};
 pub use sentence::{
     format_point, goal_of, intent_sentence, parse_intent, parse_recommendation, recommend_sentence,
 };
+pub use service::LlmService;
+pub use stage::Stage;
 pub use stats::{CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, Verdict, percentile};
 
 /// Collapses a message into one line.

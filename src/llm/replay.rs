@@ -1,5 +1,5 @@
 //! [`ReplayBook`]: the answers of recorded decisions, by (episode seed, decision step, agent,
-//! slot), for the `replay` backend. A decision log keeps each agent's stage-1 reply (`initial`)
+//! slot): the `replay` backend. A decision log keeps each agent's stage-1 reply (`initial`)
 //! and stage-2 reply (`consensus`); single-call policies use the initial slot, and CoNavGPT's
 //! central answer sits in agent 0's initial slot.
 //!
@@ -8,7 +8,11 @@
 
 use std::collections::HashMap;
 
-use super::ask::Stage;
+use super::ask::{Ask, Round};
+use super::backend::{Answer, Backend, Shared, Source};
+use super::error::CallError;
+use super::stage::Stage;
+use super::stats::LlmStats;
 
 /// Which reply of a recorded decision.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -59,6 +63,18 @@ impl ReplayBook {
     /// Whether nothing is recorded.
     pub fn is_empty(&self) -> bool {
         self.answers.is_empty()
+    }
+}
+
+/// The `replay` backend: each call's recorded reply, or [`CallError::NotRecorded`].
+impl Backend for ReplayBook {
+    fn answer(&self, _: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
+        asks.iter()
+            .map(|a| match self.get(round.seed, round.step, a.agent, Slot::of(a.stage)) {
+                Some(t) => Answer::text(t.to_string(), Source::Replay),
+                None => Answer::failed(CallError::NotRecorded, Source::Replay),
+            })
+            .collect()
     }
 }
 

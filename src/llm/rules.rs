@@ -6,6 +6,10 @@
 //! keeps its intent, a Coordinator follows the best Commander in reach, an Executor follows the
 //! goal most backed by Commanders and Coordinators; non-Commanders then join a goal that can form
 //! a cluster of `min_formation` when theirs cannot. A Decoy leads the pursuer away from the team.
+//!
+//! The reasoner is also the `rules` backend ([`Backend`]): its answers to every stage, and the
+//! rules CoNavGPT planner's one line per agent; pure functions of the round, no clock, no
+//! randomness.
 
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +17,11 @@ use crate::env::{Observation, Role};
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
 
-use super::sentence::{intent_sentence, recommend_sentence};
+use super::ask::{Ask, Round};
+use super::backend::{Answer, Backend, Shared, Source};
+use super::sentence::{format_point, intent_sentence, recommend_sentence};
+use super::stage::Stage;
+use super::stats::LlmStats;
 
 /// Scoring weights of the rules reasoner (dimensionless; scores compare goals of one agent).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -209,6 +217,92 @@ impl RulesReasoner {
         }
         (goal, recommend_sentence(grid[goal]))
     }
+}
+
+impl Backend for RulesReasoner {
+    fn answer(&self, _: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
+        asks.iter().map(|a| Answer::text(rules_answer(self, round, a), Source::Rules)).collect()
+    }
+}
+
+/// What the rules reasoner answers to `ask`: the same sentences an LLM is asked for.
+fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
+    let Some(o) = round.observations.get(ask.agent) else { return String::new() };
+    let (grid, hw) = (round.grid, round.half_width);
+    match ask.stage {
+        Stage::Init | Stage::OneStage => r.intent(o, grid, hw).text,
+        Stage::Ditto => {
+            // Self-cognition without neighbours: lead when leading is a choice (DITTO's greed).
+            let roles = Role::set(round.roles);
+            let role = if roles.contains(&Role::Commander) { Role::Commander } else { roles[0] };
+            format!("My role is {}. {}", role.name(), r.intent(o, grid, hw).text)
+        }
+        Stage::Cons => {
+            let (goal, score) = ask.intent.unwrap_or((None, 0.0));
+            let own = Intent { goal: goal.unwrap_or(o.goal), score, priority: "", text: String::new() };
+            let msgs: Vec<Message> = ask
+                .neighbours
+                .iter()
+                .filter_map(|n| {
+                    Some(Message {
+                        agent: n.agent,
+                        position: n.position,
+                        velocity: n.velocity,
+                        intent: n.intent?,
+                        role: n.role,
+                        score: n.score,
+                    })
+                })
+                .collect();
+            let role = ask.role.unwrap_or(Role::Executor);
+            r.consensus(&own, role, &msgs, grid, round.min_formation).1
+        }
+        Stage::Central => central_plan(r, round),
+    }
+}
+
+/// The rules CoNavGPT planner: active targets by urgency, each filled with the nearest agents up
+/// to `max(C_min, ceil(n / K))` (at most C_max); the rest join their nearest target.
+fn central_plan(r: &RulesReasoner, round: &Round<'_>) -> String {
+    let obs = round.observations;
+    let n = obs.len();
+    let targets: Vec<(usize, Vec2)> = obs.first().map_or_else(Vec::new, |o| {
+        let mut t: Vec<_> = o.targets.iter().map(|t| (t.goal, t.position, t.urgency)).collect();
+        t.sort_by(|a, b| b.2.total_cmp(&a.2).then(a.0.cmp(&b.0)));
+        t.into_iter().map(|(g, p, _)| (g, p)).collect()
+    });
+    let mut goal: Vec<Option<usize>> = vec![None; n];
+    if !targets.is_empty() {
+        let cap = n.div_ceil(targets.len()).max(round.min_formation).min(round.max_formation.max(1));
+        let mut pairs: Vec<(Real, usize, usize)> = Vec::new();
+        for (i, o) in obs.iter().enumerate() {
+            for (t, (_, p)) in targets.iter().enumerate() {
+                pairs.push(((p - o.position).norm(), i, t));
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut load = vec![0usize; targets.len()];
+        for &(_, i, t) in &pairs {
+            if goal[i].is_none() && load[t] < cap {
+                goal[i] = Some(targets[t].0);
+                load[t] += 1;
+            }
+        }
+        for &(_, i, t) in &pairs {
+            if goal[i].is_none() {
+                goal[i] = Some(targets[t].0);
+            }
+        }
+    }
+    let lines: Vec<String> = obs
+        .iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let g = goal[i].unwrap_or_else(|| r.intent(o, round.grid, round.half_width).goal);
+            format!("UAV {i}: {}", format_point(round.grid[g]))
+        })
+        .collect();
+    lines.join("\n")
 }
 
 #[cfg(test)]

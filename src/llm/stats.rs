@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::Role;
 
-use super::ask::{ChatMessage, Stage};
+use super::ask::ChatMessage;
+use super::stage::Stage;
 
 /// A count per role.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

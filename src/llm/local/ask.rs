@@ -2,6 +2,7 @@
 //! messages, each given the grammar of its answer shape (when constrained) and its own seeded
 //! sampling stream, answered one after another or in one lockstep batch.
 
+use crate::llm::backend::{Backend, Shared};
 use crate::llm::{
     Answer, Ask, CallError, LlmConfig, LlmStats, PromptSet, Round, Shape, Source, render_messages,
 };
@@ -39,6 +40,12 @@ fn answer(
             latency_ms: ms,
             ..Answer::failed(CallError::Local(e.to_string()), Source::Local)
         },
+    }
+}
+
+impl Backend for LocalEngine {
+    fn answer(&self, shared: &Shared, round: &Round<'_>, asks: &[Ask], stats: &mut LlmStats) -> Vec<Answer> {
+        answer_local(self, &shared.cfg, &shared.prompts, round, asks, stats)
     }
 }
 
