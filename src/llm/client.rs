@@ -22,6 +22,11 @@ use super::ask::ChatMessage;
 use super::config::{Constrained, LlmConfig};
 use super::error::{CallError, LlmError};
 
+/// How long an abandoned call's attempt may outlive its round's deadline. Long enough that the
+/// round, not the attempt's own timeout, decides what is late (a reply cut off by the attempt
+/// timeout would read as `timeout`), short enough to free the concurrency slot promptly.
+pub(crate) const LATE_GRACE: Duration = Duration::from_millis(250);
+
 /// An API key: shown as `***` by `Debug`, so it never reaches a log or a report.
 #[derive(Clone)]
 struct Secret(String);
@@ -221,6 +226,15 @@ impl ChatClient {
 
     /// Sends `body` to agent `agent`'s endpoint, retrying what may pass; never panics.
     pub fn call(&self, agent: usize, body: &ChatBody<'_>) -> CallOutcome {
+        self.call_until(agent, body, None)
+    }
+
+    /// [`ChatClient::call`] for a caller that stops waiting at `deadline` (its decision round's
+    /// `llm.round_timeout`): no attempt starts after it (the outcome is then
+    /// [`CallError::Late`]), no backoff sleeps past it, and an attempt's timeout ends
+    /// 250 ms (`LATE_GRACE`) after it. So an abandoned call gives its `llm.max_concurrency` slot back
+    /// soon after its round gave up on it, and never sends a retry nobody waits for.
+    pub fn call_until(&self, agent: usize, body: &ChatBody<'_>, deadline: Option<Instant>) -> CallOutcome {
         let start = Instant::now();
         let url = &self.urls[self.route(agent)];
         let bytes = match serde_json::to_vec(body) {
@@ -230,21 +244,35 @@ impl ChatClient {
                 return CallOutcome { result, attempts: 0, latency: start.elapsed() };
             }
         };
+        let past = || deadline.is_some_and(|d| Instant::now() >= d);
         let mut attempts = 0;
         loop {
             self.pacer.wait();
             let (result, retry_after) = {
                 let _pass = self.gate.enter();
+                // Waiting for the pacer or a free slot may have used up the round.
+                if past() {
+                    return CallOutcome { result: Err(CallError::Late), attempts, latency: start.elapsed() };
+                }
                 attempts += 1;
-                self.once(url, &bytes)
+                self.once(url, &bytes, self.attempt_timeout(deadline))
             };
             match result {
-                Err(e) if e.retryable() && attempts <= self.cfg.retries => {
-                    std::thread::sleep(self.backoff(attempts - 1, retry_after));
+                Err(e) if e.retryable() && attempts <= self.cfg.retries && !past() => {
+                    let pause = self.backoff(attempts - 1, retry_after);
+                    let left = deadline.map_or(pause, |d| d.saturating_duration_since(Instant::now()));
+                    std::thread::sleep(pause.min(left));
                 }
                 result => return CallOutcome { result, attempts, latency: start.elapsed() },
             }
         }
+    }
+
+    /// The timeout of an attempt started now: `llm.request_timeout`, or less when the round's
+    /// deadline (plus [`LATE_GRACE`]) comes first; `None` for the agent's own setting.
+    fn attempt_timeout(&self, deadline: Option<Instant>) -> Option<Duration> {
+        let left = deadline?.saturating_duration_since(Instant::now()) + LATE_GRACE;
+        (left.as_secs_f64() < self.cfg.request_timeout).then_some(left)
     }
 
     /// Delay before retry `k` (0-based): `backoff * 2^k` times a jitter in [0.5, 1.5), or the
@@ -265,11 +293,20 @@ impl ChatClient {
         Duration::from_secs_f64(secs.clamp(0.0, c.backoff_max))
     }
 
-    /// One HTTP exchange: the reply, or the error and the server's `Retry-After` in s.
-    fn once(&self, url: &str, bytes: &[u8]) -> (Result<ChatReply, CallError>, Option<f64>) {
+    /// One HTTP exchange, within `timeout` when given (else `llm.request_timeout`): the reply,
+    /// or the error and the server's `Retry-After` in s.
+    fn once(
+        &self,
+        url: &str,
+        bytes: &[u8],
+        timeout: Option<Duration>,
+    ) -> (Result<ChatReply, CallError>, Option<f64>) {
         let mut req = self.agent.post(url).header("content-type", "application/json");
         if let Some(key) = &self.key {
             req = req.header("authorization", format!("Bearer {}", key.0));
+        }
+        if let Some(t) = timeout {
+            req = req.config().timeout_global(Some(t)).build();
         }
         let mut resp = match req.send(bytes) {
             Ok(r) => r,

@@ -85,6 +85,13 @@ pub struct LlmConfig {
     pub connect_timeout: f64,
     /// Timeout of one whole request (connect, send, wait, read), in s. Default 60.
     pub request_timeout: f64,
+    /// Longest a decision round waits for the concurrent calls of one stage (RALLY's two stages
+    /// wait at most twice this), in s. Calls still running then are abandoned: each is a failed
+    /// call counted as `late`, and its agent falls back by role. Backend `openai` only (the
+    /// `local` model is not cut short, so its seeded answers stay reproducible). Default 300:
+    /// longer than the default request settings allow a call (4 attempts of 60 s plus backoff),
+    /// so it binds only when set lower.
+    pub round_timeout: f64,
     /// Retries after the first attempt, on 429, 5xx, timeouts and connection errors. Default 3.
     pub retries: u32,
     /// Backoff before the first retry, in s; doubles each retry, with +-50% jitter. Default 0.5.
@@ -132,6 +139,7 @@ impl Default for LlmConfig {
             api_key_env: "OPENAI_API_KEY".to_string(),
             connect_timeout: 5.0,
             request_timeout: 60.0,
+            round_timeout: 300.0,
             retries: 3,
             backoff: 0.5,
             backoff_max: 8.0,
@@ -187,6 +195,7 @@ impl LlmConfig {
         };
         pos("connect_timeout", self.connect_timeout)?;
         pos("request_timeout", self.request_timeout)?;
+        pos("round_timeout", self.round_timeout)?;
         pos("goal_tolerance", self.goal_tolerance)?;
         if self.retries > 10 {
             return bad("retries", self.retries.to_string(), "in [0, 10]");
@@ -267,6 +276,9 @@ mod tests {
         assert_eq!(key(&|c| c.backoff_max = 0.1), "llm.backoff_max");
         assert_eq!(key(&|c| c.max_concurrency = 0), "llm.max_concurrency");
         assert_eq!(key(&|c| c.request_timeout = 0.0), "llm.request_timeout");
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(key(&|c| c.round_timeout = bad), "llm.round_timeout", "{bad}");
+        }
         assert_eq!(key(&|c| c.seed = -2), "llm.seed");
         assert_eq!(key(&|c| c.few_shot = 9), "llm.few_shot");
         assert_eq!(key(&|c| c.backend = BackendKind::Replay), "llm.replay");

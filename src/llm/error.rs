@@ -57,6 +57,9 @@ pub enum CallError {
     NotRecorded,
     /// The in-process model failed (prompt past the context, tensor error).
     Local(String),
+    /// Still unanswered when its decision round stopped waiting (`llm.round_timeout`): the call
+    /// was abandoned, and whatever it gets later is dropped.
+    Late,
 }
 
 impl CallError {
@@ -65,7 +68,9 @@ impl CallError {
         match self {
             CallError::Timeout | CallError::Connection(_) => true,
             CallError::Status(s) => *s == 429 || (500..600).contains(s),
-            CallError::BadResponse(_) | CallError::NotRecorded | CallError::Local(_) => false,
+            CallError::BadResponse(_) | CallError::NotRecorded | CallError::Local(_) | CallError::Late => {
+                false
+            }
         }
     }
 
@@ -78,6 +83,7 @@ impl CallError {
             CallError::BadResponse(_) => "bad-response".into(),
             CallError::NotRecorded => "not-recorded".into(),
             CallError::Local(_) => "local".into(),
+            CallError::Late => "late".into(),
         }
     }
 }
@@ -91,6 +97,7 @@ impl fmt::Display for CallError {
             CallError::BadResponse(m) => write!(f, "bad response: {m}"),
             CallError::NotRecorded => f.write_str("no recorded answer"),
             CallError::Local(m) => write!(f, "local model: {m}"),
+            CallError::Late => f.write_str("late: no answer within llm.round_timeout"),
         }
     }
 }

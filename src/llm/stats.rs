@@ -1,6 +1,6 @@
 //! LLM figures: per episode ([`LlmStats`]: calls, parsed / illegal / failed answers per stage,
-//! fallbacks per role, tokens, and the run-dependent cache hits, retries, latencies and round wall
-//! times), and over an evaluation ([`LlmSummary`], with latency p50 / p95).
+//! fallbacks per role, tokens, and the run-dependent cache hits, retries, late calls, latencies
+//! and round wall times), and over an evaluation ([`LlmSummary`], with latency p50 / p95).
 //!
 //! What depends on the clock or on the cache's state is `serde(skip)`: `results.json` stays
 //! byte-identical between a first run and its cached re-run.
@@ -120,7 +120,11 @@ pub struct LlmStats {
     /// Retries among them (not serialised).
     #[serde(skip)]
     pub retries: u64,
-    /// Why calls failed, by label (`timeout`, `http-500`, ...; not serialised).
+    /// Failed calls among `failed` that were still unanswered when their round stopped waiting
+    /// (`llm.round_timeout`); they depend on the clock: not serialised.
+    #[serde(skip)]
+    pub late: u64,
+    /// Why calls failed, by label (`timeout`, `http-500`, `late`, ...; not serialised).
     #[serde(skip)]
     pub errors: BTreeMap<String, u64>,
     /// Cache lookups or stores that failed (not serialised).
@@ -212,6 +216,7 @@ impl LlmStats {
         self.cache_hits += o.cache_hits;
         self.requests += o.requests;
         self.retries += o.retries;
+        self.late += o.late;
         for (k, v) in &o.errors {
             *self.errors.entry(k.clone()).or_default() += v;
         }
@@ -249,6 +254,8 @@ pub struct LlmSummary {
     pub requests: u64,
     /// Retries among them.
     pub retries: u64,
+    /// Failed calls abandoned at their round's deadline (`llm.round_timeout`).
+    pub late: u64,
     /// Why calls failed, by label.
     pub errors: BTreeMap<String, u64>,
     /// Cache lookups or stores that failed.
@@ -276,6 +283,7 @@ impl LlmSummary {
             cache_hits: total.cache_hits,
             requests: total.requests,
             retries: total.retries,
+            late: total.late,
             errors: total.errors.clone(),
             cache_errors: total.cache_errors,
             latency_p50_ms: percentile(&total.latencies_ms, 0.5),
@@ -291,9 +299,11 @@ impl LlmSummary {
         let t = &self.total;
         let ms = |v: Option<f64>| v.map_or_else(|| "n/a".to_string(), |v| format!("{v:.1} ms"));
         let mut s = String::new();
+        // "(late N)" only when a round timed out, so runs without late calls print as before.
+        let late = if t.late > 0 { format!(" (late {})", t.late) } else { String::new() };
         let _ = writeln!(
             s,
-            "llm calls {} | cache hits {} | requests {} (retries {}) | parsed {} | illegal {} | failed {}",
+            "llm calls {} | cache hits {} | requests {} (retries {}) | parsed {} | illegal {} | failed {}{late}",
             t.calls, t.cache_hits, t.requests, t.retries, t.parsed, t.illegal, t.failed
         );
         let f = &t.fallbacks;
@@ -354,15 +364,26 @@ mod tests {
         assert_eq!(s.latency_p95_ms, Some(40.0));
         assert_eq!(percentile(&[], 0.5), None);
         assert!(s.render().contains("coordinator 3"), "{}", s.render());
+        assert!(!s.render().contains("(late"), "no late calls, no late figure: {}", s.render());
+        let mut c = b.clone();
+        c.late = 1;
+        c.merge(&b);
+        let s = LlmSummary::of([&c]);
+        assert_eq!((s.late, s.total.late), (1, 1));
+        assert!(s.render().contains("| failed 2 (late 1)"), "{}", s.render());
     }
 
     #[test]
     fn run_dependent_figures_are_not_serialised() {
-        let mut a = LlmStats { cache_hits: 3, requests: 9, latencies_ms: vec![1.0], ..LlmStats::default() };
+        let mut a =
+            LlmStats { cache_hits: 3, requests: 9, late: 1, latencies_ms: vec![1.0], ..LlmStats::default() };
         a.count(Stage::Init, Verdict::Parsed);
         let json = serde_json::to_string(&a).unwrap();
         assert!(
-            !json.contains("cache_hits") && !json.contains("latencies") && !json.contains("requests"),
+            !json.contains("cache_hits")
+                && !json.contains("latencies")
+                && !json.contains("requests")
+                && !json.contains("late"),
             "{json}"
         );
         assert!(json.contains("\"init\""), "{json}");

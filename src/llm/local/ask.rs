@@ -1,6 +1,9 @@
 //! The `local` backend's side of [`crate::llm::LlmService`]: the calls of one stage rendered to chat
 //! messages, each given the grammar of its answer shape (when constrained) and its own seeded
 //! sampling stream, answered one after another or in one lockstep batch.
+//!
+//! `llm.round_timeout` does not apply here: a candle forward pass cannot be cut short, and
+//! stopping between calls would make the seeded answers depend on the machine's speed.
 
 use crate::llm::backend::{Backend, Shared};
 use crate::llm::{
