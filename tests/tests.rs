@@ -17,3 +17,4 @@ mod shard;
 mod pursuer;
 mod record;
 mod rmix;
+mod round_timeout;
