@@ -18,4 +18,5 @@ mod support;
 mod pursuer;
 mod record;
 mod rmix;
+mod round_timeout;
 mod setup;
