@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use rally::config::{Config, Layers, resolve};
 use rally::llm::{BackendKind, CacheMode, LlmConfig, Stage};
-use rally::policy::{PolicyFactory, PolicyKind};
-use rally::runner::{make_pursuer, run_episode};
+use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
+use rally::runner::run_episode;
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
 
@@ -42,8 +42,13 @@ fn stalled_calls_are_late_and_the_episode_is_bounded_by_the_round_timeout() {
     let factory = PolicyFactory::new(&cfg.policy, &llm, &cfg.env()).unwrap();
     let mut policy = factory.make();
     let start = Instant::now();
-    let r =
-        run_episode(&cfg.env(), policy.as_mut(), make_pursuer(cfg.pursuer.kind).as_mut(), cfg.seed, &mut ());
+    let r = run_episode(
+        &cfg.env(),
+        policy.as_mut(),
+        make_pursuer(&cfg.pursuer).unwrap().as_mut(),
+        cfg.seed,
+        &mut (),
+    );
     let wall = start.elapsed().as_secs_f64();
 
     // 20 rounds x 2 stages x 4 agents, each sent once: a late call is never retried.

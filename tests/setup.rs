@@ -21,7 +21,7 @@ use rally::rng::{Stream, substream};
 use rally::runner::experiment::{PairRecord, pair_path};
 use rally::runner::{CollectOptions, EvalOptions, QTrainOptions, collect, evaluate, finished_logs, train_q};
 
-use crate::cli::rally;
+use crate::support::rally;
 
 /// Short episodes of 6 UAVs, the rules-backend `rally` policy, two seeds.
 fn small() -> Config {

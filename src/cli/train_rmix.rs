@@ -9,7 +9,8 @@ use clap::Args;
 use crate::config::{Sugar, resolve, resolve_traced};
 use crate::policy::{ActionKind, section};
 use crate::runner::{
-    QTrainOptions, RunDir, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, thread_pool, train_q,
+    QTrainOptions, RunDir, TrainSummary, checkpoint_path, compare_mixers, default_run_dir, thread_pool,
+    train_q,
 };
 
 use super::LayerArgs;

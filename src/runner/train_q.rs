@@ -344,7 +344,8 @@ fn save(
     // The run's config alone (what `--resume` compares flags with), then the checkpoint's
     // config: the same text plus the typed header the loaders read.
     let run = out.join(super::RunDir::CONFIG);
-    write_atomic(&run, cfg.to_toml_string().as_bytes()).with_context(|| format!("cannot write {}", run.display()))?;
+    write_atomic(&run, cfg.to_toml_string().as_bytes())
+        .with_context(|| format!("cannot write {}", run.display()))?;
     let toml = crate::nn::checkpoint_config_path(&ckpt);
     let agent = if kind == ActionKind::Roles { &cfg.rmix.agent } else { &cfg.cihrl.agent };
     let header = QCheckpointHeader { spec: *learner.agent().spec(), agent: agent.clone() };
