@@ -13,9 +13,10 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rally::config::Config;
+use rally::decision::Stage;
 use rally::env::SwarmEnv;
 use rally::llm::{
-    Ask, BackendKind, CacheMode, ChatClient, LlmConfig, LlmService, LlmStats, ResponseCache, Round, Stage,
+    Ask, BackendKind, CacheMode, ChatClient, LlmConfig, LlmService, LlmStats, ResponseCache, Round,
     TaskFacts, cache_key, render_messages,
 };
 use rally::policy::{DecisionContext, PolicyFactory, PolicyKind};

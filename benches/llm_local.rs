@@ -9,10 +9,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use rally::config::Config;
-use rally::env::{Role, SwarmEnv};
+use rally::decision::{Role, Stage};
+use rally::env::SwarmEnv;
 use rally::llm::local::{LocalConfig, LocalEngine, Requantize, Request, Sampling};
 use rally::llm::{
-    Ask, BackendKind, LlmConfig, LlmService, LlmStats, NeighbourView, PromptSet, Round, RulesConfig, Stage,
+    Ask, BackendKind, LlmConfig, LlmService, LlmStats, NeighbourView, PromptSet, Round, RulesConfig,
     TaskFacts, render_messages,
 };
 use rally::rng::{Stream, substream};

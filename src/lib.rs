@@ -1,7 +1,7 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
-//! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `llm`/`nn` ->
+//! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `decision` -> `llm`/`nn` ->
 //! `policy`/`record` -> `sft` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
@@ -13,6 +13,7 @@ pub mod world;
 pub mod dynamics;
 pub mod control;
 pub mod env;
+pub mod decision;
 pub mod llm;
 pub mod nn;
 pub mod policy;

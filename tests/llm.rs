@@ -6,9 +6,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rally::config::Config;
-use rally::env::{Role, SwarmEnv};
-use rally::llm::{BackendKind, CacheMode, Constrained, LlmConfig, LlmService, ReplayBook, Slot, Stage};
-use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, RoleSource, make_policy, make_pursuer};
+use rally::decision::{Fallback, Role, Source, Stage, Verdict};
+use rally::env::SwarmEnv;
+use rally::llm::{BackendKind, CacheMode, Constrained, LlmConfig, LlmService, ReplayBook, Slot};
+use rally::policy::{Decision, PolicyFactory, PolicyKind, RoleSource, make_policy, make_pursuer};
 use rally::runner::{EpisodeObserver, EpisodeResult, run_episode};
 
 use super::mock_server::{Behaviour, MockServer, smart_answer};
@@ -96,7 +97,7 @@ fn every_llm_policy_runs_offline_with_the_rules_backend() {
         assert_eq!(r.decisions, 2, "{kind:?}");
         assert_eq!((r.llm.calls, r.llm.parsed), (2 * per_round, 2 * per_round), "{kind:?}: {:?}", r.llm);
         assert_eq!(r.llm.total_fallbacks() + r.llm.role_fallbacks, 0, "{kind:?}");
-        assert!(p.last_calls().iter().all(|c| c.source == "rules"));
+        assert!(p.last_calls().iter().all(|c| c.source == Source::Rules));
     }
 }
 
@@ -444,7 +445,7 @@ fn observers_see_every_llm_call_with_prompt_reply_and_verdict() {
     run_episode(&cfg.env(), policy.as_mut(), make_pursuer(&cfg.pursuer).unwrap().as_mut(), 3, &mut calls);
     assert_eq!(calls.0.len(), 12);
     for c in &calls.0 {
-        assert_eq!((c.source, c.verdict, c.attempts), ("network", rally::llm::Verdict::Parsed, 1));
+        assert_eq!((c.source, c.verdict, c.attempts), (Source::Network, Verdict::Parsed, 1));
         assert_eq!(c.messages.len(), 2);
         assert!(
             c.reply.as_deref().is_some_and(|r| r.contains("["))

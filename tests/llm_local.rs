@@ -13,11 +13,12 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use rally::config::Config;
-use rally::env::{Role, SwarmEnv};
+use rally::decision::{Role, Stage};
+use rally::env::SwarmEnv;
 use rally::llm::local::{GgufTokenizer, Grammar, LocalConfig, LocalEngine, Request, Sampling};
 use rally::llm::{
-    Ask, BackendKind, ChatMessage, LlmConfig, NeighbourView, PromptSet, Reading, Round, Shape, Stage,
-    TaskFacts, read_intent, read_recommendation, render_messages,
+    Ask, BackendKind, ChatMessage, LlmConfig, NeighbourView, PromptSet, Reading, Round, Shape, TaskFacts,
+    read_intent, read_recommendation, render_messages,
 };
 use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
 use rally::rng::{Stream, substream};

@@ -10,11 +10,10 @@
 //! them.
 
 use rally::config::Config;
-use rally::env::{Role, SwarmEnv};
-use rally::llm::{
-    BackendKind, CacheMode, Constrained, LlmConfig, LlmSummary, Reading, Stage, read_recommendation,
-};
-use rally::policy::{Decision, Fallback, PolicyFactory, PolicyKind, make_pursuer};
+use rally::decision::{Fallback, Role, Stage};
+use rally::env::SwarmEnv;
+use rally::llm::{BackendKind, CacheMode, Constrained, LlmConfig, LlmSummary, Reading, read_recommendation};
+use rally::policy::{Decision, PolicyFactory, PolicyKind, make_pursuer};
 use rally::runner::{EpisodeObserver, EpisodeResult, run_episode};
 
 use crate::support::{command, json, need_env, small_config, streams};

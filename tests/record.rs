@@ -11,7 +11,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rally::config::Config;
-use rally::env::Role;
+use rally::decision::{Role, Source};
+
 use rally::record::{
     EpisodeLog, FrameOptions, LiveServer, ReadError, Recorder, Replay, StateMessage, Topic, check,
     decode_scene, plot_rewards, read_messages, render_frames, render_gif, role_rgb, sim_nanos,
@@ -630,12 +631,12 @@ fn an_llm_policy_logs_every_call_behind_each_decision_and_stays_reproducible() {
     assert_eq!(log.start.policy, "rally");
     assert_eq!(log.decisions.len(), 8 * 3);
     for d in &log.decisions {
-        let stages: Vec<&str> = d.calls.iter().map(|c| c.stage.as_str()).collect();
+        let stages: Vec<&str> = d.calls.iter().map(|c| c.stage.name()).collect();
         assert_eq!(stages, ["init", "cons"], "agent {} round {}", d.agent, d.round);
         assert_eq!(d.calls[0].reply.as_deref(), Some(d.initial_text.as_str()));
         assert_eq!(d.calls[1].reply.as_deref(), Some(d.consensus_text.as_str()));
-        assert!(d.calls.iter().all(|c| c.source == "rules" && c.latency_ms.is_none()));
-        assert!(d.calls.iter().all(|c| ["parsed", "illegal", "failed"].contains(&c.verdict.as_str())));
+        assert!(d.calls.iter().all(|c| c.source == Source::Rules && c.latency_ms.is_none()));
+        assert!(d.calls.iter().all(|c| ["parsed", "illegal", "failed"].contains(&c.verdict.name())));
     }
     let raw = read_messages(&one.logs[0], &fs::read(&one.logs[0]).unwrap()).unwrap();
     let schema: serde_json::Value = serde_json::from_slice(&raw.channels["/decision"].schema_data).unwrap();

@@ -6,7 +6,8 @@
 use std::time::{Duration, Instant};
 
 use rally::config::{Config, Layers, resolve};
-use rally::llm::{BackendKind, CacheMode, LlmConfig, Stage};
+use rally::decision::Stage;
+use rally::llm::{BackendKind, CacheMode, LlmConfig};
 use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
 use rally::runner::run_episode;
 

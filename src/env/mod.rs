@@ -7,7 +7,6 @@ mod config;
 mod observation;
 mod pursuer;
 mod reward;
-mod role;
 mod swarm_env;
 
 pub use config::{EnvConfig, EpisodeConfig, RewardConfig, RewardWeights};
@@ -16,5 +15,4 @@ pub use pursuer::{GreedyPursuer, IdlePursuer, PursuerPolicy, PursuerView};
 pub use reward::{
     RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, navigation_term,
 };
-pub use role::Role;
 pub use swarm_env::{StepOutcome, SwarmEnv};

@@ -5,14 +5,25 @@
 
 use serde::Serialize;
 
-use crate::env::{Observation, Role};
+use crate::decision::{Role, Stage};
+use crate::env::Observation;
 use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
 
 use super::error::LlmError;
 use super::prompt::{PromptSet, Vars};
 use super::sentence::format_point;
-use super::stage::Stage;
+
+/// The user-part template of `stage` (`prompts/NAME.md`).
+fn template(stage: Stage) -> &'static str {
+    match stage {
+        Stage::Init => "y_init",
+        Stage::Cons => "y_cons",
+        Stage::OneStage => "one_stage",
+        Stage::Ditto => "ditto",
+        Stage::Central => "conavgpt",
+    }
+}
 
 /// Task constants the prompts state that a decision context does not carry.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -199,7 +210,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
         Stage::Central => central_vars(&mut vars, r),
         _ => {
             let o = r.observations.get(ask.agent).ok_or_else(|| LlmError::Template {
-                template: ask.stage.template().into(),
+                template: template(ask.stage).into(),
                 message: format!("no observation of agent {}", ask.agent),
             })?;
             agent_vars(&mut vars, r, o);
@@ -243,7 +254,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
             .collect();
         vars.insert("role_list", lines.join("\n"));
     }
-    let user = prompts.render(ask.stage.template(), &vars)?;
+    let user = prompts.render(template(ask.stage), &vars)?;
     let mut messages = vec![ChatMessage { role: "system", content: system }];
     // Few-shot examples (llm.few_shot) go between the static part and the question, so the
     // system message stays a prefix shared by every request.

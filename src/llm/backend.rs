@@ -6,26 +6,13 @@
 //! Nothing here fails a decision: a call that cannot be answered comes back as an [`Answer`]
 //! without text, and is counted.
 
+use crate::decision::Source;
+
 use super::ask::{Ask, ChatMessage, Round};
 use super::config::LlmConfig;
 use super::error::CallError;
 use super::prompt::PromptSet;
 use super::stats::LlmStats;
-
-/// Where an answer came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Source {
-    /// The built-in rules reasoner.
-    Rules,
-    /// The response cache.
-    Cache,
-    /// A server.
-    Network,
-    /// A recorded decision.
-    Replay,
-    /// The in-process GGUF model.
-    Local,
-}
 
 /// One call's answer.
 #[derive(Clone, Debug, PartialEq)]

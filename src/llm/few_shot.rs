@@ -11,11 +11,11 @@
 //! a goal of the round's grid, starting at `(agent + step) mod count`, so agents and rounds see
 //! different examples while a re-run sees the same ones.
 
+use crate::decision::Stage;
 use crate::math::{Real, Vec2};
 
 use super::error::LlmError;
 use super::parse::{Reading, read_intent, read_recommendation};
-use super::stage::Stage;
 
 /// One example: the question and the answer a teacher should give.
 #[derive(Clone, Debug, PartialEq, Eq)]

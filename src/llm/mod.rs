@@ -23,11 +23,10 @@ mod rules;
 mod sentence;
 mod servers;
 mod service;
-mod stage;
 mod stats;
 
 pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, TaskFacts, render_messages};
-pub use backend::{Answer, Source};
+pub use backend::Answer;
 pub use cache::{ResponseCache, cache_key};
 pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
@@ -41,8 +40,7 @@ pub use sentence::{
     format_point, goal_of, intent_sentence, parse_intent, parse_recommendation, recommend_sentence,
 };
 pub use service::LlmService;
-pub use stage::Stage;
-pub use stats::{CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, Verdict, percentile};
+pub use stats::{CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, percentile};
 
 /// Collapses a message into one line.
 pub(crate) fn one_line(msg: &str) -> String {

@@ -6,7 +6,7 @@
 //! What is not tolerated, on purpose: no keyword at all, a point written as "#8, #8" or "region 8"
 //! (the paper's examples of illegal output), or more than two coordinates.
 
-use crate::env::Role;
+use crate::decision::Role;
 use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
 

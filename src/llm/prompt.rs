@@ -3,10 +3,9 @@
 //! and strict rendering: a template naming a placeholder its kind does not offer fails to load,
 //! and rendering without a value for a placeholder fails.
 
+use crate::decision::Role;
 use std::collections::BTreeMap;
 use std::path::Path;
-
-use crate::env::Role;
 
 use super::error::LlmError;
 use super::few_shot::FewShotSet;

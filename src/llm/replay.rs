@@ -6,12 +6,13 @@
 //! Filling a book from episode logs lives with the log reader (`runner`), which may see both
 //! this module and `record`.
 
+use crate::decision::{Source, Stage};
 use std::collections::HashMap;
 
 use super::ask::{Ask, Round};
-use super::backend::{Answer, Backend, Shared, Source};
+use super::backend::{Answer, Backend, Shared};
 use super::error::CallError;
-use super::stage::Stage;
+
 use super::stats::LlmStats;
 
 /// Which reply of a recorded decision.

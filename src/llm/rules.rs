@@ -13,14 +13,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Observation, Role};
+use crate::decision::{Role, Source, Stage};
+use crate::env::Observation;
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
 
 use super::ask::{Ask, Round};
-use super::backend::{Answer, Backend, Shared, Source};
+use super::backend::{Answer, Backend, Shared};
 use super::sentence::{format_point, intent_sentence, recommend_sentence};
-use super::stage::Stage;
+
 use super::stats::LlmStats;
 
 /// Scoring weights of the rules reasoner (dimensionless; scores compare goals of one agent).

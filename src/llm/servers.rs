@@ -11,13 +11,14 @@
 //! a call unanswered at the deadline becomes a [`CallError::Late`] answer, and a reply that comes
 //! after it is dropped with the channel, never read by a later round nor stored in the cache.
 
+use crate::decision::Source;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use super::ask::{Ask, ChatMessage, Round, Shape, render_messages};
-use super::backend::{Answer, Backend, Shared, Source};
+use super::backend::{Answer, Backend, Shared};
 use super::cache::{ResponseCache, cache_key};
 use super::client::{CallOutcome, ChatClient};
 use super::config::{CacheMode, Constrained, LlmConfig};

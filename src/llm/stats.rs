@@ -5,15 +5,13 @@
 //! What depends on the clock or on the cache's state is `serde(skip)`: `results.json` stays
 //! byte-identical between a first run and its cached re-run.
 
+use crate::decision::{Role, Source, Stage, Verdict};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::Role;
-
 use super::ask::ChatMessage;
-use super::stage::Stage;
 
 /// A count per role.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -153,8 +151,8 @@ pub struct CallTrace {
     pub error: Option<String>,
     /// How the reply read.
     pub verdict: Verdict,
-    /// `rules`, `cache`, `network` or `replay`.
-    pub source: &'static str,
+    /// Who answered.
+    pub source: Source,
     /// Wall time, in ms.
     pub latency_ms: f64,
     /// Prompt tokens.
@@ -163,18 +161,6 @@ pub struct CallTrace {
     pub completion_tokens: u32,
     /// HTTP attempts.
     pub attempts: u32,
-}
-
-/// How one answer read, for [`LlmStats::count`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Verdict {
-    /// A legal goal.
-    Parsed,
-    /// An answer without a legal goal.
-    Illegal,
-    /// No answer.
-    Failed,
 }
 
 impl LlmStats {

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvConfig, Role};
+use crate::decision::Role;
+use crate::env::EnvConfig;
 use crate::llm::LlmError;
 use crate::nn::{NnError, ParamStore};
 use crate::rng::{Stream, substream};

@@ -5,7 +5,7 @@
 
 use rand::RngExt;
 
-use crate::env::Role;
+use crate::decision::Role;
 use crate::rng::Rng;
 use crate::world::GoalId;
 

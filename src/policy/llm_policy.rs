@@ -14,15 +14,15 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::env::Role;
+use crate::decision::{Fallback, Role, Source, Stage, Verdict};
 use crate::llm::{
-    Answer, Ask, CallTrace, LlmService, LlmStats, NeighbourView, Reading, Round, Source, Stage, TaskFacts,
-    Verdict, read_assignments, read_intent, read_recommendation, read_role,
+    Answer, Ask, CallTrace, LlmService, LlmStats, NeighbourView, Reading, Round, TaskFacts, read_assignments,
+    read_intent, read_recommendation, read_role,
 };
 use crate::world::GoalId;
 
 use super::roles::{RoleSelector, RuleRoles, role_fallback};
-use super::{Decision, DecisionContext, Fallback, HighLevelPolicy, PolicyConfig, PolicyKind};
+use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig, PolicyKind};
 
 /// An LLM policy (`rally`, `one-stage`, `ditto` or `conavgpt`).
 pub struct LlmPolicy {
@@ -100,13 +100,7 @@ impl LlmPolicy {
             reply: answer.text.clone(),
             error: answer.error.as_ref().map(ToString::to_string),
             verdict,
-            source: match answer.source {
-                Source::Rules => "rules",
-                Source::Cache => "cache",
-                Source::Network => "network",
-                Source::Replay => "replay",
-                Source::Local => "local",
-            },
+            source: answer.source,
             latency_ms: answer.latency_ms,
             prompt_tokens: answer.prompt_tokens,
             completion_tokens: answer.completion_tokens,

@@ -36,7 +36,8 @@ pub use rules::RulesPolicy;
 
 use serde::Serialize;
 
-use crate::env::{Observation, Role};
+use crate::decision::{Fallback, Role};
+use crate::env::Observation;
 use crate::llm::{CallTrace, LlmConfig, LlmStats};
 use crate::math::Vec2;
 use crate::world::GoalId;
@@ -62,18 +63,6 @@ pub struct DecisionContext<'a> {
     pub half_width: f64,
     /// The global state vector s (centralised baselines only).
     pub state: &'a [f32],
-}
-
-/// How an agent's final goal came about when its consensus answer was not usable.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Fallback {
-    /// Kept its initial intent (a Commander's rule, or no leader in reach).
-    OwnIntent,
-    /// Took a Commander's goal.
-    Commander,
-    /// Took a Commander's or Coordinator's goal.
-    Leader,
 }
 
 /// One agent's decision.

@@ -2,7 +2,7 @@
 //! `rally` and `one-stage` policies, epsilon-greedy while training (uniform over the roles with
 //! probability epsilon, from the policy's seeded stream).
 
-use crate::env::Role;
+use crate::decision::Role;
 use crate::rng::Rng;
 use crate::world::GoalId;
 

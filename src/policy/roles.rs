@@ -7,12 +7,12 @@
 //! reach, else keeps its own; an Executor follows any Commander or Coordinator in reach, else its
 //! own.
 
-use crate::env::Role;
+use crate::decision::{Fallback, Role};
 use crate::llm::{NeighbourView, RulesReasoner};
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
 
-use super::{DecisionContext, Fallback};
+use super::DecisionContext;
 
 /// Chooses every agent's role from its observation and initial intent.
 pub trait RoleSelector: Send {

@@ -4,7 +4,7 @@
 //! a role by rank among the agents in reach (the stand-in for the RMIX role choice); they exchange
 //! (p, v, g', k); stage 2 refines each goal by the role rules.
 
-use crate::env::Role;
+use crate::decision::Role;
 use crate::llm::{Intent, Message, RulesReasoner};
 
 use super::roles::rank_roles;

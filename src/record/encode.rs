@@ -8,7 +8,8 @@
 use foxglove::Encode;
 use foxglove::messages::SceneUpdate;
 
-use crate::env::{EpisodeInfo, RewardTerms, Role, StepOutcome, SwarmEnv};
+use crate::decision::{Fallback, Role};
+use crate::env::{EpisodeInfo, RewardTerms, StepOutcome, SwarmEnv};
 use crate::math::Real;
 use crate::world::{GoalId, PursuerKind};
 
@@ -47,8 +48,8 @@ pub struct AgentDecision<'a> {
     pub initial_text: &'a str,
     /// Stage-2 reply.
     pub consensus_text: &'a str,
-    /// The fallback rule used: `none`, `own-intent`, `commander` or `leader`.
-    pub fallback: &'a str,
+    /// The fallback rule used, if any.
+    pub fallback: Option<Fallback>,
 }
 
 /// An episode's totals, as the runner summed them.
@@ -178,7 +179,7 @@ impl EpisodeEncoder {
             neighbours: env.reachable(agent, env.config().world.comm.hops),
             initial_text: d.initial_text.to_string(),
             consensus_text: d.consensus_text.to_string(),
-            fallback: d.fallback.to_string(),
+            fallback: d.fallback,
             calls: Vec::new(),
         };
         if let Some(r) = self.roles.get_mut(agent) {

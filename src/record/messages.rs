@@ -8,7 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{RewardTerms, RewardWeights, Role};
+use crate::decision::{Fallback, Role, Source, Stage, Verdict};
+use crate::env::{RewardTerms, RewardWeights};
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
 
@@ -206,12 +207,12 @@ pub struct PromptMessage {
 
 /// One LLM call an agent made in a decision round (stage 1 and stage 2 for RALLY; the central
 /// CoNavGPT call is agent 0's).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LlmCall {
-    /// `init`, `cons`, `one-stage`, `ditto` or `central`.
-    pub stage: String,
-    /// Who answered: `rules`, `cache`, `network` or `replay`.
-    pub source: String,
+    /// Which call: `init`, `cons`, `one-stage`, `ditto` or `central`.
+    pub stage: Stage,
+    /// Who answered: `rules`, `cache`, `network`, `replay` or `local`.
+    pub source: Source,
     /// The messages sent (none for the `rules` and `replay` backends).
     pub prompts: Vec<PromptMessage>,
     /// The raw reply, if there was one.
@@ -221,7 +222,7 @@ pub struct LlmCall {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// How the reply read: `parsed`, `illegal` or `failed`.
-    pub verdict: String,
+    pub verdict: Verdict,
     /// Wall time of a call that went to the network, in ms (absent otherwise, so that offline
     /// logs stay byte-identical from run to run).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -263,7 +264,8 @@ pub struct DecisionMessage {
     pub consensus_text: String,
     /// The fallback rule that set the goal when the consensus answer was unusable: `none`,
     /// `own-intent`, `commander` or `leader`.
-    pub fallback: String,
+    #[serde(with = "crate::decision::fallback_or_none")]
+    pub fallback: Option<Fallback>,
     /// The LLM calls behind this decision: prompts, raw replies, how they read, latency and
     /// tokens (empty for policies that ask no LLM).
     #[serde(default)]

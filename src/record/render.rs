@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::env::Role;
+use crate::decision::Role;
 use crate::math::Real;
 
 use super::error::RecordError;

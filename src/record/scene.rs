@@ -18,7 +18,8 @@ use foxglove::messages::{
     SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive,
 };
 
-use crate::env::{Role, SwarmEnv};
+use crate::decision::Role;
+use crate::env::SwarmEnv;
 use crate::math::{Real, Vec2};
 use crate::world::{GoalId, PursuerKind};
 

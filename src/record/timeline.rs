@@ -4,7 +4,8 @@
 
 use serde::Serialize;
 
-use crate::env::{RewardTerms, Role};
+use crate::decision::{Fallback, Role, Verdict};
+use crate::env::RewardTerms;
 use crate::math::Real;
 use crate::world::GoalId;
 
@@ -26,8 +27,8 @@ pub struct Move {
     pub intent: GoalId,
     /// Its final goal.
     pub goal: GoalId,
-    /// The fallback rule used (`none` if the consensus answer was used).
-    pub fallback: String,
+    /// The fallback rule used (`None` if the consensus answer was used).
+    pub fallback: Option<Fallback>,
     /// The LLM calls whose answer was unusable, as `stage verdict` (e.g. `cons illegal`).
     pub unusable: Vec<String>,
 }
@@ -109,11 +110,11 @@ pub fn timeline(log: &EpisodeLog) -> Vec<Round> {
             previous_goal: d.previous_goal,
             intent: d.intent,
             goal: d.goal,
-            fallback: d.fallback.clone(),
+            fallback: d.fallback,
             unusable: d
                 .calls
                 .iter()
-                .filter(|c| c.verdict != "parsed")
+                .filter(|c| c.verdict != Verdict::Parsed)
                 .map(|c| format!("{} {}", c.stage, c.verdict))
                 .collect(),
         });
@@ -190,8 +191,8 @@ fn move_label(m: &Move) -> String {
     if m.intent != m.goal {
         notes.push(format!("intent g{}", m.intent));
     }
-    if m.fallback != "none" {
-        notes.push(format!("fallback {}", m.fallback));
+    if let Some(f) = m.fallback {
+        notes.push(format!("fallback {f}"));
     }
     notes.extend(m.unusable.iter().map(|u| format!("{u} reply")));
     let role = m.role.name().to_lowercase();

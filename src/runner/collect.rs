@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Config;
+use crate::decision::Source;
 use crate::env::{StepOutcome, SwarmEnv};
 use crate::llm::CallTrace;
 use crate::policy::Decision;
@@ -199,7 +200,7 @@ impl EpisodeObserver for CollectObserver<'_> {
             if c.reply.is_none() {
                 p.failed.fetch_add(1, Ordering::Relaxed);
             }
-            if c.source == "network" {
+            if c.source == Source::Network {
                 p.network.fetch_add(1, Ordering::Relaxed);
                 p.prompt.fetch_add(u64::from(c.prompt_tokens), Ordering::Relaxed);
                 p.completion.fetch_add(u64::from(c.completion_tokens), Ordering::Relaxed);

@@ -32,7 +32,7 @@ pub use eval::{
 pub use export::{Export, check_dataset_name, export_sft, write_dataset};
 pub use policies::{load_replay_book, policy_factory};
 pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
-pub use recording::{RecordingObserver, episode_log_path, episode_meta, fallback_name, llm_call};
+pub use recording::{RecordingObserver, episode_log_path, episode_meta, llm_call};
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};

@@ -10,9 +10,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 use crate::config::Config;
+use crate::decision::Source;
 use crate::env::{StepOutcome, SwarmEnv};
 use crate::llm::CallTrace;
-use crate::policy::{Decision, Fallback};
+use crate::policy::Decision;
 use crate::record::{AgentDecision, EpisodeMeta, EpisodeTotals, Finisher, LlmCall, PromptMessage, Recorder};
 
 use super::episode::{EpisodeObserver, EpisodeResult};
@@ -38,27 +39,12 @@ pub fn episode_meta(cfg: &Config, seed: u64) -> EpisodeMeta {
     }
 }
 
-/// The name a log gives a fallback rule.
-pub fn fallback_name(f: Option<Fallback>) -> &'static str {
-    match f {
-        None => "none",
-        Some(Fallback::OwnIntent) => "own-intent",
-        Some(Fallback::Commander) => "commander",
-        Some(Fallback::Leader) => "leader",
-    }
-}
-
-/// The serde name of a unit enum variant (`init`, `parsed`, ...).
-fn name_of(v: &impl serde::Serialize) -> String {
-    serde_json::to_value(v).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
-}
-
 /// A call as the log holds it; the latency only for calls that went to the network, the one
 /// place a log may differ from run to run.
 pub fn llm_call(c: &CallTrace) -> LlmCall {
     LlmCall {
-        stage: name_of(&c.stage),
-        source: c.source.to_string(),
+        stage: c.stage,
+        source: c.source,
         prompts: c
             .messages
             .iter()
@@ -66,8 +52,8 @@ pub fn llm_call(c: &CallTrace) -> LlmCall {
             .collect(),
         reply: c.reply.clone(),
         error: c.error.clone(),
-        verdict: name_of(&c.verdict),
-        latency_ms: (c.source == "network").then_some(c.latency_ms),
+        verdict: c.verdict,
+        latency_ms: (c.source == Source::Network).then_some(c.latency_ms),
         prompt_tokens: c.prompt_tokens,
         completion_tokens: c.completion_tokens,
         attempts: c.attempts,
@@ -109,7 +95,7 @@ impl EpisodeObserver for RecordingObserver {
                 goal: d.goal,
                 initial_text: &d.initial_text,
                 consensus_text: &d.consensus_text,
-                fallback: fallback_name(d.fallback),
+                fallback: d.fallback,
             })
             .collect();
         self.recorder.decisions(env, &plain);

@@ -18,7 +18,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 
 use crate::config::Config;
-use crate::env::{Role, StepOutcome, SwarmEnv};
+use crate::decision::Role;
+use crate::env::{StepOutcome, SwarmEnv};
 use crate::learn::Transition;
 use crate::policy::{
     ActionKind, Decision, DecisionContext, FeatureScale, FeatureSpec, HighLevelPolicy, PursuerFactory,

@@ -106,7 +106,7 @@ impl Dataset {
             let mut meta = sample.meta;
             let c = &meta.check;
             s.candidates += 1;
-            let stage = s.stages.entry(meta.stage.clone()).or_default();
+            let stage = s.stages.entry(meta.stage.name().to_string()).or_default();
             stage.candidates += 1;
             if c.kept {
                 s.kept += 1;

@@ -9,6 +9,7 @@
 
 use serde::Serialize;
 
+use crate::decision::{Role, Source, Stage};
 use crate::llm::{Reading, read_intent, read_recommendation};
 use crate::math::{Real, Vec2};
 use crate::record::{DecisionMessage, EpisodeLog, LlmCall, Xy};
@@ -33,11 +34,11 @@ pub struct SampleMeta {
     /// The agent.
     pub agent: usize,
     /// `init`, `cons`, `one-stage` or `ditto`.
-    pub stage: String,
+    pub stage: Stage,
     /// The agent's role in the round.
-    pub role: String,
-    /// Who answered: `network` or `cache` (the teacher), `rules` or `replay`.
-    pub source: String,
+    pub role: Role,
+    /// Who answered: `network` or `cache` (the teacher), `rules`, `replay` or `local`.
+    pub source: Source,
     /// g*: the point the reply names, if it names one.
     pub point: Option<Xy>,
     /// The reward that followed (see `sft.reward_min`).
@@ -104,9 +105,9 @@ impl Windows {
 }
 
 /// The point `reply` names, read as its stage asks.
-fn point_of(stage: &str, reply: &str) -> Option<Vec2> {
+fn point_of(stage: Stage, reply: &str) -> Option<Vec2> {
     match stage {
-        "cons" => read_recommendation(reply),
+        Stage::Cons => read_recommendation(reply),
         _ => read_intent(reply).map(|(_, p)| p),
     }
 }
@@ -121,7 +122,7 @@ pub fn samples_of(log: &EpisodeLog, cfg: &SftConfig) -> LogSamples {
     for d in &log.decisions {
         let reward = windows.after(d.step);
         for call in &d.calls {
-            if call.stage == "central" {
+            if call.stage == Stage::Central {
                 out.central += 1;
                 continue;
             }
@@ -148,7 +149,7 @@ fn sample(
     let system = call.prompts.iter().find(|m| m.role == "system")?.content.clone();
     let human = call.prompts.iter().rev().find(|m| m.role == "user")?.content.clone();
     let gpt = call.reply.clone().unwrap_or_default();
-    let point = point_of(&call.stage, &gpt);
+    let point = point_of(call.stage, &gpt);
     let legal = Reading::of(point, grid, tol).goal().is_some();
     let (tokens, token_source) = count_tokens(cfg, call.completion_tokens, &gpt);
     let result = check(cfg, legal, &gpt, tokens, reward);
@@ -158,9 +159,9 @@ fn sample(
         round: d.round,
         step: d.step,
         agent: d.agent,
-        stage: call.stage.clone(),
-        role: d.role.name().to_string(),
-        source: call.source.clone(),
+        stage: call.stage,
+        role: d.role,
+        source: call.source,
         point: point.map(Xy::from),
         reward,
         tokens,

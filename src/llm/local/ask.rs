@@ -5,10 +5,9 @@
 //! `llm.round_timeout` does not apply here: a candle forward pass cannot be cut short, and
 //! stopping between calls would make the seeded answers depend on the machine's speed.
 
+use crate::decision::Source;
 use crate::llm::backend::{Backend, Shared};
-use crate::llm::{
-    Answer, Ask, CallError, LlmConfig, LlmStats, PromptSet, Round, Shape, Source, render_messages,
-};
+use crate::llm::{Answer, Ask, CallError, LlmConfig, LlmStats, PromptSet, Round, Shape, render_messages};
 use crate::rng::{Rng, Stream, substream};
 
 use super::constrain::Grammar;

@@ -175,7 +175,7 @@ impl Grammar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Role;
+    use crate::decision::Role;
     use crate::llm::{parse_intent, parse_recommendation};
     use crate::math::vec2;
 

@@ -1,7 +1,5 @@
 //! [`Stage`]: which call of a decision round (RALLY's two stages, the one-stage ablation, DITTO,
-//! CoNavGPT's central call), with its stable index, report name and user-part template. It sits
-//! apart so the prompt, few-shot and call-building files all name it without importing each
-//! other.
+//! CoNavGPT's central call), with its stable index and report name.
 
 use serde::{Deserialize, Serialize};
 
@@ -38,17 +36,6 @@ impl Stage {
             Stage::OneStage => "one-stage",
             Stage::Ditto => "ditto",
             Stage::Central => "central",
-        }
-    }
-
-    /// The user-part template (`prompts/NAME.md`).
-    pub(crate) fn template(self) -> &'static str {
-        match self {
-            Stage::Init => "y_init",
-            Stage::Cons => "y_cons",
-            Stage::OneStage => "one_stage",
-            Stage::Ditto => "ditto",
-            Stage::Central => "conavgpt",
         }
     }
 }

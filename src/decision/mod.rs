@@ -1,0 +1,177 @@
+//! The vocabulary of a decision round, shared by the LLM layer, the policies, the episode logs
+//! and the fine-tuning export, so each names the same thing the same way and logs serialise
+//! these types directly: the [`Role`] an agent takes, the [`Stage`] of a call, the [`Verdict`]
+//! on its answer, the [`Source`] of the answer and the [`Fallback`] rule that set a goal.
+//!
+//! Rank 4.5: above `env`, below `llm`, `policy`, `record` and `sft`; uses only serde.
+
+mod role;
+mod stage;
+
+pub use role::Role;
+pub use stage::Stage;
+
+use serde::{Deserialize, Serialize};
+
+/// How one answer read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// A legal goal.
+    Parsed,
+    /// An answer without a legal goal.
+    Illegal,
+    /// No answer.
+    Failed,
+}
+
+/// Where an answer came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// The built-in rules reasoner.
+    Rules,
+    /// The response cache.
+    Cache,
+    /// A server.
+    Network,
+    /// A recorded decision.
+    Replay,
+    /// The in-process GGUF model.
+    Local,
+}
+
+/// How an agent's final goal came about when its consensus answer was not usable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// Kept its initial intent (a Commander's rule, or no leader in reach).
+    OwnIntent,
+    /// Took a Commander's goal.
+    Commander,
+    /// Took a Commander's or Coordinator's goal.
+    Leader,
+}
+
+impl Verdict {
+    /// The name logs and reports give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Parsed => "parsed",
+            Verdict::Illegal => "illegal",
+            Verdict::Failed => "failed",
+        }
+    }
+}
+
+impl Source {
+    /// The name logs and reports give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Rules => "rules",
+            Source::Cache => "cache",
+            Source::Network => "network",
+            Source::Replay => "replay",
+            Source::Local => "local",
+        }
+    }
+}
+
+impl Fallback {
+    /// The name logs and reports give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fallback::OwnIntent => "own-intent",
+            Fallback::Commander => "commander",
+            Fallback::Leader => "leader",
+        }
+    }
+}
+
+macro_rules! display_by_name {
+    ($($t:ty),*) => {$(
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    )*};
+}
+display_by_name!(Stage, Verdict, Source, Fallback);
+
+/// Serde for `Option<Fallback>` as one word, `none` for no fallback (the episode logs' field).
+pub mod fallback_or_none {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use super::Fallback;
+
+    /// Writes `none` or the rule's name.
+    pub fn serialize<S: Serializer>(f: &Option<Fallback>, s: S) -> Result<S::Ok, S::Error> {
+        match f {
+            None => s.serialize_str("none"),
+            Some(f) => f.serialize(s),
+        }
+    }
+
+    /// Reads `none` or a rule's name.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Fallback>, D::Error> {
+        let word = String::deserialize(d)?;
+        if word == "none" {
+            return Ok(None);
+        }
+        Fallback::deserialize(serde::de::value::StrDeserializer::<D::Error>::new(&word)).map(Some)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    struct Logged {
+        #[serde(with = "fallback_or_none")]
+        fallback: Option<Fallback>,
+        source: Source,
+        verdict: Verdict,
+        stage: Stage,
+    }
+
+    mod erased {
+        /// A decision word: its JSON and its Display text.
+        pub trait Word {
+            fn json(&self) -> String;
+            fn shown(&self) -> String;
+        }
+        impl<T: serde::Serialize + std::fmt::Display> Word for T {
+            fn json(&self) -> String {
+                serde_json::to_string(self).unwrap()
+            }
+            fn shown(&self) -> String {
+                self.to_string()
+            }
+        }
+    }
+
+    #[test]
+    fn the_log_words_are_the_ones_the_schema_lists() {
+        let a = Logged {
+            fallback: None,
+            source: Source::Network,
+            verdict: Verdict::Illegal,
+            stage: Stage::OneStage,
+        };
+        let text = serde_json::to_string(&a).unwrap();
+        assert_eq!(text, r#"{"fallback":"none","source":"network","verdict":"illegal","stage":"one-stage"}"#);
+        assert_eq!(serde_json::from_str::<Logged>(&text).unwrap(), a);
+        let b = Logged { fallback: Some(Fallback::OwnIntent), ..a };
+        let text = serde_json::to_string(&b).unwrap();
+        assert!(text.contains(r#""fallback":"own-intent""#), "{text}");
+        assert_eq!(serde_json::from_str::<Logged>(&text).unwrap(), b);
+        assert!(serde_json::from_str::<Logged>(&text.replace("own-intent", "nobody")).is_err());
+        // Display is the serde word.
+        let json = |v: &dyn erased::Word| v.json();
+        for v in [&Fallback::Leader as &dyn erased::Word, &Source::Local, &Verdict::Failed, &Stage::Central] {
+            assert_eq!(json(v), format!("\"{}\"", v.shown()));
+        }
+    }
+}
