@@ -99,9 +99,7 @@ impl Config {
         within("rmix", self.rmix.check())?;
         within("cihrl", self.cihrl.check())?;
         within("policy", self.policy.check())?;
-        if let Err((key, value, rule)) = self.llm.check() {
-            fail(&key, value, rule)?;
-        }
+        within("llm", self.llm.check())?;
         within("eval", self.eval.check())?;
         within("collect", self.collect.check())?;
         within("sft", self.sft.check())?;

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail, within};
+
 use super::local::LocalConfig;
 
 /// Which backend answers the prompts of the LLM policies.
@@ -167,9 +169,9 @@ impl LlmConfig {
         agent % self.endpoints.len().max(1)
     }
 
-    /// Checks what serde cannot: the first violation as (dotted key, value, rule).
-    pub fn check(&self) -> Result<(), (String, String, String)> {
-        let bad = |key: &str, value: String, rule: &str| Err((format!("llm.{key}"), value, rule.to_string()));
+    /// Checks what serde cannot: the first value outside its range (keys inside `[llm]`).
+    pub fn check(&self) -> Check {
+        let bad = |key: &str, value: String, rule: &str| fail(key, value, rule);
         if self.endpoints.is_empty() {
             return bad("endpoints", "[]".into(), "a non-empty list of http:// or https:// URLs");
         }
@@ -237,7 +239,7 @@ impl LlmConfig {
         if self.backend == BackendKind::Local && !self.model.to_ascii_lowercase().ends_with(".gguf") {
             return bad("model", format!("{:?}", self.model), "a .gguf file when llm.backend = \"local\"");
         }
-        self.local.check()?;
+        within("local", self.local.check())?;
         if self.backend == BackendKind::Replay && self.replay.trim().is_empty() {
             return bad(
                 "replay",
@@ -266,23 +268,23 @@ mod tests {
         let key = |f: &dyn Fn(&mut LlmConfig)| {
             let mut c = LlmConfig::default();
             f(&mut c);
-            c.check().unwrap_err().0
+            c.check().unwrap_err().key
         };
-        assert_eq!(key(&|c| c.endpoints.clear()), "llm.endpoints");
-        assert_eq!(key(&|c| c.endpoints = vec!["127.0.0.1:8000".into()]), "llm.endpoints");
-        assert_eq!(key(&|c| c.api_key_env = "MY KEY".into()), "llm.api_key_env");
-        assert_eq!(key(&|c| c.temperature = 3.0), "llm.temperature");
-        assert_eq!(key(&|c| c.top_p = 0.0), "llm.top_p");
-        assert_eq!(key(&|c| c.backoff_max = 0.1), "llm.backoff_max");
-        assert_eq!(key(&|c| c.max_concurrency = 0), "llm.max_concurrency");
-        assert_eq!(key(&|c| c.request_timeout = 0.0), "llm.request_timeout");
+        assert_eq!(key(&|c| c.endpoints.clear()), "endpoints");
+        assert_eq!(key(&|c| c.endpoints = vec!["127.0.0.1:8000".into()]), "endpoints");
+        assert_eq!(key(&|c| c.api_key_env = "MY KEY".into()), "api_key_env");
+        assert_eq!(key(&|c| c.temperature = 3.0), "temperature");
+        assert_eq!(key(&|c| c.top_p = 0.0), "top_p");
+        assert_eq!(key(&|c| c.backoff_max = 0.1), "backoff_max");
+        assert_eq!(key(&|c| c.max_concurrency = 0), "max_concurrency");
+        assert_eq!(key(&|c| c.request_timeout = 0.0), "request_timeout");
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert_eq!(key(&|c| c.round_timeout = bad), "llm.round_timeout", "{bad}");
+            assert_eq!(key(&|c| c.round_timeout = bad), "round_timeout", "{bad}");
         }
-        assert_eq!(key(&|c| c.seed = -2), "llm.seed");
-        assert_eq!(key(&|c| c.few_shot = 9), "llm.few_shot");
-        assert_eq!(key(&|c| c.backend = BackendKind::Replay), "llm.replay");
-        assert_eq!(key(&|c| c.backend = BackendKind::Local), "llm.model");
-        assert_eq!(key(&|c| c.local.context = 1), "llm.local.context");
+        assert_eq!(key(&|c| c.seed = -2), "seed");
+        assert_eq!(key(&|c| c.few_shot = 9), "few_shot");
+        assert_eq!(key(&|c| c.backend = BackendKind::Replay), "replay");
+        assert_eq!(key(&|c| c.backend = BackendKind::Local), "model");
+        assert_eq!(key(&|c| c.local.context = 1), "local.context");
     }
 }

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::{Check, fail};
+
 /// What the loader does with weights stored in a quantisation without a SIMD kernel in candle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -54,10 +56,9 @@ impl Default for LocalConfig {
 }
 
 impl LocalConfig {
-    /// Checks what serde cannot: the first violation as (dotted key, value, rule).
-    pub fn check(&self) -> Result<(), (String, String, String)> {
-        let bad =
-            |key: &str, value: String, rule: &str| Err((format!("llm.local.{key}"), value, rule.to_string()));
+    /// Checks what serde cannot: the first value outside its range (keys inside `[llm.local]`).
+    pub fn check(&self) -> Check {
+        let bad = |key: &str, value: String, rule: &str| fail(key, value, rule);
         if !(64..=4096).contains(&self.context) {
             return bad("context", self.context.to_string(), "in [64, 4096]");
         }
@@ -76,9 +77,9 @@ mod tests {
     fn defaults_pass_and_bad_values_name_their_key() {
         assert_eq!(LocalConfig::default().check(), Ok(()));
         let c = LocalConfig { context: 10, ..LocalConfig::default() };
-        assert_eq!(c.check().unwrap_err().0, "llm.local.context");
+        assert_eq!(c.check().unwrap_err().key, "context");
         let c = LocalConfig { reasoning_tokens: 5000, ..LocalConfig::default() };
-        assert_eq!(c.check().unwrap_err().0, "llm.local.reasoning_tokens");
+        assert_eq!(c.check().unwrap_err().key, "reasoning_tokens");
     }
 
     #[test]
