@@ -187,3 +187,24 @@ fn a_training_run_plays_the_named_checkpoint() {
     assert!(format!("{err:#}").contains("pursuer.checkpoint"), "{err:#}");
     assert!(!dir.path().join("bad").join("metrics.csv").exists(), "a failed setup trained");
 }
+
+#[test]
+fn a_checkpoint_named_for_a_pursuer_that_plays_none_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = rally(
+        dir.path(),
+        &[
+            "eval",
+            "--episodes",
+            "1",
+            "--set",
+            "pursuer.kind=\"greedy\"",
+            "--set",
+            "pursuer.checkpoint=\"x.safetensors\"",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("pursuer.checkpoint") && stderr.contains("ppo"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+}

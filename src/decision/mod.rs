@@ -99,6 +99,11 @@ macro_rules! display_by_name {
 }
 display_by_name!(Stage, Verdict, Source, Fallback);
 
+/// Serialises a role as the prompts name it (`Commander`), where a report shows the prompt's word.
+pub fn role_name<S: serde::Serializer>(role: &Role, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(role.name())
+}
+
 /// Serde for `Option<Fallback>` as one word, `none` for no fallback (the episode logs' field).
 pub mod fallback_or_none {
     use serde::{Deserialize, Deserializer, Serialize, Serializer};

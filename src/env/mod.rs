@@ -1,5 +1,5 @@
 //! The environment: [`SwarmEnv`] with observations o_i, the global state s, the reward
-//! components, episode statistics, roles, and the pursuer seam.
+//! components, episode statistics and the pursuer seam.
 //!
 //! Rank 4: uses `world`, `dynamics` and `control`.
 

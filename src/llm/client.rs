@@ -247,6 +247,10 @@ impl ChatClient {
         let past = || deadline.is_some_and(|d| Instant::now() >= d);
         let mut attempts = 0;
         loop {
+            // A call already late takes no rate slot (it would delay the next round's calls).
+            if past() {
+                return CallOutcome { result: Err(CallError::Late), attempts, latency: start.elapsed() };
+            }
             self.pacer.wait();
             let (result, retry_after) = {
                 let _pass = self.gate.enter();

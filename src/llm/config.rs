@@ -91,8 +91,9 @@ pub struct LlmConfig {
     /// wait at most twice this), in s. Calls still running then are abandoned: each is a failed
     /// call counted as `late`, and its agent falls back by role. Backend `openai` only (the
     /// `local` model is not cut short, so its seeded answers stay reproducible). Default 300:
-    /// longer than the default request settings allow a call (4 attempts of 60 s plus backoff),
-    /// so it binds only when set lower.
+    /// longer than the default request settings allow a call (4 attempts of 60 s plus backoff);
+    /// the wait for a free slot or the rate limit counts too, so a wide run against a slow
+    /// server can meet it.
     pub round_timeout: f64,
     /// Retries after the first attempt, on 429, 5xx, timeouts and connection errors. Default 3.
     pub retries: u32,

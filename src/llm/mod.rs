@@ -5,7 +5,8 @@
 //! with its response cache and concurrent fan-out, the recorded answers of the `replay` backend,
 //! and the in-process GGUF model (`local`). Also the LLM figures of an episode.
 //!
-//! Rank 5: uses `env` (observation types). `client.rs` is the only file naming the HTTP crate,
+//! Rank 5: uses `env` (observation types), `decision` (roles, stages, verdicts, sources) and
+//! `check`. `client.rs` is the only file naming the HTTP crate,
 //! `cache.rs` the only one naming SQLite.
 
 mod ask;

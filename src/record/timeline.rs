@@ -27,7 +27,8 @@ pub struct Move {
     pub intent: GoalId,
     /// Its final goal.
     pub goal: GoalId,
-    /// The fallback rule used (`None` if the consensus answer was used).
+    /// The fallback rule used (`none` if the consensus answer was used).
+    #[serde(serialize_with = "crate::decision::fallback_or_none::serialize")]
     pub fallback: Option<Fallback>,
     /// The LLM calls whose answer was unusable, as `stage verdict` (e.g. `cons illegal`).
     pub unusable: Vec<String>,

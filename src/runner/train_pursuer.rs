@@ -162,7 +162,8 @@ pub fn train_pursuer(cfg: &Config, opts: &TrainOptions) -> anyhow::Result<TrainR
         rows = csv.lines().skip(1).take(done).map(str::to_string).collect();
     }
 
-    // The pursuer is the network being trained: the setup's pursuer factory goes unused.
+    // The pursuer is the network being trained, so the setup's pursuer factory goes unused; a
+    // `pursuer.checkpoint` that does not load is still an error, as in every command.
     let setup = RunSetup::new(cfg, p.jobs, "ppo")?;
     let bar = progress_bar((total_updates * per_update) as u64, (done * per_update) as u64, opts.quiet);
     let start = Instant::now();

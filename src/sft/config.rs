@@ -92,7 +92,7 @@ impl SftConfig {
             return bad("reward_min", self.reward_min.to_string(), "finite");
         }
         if self.tokens_min > self.tokens_max {
-            return bad("tokens_min", self.tokens_min.to_string(), "<= tokens_max");
+            return bad("tokens_min", self.tokens_min.to_string(), "<= sft.tokens_max");
         }
         if !(self.chars_per_token.is_finite() && self.chars_per_token > 0.0) {
             return bad("chars_per_token", self.chars_per_token.to_string(), "finite and > 0");

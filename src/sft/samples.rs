@@ -35,7 +35,8 @@ pub struct SampleMeta {
     pub agent: usize,
     /// `init`, `cons`, `one-stage` or `ditto`.
     pub stage: Stage,
-    /// The agent's role in the round.
+    /// The agent's role in the round, as the prompts name it (`Commander`).
+    #[serde(serialize_with = "crate::decision::role_name")]
     pub role: Role,
     /// Who answered: `network` or `cache` (the teacher), `rules`, `replay` or `local`.
     pub source: Source,

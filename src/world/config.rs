@@ -251,8 +251,14 @@ impl UavConfig {
 }
 
 impl PursuerConfig {
-    /// The first value outside its range (keys inside `[pursuer]`).
+    /// The first value outside its range (keys inside `[pursuer]`); a checkpoint named for a
+    /// pursuer that plays none would be silently ignored, so it is an error.
     pub fn check(&self) -> Check {
+        let named = !(self.checkpoint.is_empty() || self.checkpoint == "builtin");
+        if named && self.kind != PursuerKind::Ppo {
+            let rule = "\"builtin\" (or \"\") unless pursuer.kind = \"ppo\": only the PPO pursuer plays a checkpoint";
+            fail("checkpoint", format!("{:?}", self.checkpoint), rule)?;
+        }
         positive("radius", self.radius)?;
         positive("max_speed", self.max_speed)?;
         positive("max_accel", self.max_accel)?;
