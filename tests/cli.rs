@@ -155,6 +155,11 @@ fn bad_input_is_one_line_and_exit_2() {
         &["eval", "--format", "xml"],
         &["eval", "--agnets", "3"],
         &["config", "--agents", "100000"],
+        &["eval", "--agents", "-3"],
+        &["eval", "--jobs", "-1"],
+        &["eval", "--episodes", "99999999999999999999"],
+        &["experiment", "x.toml", "--episodes", "0"],
+        &["replay"],
         &["launch"],
     ];
     for args in cases {
@@ -180,6 +185,15 @@ fn errors_name_what_is_wrong() {
     assert!(stderr(&["eval", "--scenario", "nowhere"]).contains("nowhere"));
     assert!(stderr(&["eval", "--set", "uav.cout=3"]).contains("uav.cout"));
     assert!(stderr(&["eval", "--config", "missing.toml"]).contains("missing.toml"));
+    // Counts name their real range, negative or huge alike, and errors point to the subcommand's help.
+    let agents = stderr(&["eval", "--agents", "-3"]);
+    assert!(agents.contains("--agents <N>': must be in [1, 4096]; see `rally eval --help`"), "{agents}");
+    assert!(stderr(&["eval", "--jobs", "-1"]).contains("must be in [0, 1024]"));
+    assert!(stderr(&["eval", "--episodes", "99999999999999999999"]).contains("must be in [1, 1000000]"));
+    let same = stderr(&["experiment", "x.toml", "--episodes", "0"]);
+    assert!(same.contains("must be in [1, 1000000]; see `rally experiment --help`"), "{same}");
+    let replay = stderr(&["replay"]);
+    assert!(replay.contains("not provided: <FILE>...; see `rally replay --help`"), "{replay}");
 }
 
 #[test]

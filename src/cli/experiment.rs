@@ -26,7 +26,7 @@ pub struct ExperimentArgs {
     pub out: Option<PathBuf>,
     /// Episodes per arm, overriding the file's `episodes` (not for training sweeps: their file's
     /// `train_seeds` sets the runs per arm).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::ranged(1, crate::config::MAX_EPISODES))]
     pub episodes: Option<u64>,
     /// Base seed, overriding the file's `seed`.
     #[arg(long, value_name = "S")]

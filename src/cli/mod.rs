@@ -34,7 +34,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::config::{Config, Layers, Sugar, resolve};
+use crate::config::{Config, Layers, MAX_AGENTS, MAX_EPISODES, MAX_JOBS, Sugar, resolve};
 
 /// rally: simulate and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 #[derive(Debug, Parser)]
@@ -103,17 +103,17 @@ pub struct LayerArgs {
     /// Set one key, e.g. `--set episode.steps=200`; repeatable, applied after the files.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// Number of UAVs (uav.count) [config default: 8].
-    #[arg(long, value_name = "N", value_parser = positive)]
+    /// Number of UAVs (uav.count), in [1, 4096] [config default: 8].
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = ranged(1, MAX_AGENTS as u64))]
     pub agents: Option<u64>,
     /// Base seed (seed); episode k uses seed + k [config default: 0].
-    #[arg(long, value_name = "S", value_parser = whole)]
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = whole)]
     pub seed: Option<u64>,
-    /// Number of episodes (eval.episodes) [config default: 30].
-    #[arg(long, value_name = "E", value_parser = positive)]
+    /// Number of episodes (eval.episodes), in [1, 1000000] [config default: 30].
+    #[arg(long, value_name = "E", allow_negative_numbers = true, value_parser = ranged(1, MAX_EPISODES))]
     pub episodes: Option<u64>,
-    /// Worker threads (eval.jobs), 0 = one per core [config default: 0].
-    #[arg(long, value_name = "J", value_parser = whole)]
+    /// Worker threads (eval.jobs), 0 = one per core, in [0, 1024] [config default: 0].
+    #[arg(long, value_name = "J", allow_negative_numbers = true, value_parser = ranged(0, MAX_JOBS))]
     pub jobs: Option<u64>,
     /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt, cihrl [config default: rules].
     #[arg(long, value_name = "NAME")]
@@ -159,25 +159,43 @@ impl LayerArgs {
 
 /// Parses an integer >= 1 that fits a TOML integer.
 fn positive(s: &str) -> Result<u64, String> {
-    match whole(s)? {
-        0 => Err("must be at least 1".to_string()),
-        n => Ok(n),
-    }
+    ranged(1, i64::MAX as u64)(s)
 }
 
 /// Parses a whole number in [0, 2^63 - 1] (TOML integers are signed 64-bit).
 fn whole(s: &str) -> Result<u64, String> {
-    let n: u128 = s.trim().parse().map_err(|_| format!("`{s}` is not a whole number"))?;
-    u64::try_from(n)
-        .ok()
-        .filter(|&n| n <= i64::MAX as u64)
-        .ok_or_else(|| format!("must be at most {}", i64::MAX))
+    ranged(0, i64::MAX as u64)(s)
+}
+
+/// A whole-number flag in `[lo, hi]`; the message names the range whatever is wrong (a negative
+/// number, one past any integer type, or one outside the config's own limit).
+pub(crate) fn ranged(
+    lo: u64,
+    hi: u64,
+) -> impl Fn(&str) -> Result<u64, String> + Clone + Send + Sync + 'static {
+    move |s: &str| {
+        let t = s.trim();
+        let digits = t.strip_prefix('-').unwrap_or(t);
+        if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(format!("`{s}` is not a whole number (must be in [{lo}, {hi}])"));
+        }
+        match t.parse::<u64>() {
+            Ok(n) if (lo..=hi).contains(&n) => Ok(n),
+            _ => Err(format!("must be in [{lo}, {hi}]")),
+        }
+    }
 }
 
 /// Turns a clap error into what `main` prints, with the exit code: help and version go to stdout
 /// as clap renders them (exit 0); usage errors become one line `rally: ...` (exit 2), keeping
 /// clap's tip when it has one.
 pub fn clap_error_message(err: &clap::Error) -> (String, u8) {
+    clap_error_message_for(err, std::env::args().skip(1))
+}
+
+/// [`clap_error_message`] for the command line `args` (without the program name): a usage error
+/// points to the help of the subcommand they name.
+pub fn clap_error_message_for(err: &clap::Error, args: impl IntoIterator<Item = String>) -> (String, u8) {
     use clap::error::ErrorKind;
     let rendered = err.render().to_string();
     if matches!(err.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
@@ -187,15 +205,34 @@ pub fn clap_error_message(err: &clap::Error) -> (String, u8) {
         // `rally` alone: the help, but as an error.
         return (rendered, 2);
     }
-    let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
-    let first = lines.next().unwrap_or("invalid arguments");
+    let lines: Vec<&str> = rendered.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let first = lines.first().copied().unwrap_or("invalid arguments");
     let first = first.strip_prefix("error: ").unwrap_or(first);
-    let tips: Vec<&str> = lines.filter_map(|l| l.strip_prefix("tip: ")).collect();
+    // What clap lists under the first line (the missing arguments, say), up to the usage.
+    let listed: Vec<&str> = lines
+        .iter()
+        .skip(1)
+        .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("tip:") && !l.starts_with("For more"))
+        .copied()
+        .collect();
+    let tips: Vec<&str> = lines.iter().filter_map(|l| l.strip_prefix("tip: ")).collect();
     let mut msg = format!("rally: {first}");
+    if !listed.is_empty() {
+        msg.push(' ');
+        msg.push_str(&listed.join(", "));
+    }
     if !tips.is_empty() {
         msg.push_str(&format!(" ({})", tips.join("; ")));
     }
-    msg.push_str("; see `rally --help`");
+    // Point to the subcommand's own help when the command line names one.
+    let known: Vec<String> = {
+        use clap::CommandFactory;
+        Cli::command().get_subcommands().map(|c| c.get_name().to_string()).collect()
+    };
+    match args.into_iter().find(|a| !a.starts_with('-')).filter(|a| known.contains(a)) {
+        Some(sub) => msg.push_str(&format!("; see `rally {sub} --help`")),
+        None => msg.push_str("; see `rally --help`"),
+    }
     (msg, 2)
 }
 
@@ -234,10 +271,37 @@ mod tests {
 
     #[test]
     fn zero_agents_is_a_one_line_usage_error() {
-        let err = Cli::try_parse_from(["rally", "eval", "--agents", "0"]).unwrap_err();
-        let (msg, code) = clap_error_message(&err);
+        let args = ["eval", "--agents", "0"];
+        let err = Cli::try_parse_from(std::iter::once("rally").chain(args)).unwrap_err();
+        let (msg, code) = clap_error_message_for(&err, args.map(String::from));
         assert_eq!(code, 2);
         assert!(msg.starts_with("rally: ") && !msg.contains('\n'), "{msg}");
-        assert!(msg.contains("--agents") && msg.contains("at least 1"), "{msg}");
+        assert!(msg.contains("--agents") && msg.contains("in [1, 4096]"), "{msg}");
+        assert!(msg.ends_with("see `rally eval --help`"), "{msg}");
+    }
+
+    #[test]
+    fn counts_out_of_range_name_the_range_not_the_integer_type() {
+        for (args, want) in [
+            (vec!["eval", "--agents", "-3"], "--agents <N>': must be in [1, 4096]"),
+            (vec!["eval", "--jobs", "-1"], "--jobs <J>': must be in [0, 1024]"),
+            (vec!["eval", "--episodes", "99999999999999999999"], "must be in [1, 1000000]"),
+            (vec!["eval", "--episodes", "0"], "must be in [1, 1000000]"),
+            (vec!["experiment", "x.toml", "--episodes", "0"], "must be in [1, 1000000]"),
+            (vec!["eval", "--agents", "ten"], "`ten` is not a whole number (must be in [1, 4096])"),
+        ] {
+            let err = Cli::try_parse_from(std::iter::once("rally").chain(args.iter().copied())).unwrap_err();
+            let (msg, code) = clap_error_message_for(&err, args.iter().map(|a| a.to_string()));
+            assert_eq!(code, 2, "{msg}");
+            assert!(msg.contains(want) && !msg.contains('\n'), "{args:?}: {msg}");
+        }
+    }
+
+    #[test]
+    fn a_missing_argument_is_named() {
+        let err = Cli::try_parse_from(["rally", "replay"]).unwrap_err();
+        let (msg, _) = clap_error_message_for(&err, ["replay".to_string()]);
+        assert!(msg.contains("not provided: <FILE>..."), "{msg}");
+        assert!(msg.ends_with("see `rally replay --help`"), "{msg}");
     }
 }

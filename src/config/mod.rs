@@ -21,7 +21,7 @@ use layers::to_table;
 pub use layers::{
     DEFAULT_LAYER, Layers, Resolved, Sugar, parse_set, resolve, resolve_traced, scenario_names, scenario_text,
 };
-pub use run::{CollectConfig, EvalConfig};
+pub use run::{CollectConfig, EvalConfig, MAX_EPISODES, MAX_JOBS};
 pub use validate::MAX_AGENTS;
 
 use serde::{Deserialize, Serialize};

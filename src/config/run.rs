@@ -4,6 +4,11 @@
 use crate::check::{Check, int_in, non_negative};
 use serde::{Deserialize, Serialize};
 
+/// Most episodes of one run (`eval.episodes`, `--episodes`).
+pub const MAX_EPISODES: u64 = 1_000_000;
+/// Most worker threads (`eval.jobs`, `--jobs`).
+pub const MAX_JOBS: u64 = 1024;
+
 /// The `[eval]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -49,8 +54,8 @@ impl CollectConfig {
 impl EvalConfig {
     /// The first value outside its range (keys inside `[eval]`).
     pub fn check(&self) -> Check {
-        int_in("episodes", self.episodes, 1, 1_000_000)?;
-        int_in("jobs", self.jobs, 0, 1024)
+        int_in("episodes", self.episodes, 1, MAX_EPISODES as usize)?;
+        int_in("jobs", self.jobs, 0, MAX_JOBS as usize)
     }
 }
 
