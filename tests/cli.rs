@@ -234,3 +234,15 @@ fn help_and_version_exit_0() {
     }
     assert!(ok(tmp.path(), &["--version"]).starts_with("rally "));
 }
+
+/// The README's metric list once missed eight of the metrics the table prints.
+#[test]
+fn the_readme_describes_every_metric_the_table_prints() {
+    let readme = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let missing: Vec<&str> = rally::runner::METRICS
+        .iter()
+        .map(|(m, _)| *m)
+        .filter(|m| !readme.contains(&format!("- `{m}`: ")))
+        .collect();
+    assert!(missing.is_empty(), "README.md (### Metrics) does not describe: {missing:?}");
+}
