@@ -5,7 +5,7 @@
 //! that every answer was parsed or fell back by its role, and that the run finished; with
 //! constrained decoding (a GBNF grammar) every answer must parse.
 //!
-//! The tests are `#[ignore]`d (a bare `cargo test` lists them as ignored); `tests/run.sh` runs
+//! The tests are `#[ignore = "needs ..."]` (a bare `cargo test` lists them as ignored); `tests/run.sh` runs
 //! them with `--include-ignored`, and run so without `RALLY_LLM_URL` they FAIL, saying how to run
 //! them.
 

@@ -8,7 +8,7 @@
 #   3. runs the real-LLM tests (`llm_real::`) with RALLY_LLM_URL pointing at it, showing what the
 #      model answered; then the embedded-backend tests (`llm_local::`, candle in-process) with
 #      RALLY_GGUF naming the same GGUF (the wheel's file, reused: no separate `pip download` step);
-#      then `cargo test --release` for everything else. Those two modules are `#[ignore]`d (a bare
+#      then `cargo test --release` for everything else. Those two modules are `#[ignore = "needs ..."]` (a bare
 #      `cargo test --release` lists them as ignored), so every run here passes `--include-ignored`;
 #      the last one skips exactly the two modules the first two ran, so no test runs twice and
 #      none is left out;

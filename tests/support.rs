@@ -84,7 +84,7 @@ pub fn small_config(seed: u64, agents: usize, steps: usize, kind: PolicyKind) ->
 }
 
 /// The value of the environment variable `var`, or a failing test that says `how` to get one.
-/// (The tests calling this are `#[ignore]`d: only `--include-ignored` runs them.)
+/// (The tests calling this are `#[ignore = "needs ..."]`: only `--include-ignored` runs them.)
 pub fn need_env(var: &str, how: &str) -> String {
     match std::env::var(var) {
         Ok(v) if !v.trim().is_empty() => v,

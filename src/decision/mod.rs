@@ -141,20 +141,9 @@ mod tests {
         stage: Stage,
     }
 
-    mod erased {
-        /// A decision word: its JSON and its Display text.
-        pub trait Word {
-            fn json(&self) -> String;
-            fn shown(&self) -> String;
-        }
-        impl<T: serde::Serialize + std::fmt::Display> Word for T {
-            fn json(&self) -> String {
-                serde_json::to_string(self).unwrap()
-            }
-            fn shown(&self) -> String {
-                self.to_string()
-            }
-        }
+    /// A word's JSON and its Display text, quoted.
+    fn word<T: Serialize + std::fmt::Display>(v: T) -> (String, String) {
+        (serde_json::to_string(&v).unwrap(), format!("\"{v}\""))
     }
 
     #[test]
@@ -174,9 +163,10 @@ mod tests {
         assert_eq!(serde_json::from_str::<Logged>(&text).unwrap(), b);
         assert!(serde_json::from_str::<Logged>(&text.replace("own-intent", "nobody")).is_err());
         // Display is the serde word.
-        let json = |v: &dyn erased::Word| v.json();
-        for v in [&Fallback::Leader as &dyn erased::Word, &Source::Local, &Verdict::Failed, &Stage::Central] {
-            assert_eq!(json(v), format!("\"{}\"", v.shown()));
+        for (json, shown) in
+            [word(Fallback::Leader), word(Source::Local), word(Verdict::Failed), word(Stage::Central)]
+        {
+            assert_eq!(json, shown);
         }
     }
 }

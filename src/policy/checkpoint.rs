@@ -213,7 +213,6 @@ pub fn from_parts(
     let bad = |reason: String| PolicyError::Checkpoint { path: path.to_path_buf(), reason };
     let QCheckpointHeader { spec: trained, agent: net_cfg } =
         QCheckpointHeader::read(kind, toml).map_err(bad)?;
-    let bad = |reason: String| PolicyError::Checkpoint { path: path.to_path_buf(), reason };
     let run = run_spec(kind, env, roles, net_cfg.agent_id);
     let mismatch = [
         ("targets.active", trained.targets, run.targets),

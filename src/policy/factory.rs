@@ -137,11 +137,6 @@ impl PursuerFactory {
         Ok(Self { kind: cfg.kind, checkpoint })
     }
 
-    /// The pursuer kind this factory makes.
-    pub fn kind(&self) -> PursuerKind {
-        self.kind
-    }
-
     /// A fresh pursuer for one episode.
     pub fn make(&self) -> Box<dyn PursuerPolicy> {
         match (&self.checkpoint, self.kind) {

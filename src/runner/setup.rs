@@ -86,11 +86,6 @@ impl RunSetup {
         &self.pool
     }
 
-    /// The worker threads, shared.
-    pub fn shared_pool(&self) -> Arc<rayon::ThreadPool> {
-        self.pool.clone()
-    }
-
     /// One episode of `seed` with a fresh policy and pursuer, seen by `observer`.
     pub fn run(&self, seed: u64, observer: &mut dyn EpisodeObserver) -> EpisodeResult {
         let mut policy = self.policies.make();
