@@ -87,7 +87,7 @@ fn layers_apply_in_order_scenario_file_set_sugar() {
     let b = temp_toml("[uav]\ncount = 10\n");
     let mut layers = Layers { scenario: Some("grid2x4".into()), ..Layers::default() };
     let c = resolve(&layers).unwrap();
-    assert_eq!(c.targets.xs, vec![-9.0, -3.0, 3.0, 9.0]);
+    assert_eq!(c.targets.xs, vec![-7.5, -2.5, 2.5, 7.5]);
     assert_eq!(c.targets.ys, vec![-4.0, 4.0]);
 
     // A file overrides the scenario key-wise (ys stays the scenario's); a later file wins over an earlier one.
@@ -317,13 +317,13 @@ fn scenario(name: &str) -> Config {
 #[test]
 fn scenario_grid2x4_builds() {
     let c = scenario("grid2x4");
-    assert_eq!((c.targets.xs, c.targets.ys), (vec![-9.0, -3.0, 3.0, 9.0], vec![-4.0, 4.0]));
+    assert_eq!((c.targets.xs, c.targets.ys), (vec![-7.5, -2.5, 2.5, 7.5], vec![-4.0, 4.0]));
 }
 
 #[test]
 fn scenario_grid4x2_builds() {
     let c = scenario("grid4x2");
-    assert_eq!((c.targets.xs, c.targets.ys), (vec![-4.0, 4.0], vec![-9.0, -3.0, 3.0, 9.0]));
+    assert_eq!((c.targets.xs, c.targets.ys), (vec![-4.0, 4.0], vec![-7.5, -2.5, 2.5, 7.5]));
 }
 
 #[test]
@@ -375,4 +375,25 @@ fn hash_is_stable_and_follows_values() {
     let mut c = a.clone();
     c.reward.weights.enemy = 100.000001;
     assert_ne!(c.hash(), h);
+}
+
+/// Every shipped scenario leaves room for its largest formation at every grid point: the ring of
+/// `control.max_group` slots keeps a UAV's surface more than the 0.5 m alert distance of the
+/// collision term from every wall (4x2 once put slots 0.2 m from one).
+#[test]
+fn every_scenario_fits_the_largest_formation_inside_the_walls() {
+    let mut names = vec![None];
+    names.extend(scenario_names().into_iter().map(Some));
+    for name in names {
+        let c = resolve(&Layers { scenario: name.map(|s| s.to_string()), ..Layers::default() }).unwrap();
+        let ring = rally::control::ring_radius(&c.control, c.control.max_group);
+        let h = c.arena.half_width;
+        for &v in c.targets.xs.iter().chain(&c.targets.ys) {
+            let gap = h - (v.abs() + ring + c.uav.radius);
+            assert!(
+                gap > 0.5,
+                "{name:?}: a slot around {v} m is {gap:.2} m from the wall (ring {ring:.2} m)"
+            );
+        }
+    }
 }

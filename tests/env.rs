@@ -3,11 +3,13 @@
 
 use rally::config::Config;
 use rally::control::ideal_shape;
-use rally::env::{EnvConfig, IdlePursuer, SwarmEnv, collision_penalty};
+use rally::env::{
+    EnvConfig, EpisodeReturn, IdlePursuer, Navigation, StepOutcome, SwarmEnv, collision_penalty,
+};
 use rally::math::{Vec2, vec2};
 use rally::policy::{Decision, make_policy, make_pursuer};
 use rally::runner::{EpisodeObserver, run_episode};
-use rally::world::PursuerKind;
+use rally::world::{CoverRule, DecayPer, PursuerKind};
 
 /// A quiet scene: no obstacles, pursuer parked, no repulsions, so bodies placed exactly on their
 /// slots with zero velocity stay put and every term can be computed by hand.
@@ -119,10 +121,10 @@ fn urgency_decays_only_under_a_valid_formation_and_resamples_to_an_inactive_poin
     form(&mut env, goal, 2);
     env.step(&mut IdlePursuer);
     assert_eq!(env.world().targets().active()[0].urgency, 1.0);
-    // Three agents on the triangle: one formation, -0.003 per step.
+    // Three agents on the triangle: one formation of 3 members, -3 x 0.003 per step.
     form(&mut env, goal, 3);
     let out = env.step(&mut IdlePursuer);
-    assert!((env.world().targets().active()[0].urgency - 0.997).abs() < 1e-12);
+    assert!((env.world().targets().active()[0].urgency - 0.991).abs() < 1e-12);
     assert_eq!(env.world().targets().active()[1].urgency, 1.0, "the other target is not covered");
     assert_eq!(out.completed, 0);
     // Distort the triangle beyond 1 m of Hausdorff error: no longer covering.
@@ -132,19 +134,136 @@ fn urgency_decays_only_under_a_valid_formation_and_resamples_to_an_inactive_poin
     env.step(&mut IdlePursuer);
     assert!(env.plan().groups.iter().any(|g| g.members.len() == 3), "still one group");
     assert_eq!(env.world().targets().active()[0].urgency, u);
-    // Back in shape, hold it until the target completes: 1 / 0.003 -> 334 covered steps in all.
+    // Back in shape, hold it until the target completes: 1 / 0.009 -> 112 covered steps in all.
     form(&mut env, goal, 3);
     let mut steps = 1;
     while env.step(&mut IdlePursuer).completed == 0 {
         steps += 1;
         assert!(steps < 400);
     }
-    assert_eq!(steps, 333, "0.997 left after the first covered step: 332.3 -> 333 more");
+    assert_eq!(steps, 111, "0.991 left after the first covered step: 110.1 -> 111 more");
     let fresh = env.world().targets().active()[0];
     assert_eq!(fresh.urgency, 1.0);
     assert_ne!(fresh.goal, goal);
     assert_ne!(fresh.goal, other, "resampled onto the other active target");
     assert_eq!(env.info().targets_completed, 1);
+}
+
+#[test]
+fn urgency_after_k_steps_of_a_formation_of_m_members_is_one_minus_w_d_m_k() {
+    for m in [3, 4] {
+        let mut env = SwarmEnv::new(quiet(m), 2);
+        let goal = active_goal(&env, 0);
+        form(&mut env, goal, m);
+        let mut k = 0;
+        loop {
+            k += 1;
+            let out = env.step(&mut IdlePursuer);
+            if out.completed > 0 {
+                break;
+            }
+            let want = (1.0 - 0.003 * m as f64 * k as f64).max(0.0);
+            assert!((env.world().targets().active()[0].urgency - want).abs() < 1e-9, "m = {m}, k = {k}");
+        }
+        // CIHRL Eq. 19: a formation of 4 finishes a target in ceil(1 / 0.012) = 84 steps, of 3 in 112.
+        assert_eq!(k, if m == 3 { 112 } else { 84 });
+        // Per formation instead (decay_per = "formation"): 334 steps whatever its size.
+        let mut cfg = quiet(m);
+        cfg.world.targets.decay_per = DecayPer::Formation;
+        let mut env = SwarmEnv::new(cfg, 2);
+        form(&mut env, goal, m);
+        let mut k = 1;
+        while env.step(&mut IdlePursuer).completed == 0 {
+            k += 1;
+        }
+        assert_eq!(k, 334);
+    }
+}
+
+#[test]
+fn coverage_follows_the_centroid_unless_every_member_must_be_near() {
+    // A triangle whose centroid is 2.5 m from the target: its far vertex is 3.3 m away.
+    for (rule, covers) in [(CoverRule::Centroid, true), (CoverRule::AllMembers, false)] {
+        let mut cfg = quiet(3);
+        cfg.world.targets.cover_rule = rule;
+        let mut env = SwarmEnv::new(cfg, 3);
+        let goal = active_goal(&env, 0);
+        let centre = env.goal_points()[goal];
+        let away = vec2(if centre.x > 0.0 { -2.5 } else { 2.5 }, 0.0);
+        env.set_goals(&[goal; 3]);
+        // The triangle's vertices are at angles 90, 210 and 330 deg; one of the lower two points away.
+        let shape: Vec<Vec2> = ideal_shape(3, 0.8).collect();
+        for (i, s) in shape.iter().enumerate() {
+            env.place_agent(i, centre + away + s, Vec2::zeros());
+        }
+        let far = (0..3).map(|i| (env.world().positions()[i] - centre).norm()).fold(0.0, f64::max);
+        assert!(far > 3.0, "a vertex is beyond 3 m: {far}");
+        let out = env.step(&mut IdlePursuer);
+        assert_eq!(out.terms.completion > 0.0, covers, "{rule:?}");
+        let u = env.world().targets().active()[0].urgency;
+        assert_eq!(u < 1.0, covers, "{rule:?}: urgency {u}");
+    }
+}
+
+#[test]
+fn the_formation_term_carries_the_lag_of_the_last_step() {
+    // An exact triangle has HD 0; with one vertex 0.4 m further out it has HD ~0.27.
+    let mut env = SwarmEnv::new(quiet(3), 3);
+    let goal = active_goal(&env, 0);
+    form(&mut env, goal, 3);
+    assert!(env.step(&mut IdlePursuer).terms.formation.abs() < 1e-9);
+    let c = env.goal_points()[goal];
+    let shape: Vec<Vec2> = ideal_shape(3, 0.8).collect();
+    let scene = |env: &mut SwarmEnv| {
+        for (i, s) in shape.iter().enumerate() {
+            env.place_agent(i, c + s * if i == 0 { 1.5 } else { 1.0 }, Vec2::zeros());
+        }
+    };
+    scene(&mut env);
+    let hd = {
+        let p = env.world().positions();
+        let centroid = (p[0] + p[1] + p[2]) / 3.0;
+        let rel: Vec<Vec2> = p.iter().map(|q| q - centroid).collect();
+        rally::math::hausdorff(&rel, &shape)
+    };
+    let f1 = env.step(&mut IdlePursuer).terms.formation;
+    scene(&mut env);
+    let f2 = env.step(&mut IdlePursuer).terms.formation;
+    // F(t) = HD(t) - 0.3 F(t-1), F before the distortion 0. The bodies move a little in one step
+    // (the PD pulls them to their slots), so HD is recomputed after each step within 2 cm.
+    assert!((f1 - hd).abs() < 0.02, "F1 = {f1}, HD = {hd}");
+    assert!((f2 - (hd - 0.3 * f1)).abs() < 0.02, "F2 = {f2}, want {}", hd - 0.3 * f1);
+    assert!(hd > 0.2, "HD = {hd}");
+}
+
+#[test]
+fn the_episode_return_is_the_per_step_sum_over_the_decision_interval() {
+    #[derive(Default)]
+    struct Sum(f64, usize);
+    impl EpisodeObserver for Sum {
+        fn on_step(&mut self, _env: &SwarmEnv, out: &StepOutcome) {
+            self.0 += out.reward;
+            self.1 += 1;
+        }
+    }
+    let cfg = Config::default();
+    let mut c = cfg.env();
+    c.episode.steps = 200;
+    let run = |c: &EnvConfig| {
+        let mut p = make_policy(&cfg.policy).unwrap();
+        let mut e = make_pursuer(&cfg.pursuer).unwrap();
+        let mut sum = Sum::default();
+        let r = run_episode(c, p.as_mut(), e.as_mut(), 4, &mut sum);
+        (r, sum)
+    };
+    let (r, sum) = run(&c);
+    assert_eq!(sum.1, 200);
+    assert!((r.reward - sum.0 / 50.0).abs() < 1e-9 * sum.0.abs(), "{} vs {}", r.reward, sum.0 / 50.0);
+    let w = &c.reward.weights;
+    assert!((r.terms.total(w) - r.reward).abs() < 1e-9 * r.reward.abs(), "components add up to the return");
+    c.reward.episode_return = EpisodeReturn::StepSum;
+    let (r2, sum2) = run(&c);
+    assert_eq!(r2.reward.to_bits(), sum2.0.to_bits());
 }
 
 #[test]
@@ -163,10 +282,10 @@ fn reward_components_match_hand_computed_values() {
     let out = env.step(&mut IdlePursuer);
     let t = out.terms;
     assert!(t.formation.abs() < 1e-9, "exact triangle: F = 0, got {}", t.formation);
-    // N: three agents 0.8 m from the goal, one at 6 m, urgency 1, over half width 10 m.
+    // N (own goal): three agents 0.8 m from the goal, one at 6 m, urgency 1, in metres.
     // Agent 3 is lone, so it moved one step towards the goal: 6 - 0.1 * v'.
     let d3 = (env.world().positions()[3] - centre).norm();
-    assert!((t.navigation - (3.0 * 0.8 + d3) / 10.0).abs() < 1e-9, "N = {}", t.navigation);
+    assert!((t.navigation - (3.0 * 0.8 + d3)).abs() < 1e-9, "N = {}", t.navigation);
     assert!((d3 - (6.0 - 0.1 * 0.3)).abs() < 1e-9, "from rest, v' = a_max dt = 0.3 m/s");
     // C: one covering formation of 3 with urgency 1 (urgency before this step's decay).
     assert!((t.completion - 3.0).abs() < 1e-12);
@@ -174,6 +293,24 @@ fn reward_components_match_hand_computed_values() {
     assert_eq!(t.collision, 0.0);
     let w = &env.config().reward.weights;
     assert!((out.reward - (-w.navigation * t.navigation + w.completion * 3.0)).abs() < 1e-9);
+    // N over every active target (CIHRL Eq. 16) on the same scene: every agent's urgency-weighted
+    // distance to both targets, on the post-step positions (where the terms are scored).
+    let mut cfg = env.config().clone();
+    cfg.reward.navigation = Navigation::AllTargets;
+    let mut all = SwarmEnv::new(cfg, 3);
+    all.set_goals(env.goals());
+    for (i, q) in env.world().positions().iter().enumerate() {
+        all.place_agent(i, *q, Vec2::zeros());
+    }
+    let targets = all.world().targets().active().to_vec();
+    let out = all.step(&mut IdlePursuer);
+    let want: f64 = all
+        .world()
+        .positions()
+        .iter()
+        .map(|q| targets.iter().map(|t| t.urgency * (q - t.position).norm()).sum::<f64>())
+        .sum();
+    assert!((out.terms.navigation - want).abs() < 1e-9, "N = {}, want {want}", out.terms.navigation);
 }
 
 #[test]
@@ -204,8 +341,29 @@ fn enemy_and_collision_terms_on_a_hand_built_scene() {
 }
 
 #[test]
-fn pursuer_is_observed_only_within_three_metres() {
-    let mut env = SwarmEnv::new(quiet(2), 4);
+fn the_enemy_is_in_every_observation_by_default() {
+    let mut cfg = quiet(2);
+    cfg.world.pursuer.kind = PursuerKind::Greedy;
+    let mut env = SwarmEnv::new(cfg, 4);
+    env.place_agent(0, vec2(0.0, 0.0), Vec2::zeros());
+    env.place_agent(1, vec2(-6.0, -6.0), Vec2::zeros());
+    env.place_pursuer(vec2(10.0 - 0.2, 0.0), vec2(-0.5, 0.0));
+    let o = env.observations();
+    let seen = o[0].pursuer.expect("the paper's o_i holds the enemy at 9.8 m");
+    assert_eq!(seen.position, vec2(9.8, 0.0));
+    assert_eq!(seen.velocity, vec2(-0.5, 0.0));
+    assert!(o[1].pursuer.is_some(), "and at 17.4 m");
+    // No pursuer: nothing to observe.
+    let env = SwarmEnv::new(quiet(1), 4);
+    assert!(env.observations()[0].pursuer.is_none());
+}
+
+#[test]
+fn with_an_enemy_range_the_pursuer_is_observed_only_within_it() {
+    let mut cfg = quiet(2);
+    cfg.world.pursuer.kind = PursuerKind::Greedy;
+    cfg.world.sensors.enemy_range = 3.0;
+    let mut env = SwarmEnv::new(cfg, 4);
     env.place_agent(0, vec2(0.0, 0.0), Vec2::zeros());
     env.place_agent(1, vec2(6.0, 6.0), Vec2::zeros());
     env.place_pursuer(vec2(2.99, 0.0), vec2(0.5, 0.0));

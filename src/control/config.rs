@@ -12,8 +12,9 @@ pub struct ControlConfig {
     /// Radius of the regular polygon the first ring of a formation sits on, in m. Default 0.8.
     pub formation_radius: Real,
     /// Smallest centre distance between neighbouring slots, in m: a ring grows beyond
-    /// `formation_radius` when its polygon would be tighter (7-8 members at 0.8 m). Default 0.7
-    /// (a 0.5 m free gap between 0.1 m discs, where the collision penalty K starts).
+    /// `formation_radius` when its polygon would be tighter (6-8 members at 0.8 m). Default 1.0:
+    /// an 0.8 m free gap between 0.1 m discs, clear of the 0.5 m where the collision penalty K
+    /// starts and of the safety filter's margin, with 0.3 m left for tracking error.
     pub min_slot_spacing: Real,
     /// Extra radius of each further ring when a group larger than `max_group` splits, in m. Default 0.8.
     pub ring_spacing: Real,
@@ -45,7 +46,7 @@ impl Default for ControlConfig {
     fn default() -> Self {
         Self {
             formation_radius: 0.8,
-            min_slot_spacing: 0.7,
+            min_slot_spacing: 1.0,
             ring_spacing: 0.8,
             max_group: 8,
             kp: 2.0,

@@ -286,12 +286,16 @@ mod tests {
         let mut inner = plan.groups[0].members.clone();
         inner.sort();
         assert_eq!(inner, vec![5, 6, 7, 8, 9, 10]);
-        assert!((plan.groups[1].radius - 1.6).abs() < 1e-12);
-        // Eight slots at 0.8 m would sit 0.61 m apart; the ring widens to keep 0.7 m.
+        // Five slots 1.0 m apart need a ring of 1 / (2 sin 36 deg) = 0.851 m; the second ring adds 0.8 m.
+        let r5 = 1.0 / (2.0 * (std::f64::consts::PI / 5.0).sin());
+        assert!((plan.groups[1].radius - (r5 + 0.8)).abs() < 1e-12);
+        // Eight slots at 0.8 m would sit 0.61 m apart; the ring widens to keep 1.0 m (1.307 m).
         let cfg = ControlConfig::default();
-        assert_eq!(ring_radius(&cfg, 6), 0.8);
+        assert_eq!(ring_radius(&cfg, 4), 0.8);
+        assert!((ring_radius(&cfg, 6) - 1.0).abs() < 1e-12);
         let r8 = ring_radius(&cfg, 8);
-        assert!((2.0 * r8 * (std::f64::consts::PI / 8.0).sin() - 0.7).abs() < 1e-12);
+        assert!((2.0 * r8 * (std::f64::consts::PI / 8.0).sin() - 1.0).abs() < 1e-12);
+        assert!((r8 - 1.3066).abs() < 1e-4);
         for g in &plan.groups {
             assert!(g.members.len() >= 3 && g.members.len() <= 8);
         }

@@ -39,7 +39,8 @@ pub struct SafetyConfig {
     pub enabled: bool,
     /// Constraints are added for bodies whose free gap is below this, in m. Default 2.0.
     pub range: Real,
-    /// Extra clearance the barriers keep beyond touching, in m. Default 0.05.
+    /// Extra clearance the barriers keep beyond touching, in m. Default 0.5: the alert distance
+    /// where the collision penalty K starts (CIHRL Eq. 22), so a filtered agent pays none.
     pub margin: Real,
     /// Barrier gain k0 on h, in 1/s^2 (k0 = lambda^2 puts both poles at -lambda). Default 4.0.
     pub k0: Real,
@@ -62,7 +63,7 @@ impl Default for SafetyConfig {
         Self {
             enabled: true,
             range: 2.0,
-            margin: 0.05,
+            margin: 0.5,
             k0: 4.0,
             k1: 4.0,
             avoid_pursuer: true,
@@ -86,8 +87,12 @@ pub struct SafetyStats {
     pub solves: usize,
     /// Agent-steps where the output differed from the nominal command by more than eps.
     pub interventions: usize,
-    /// Solves that were infeasible or failed (the agent braked instead).
+    /// Solves that were infeasible or failed even without the margin (the agent braked instead).
     pub infeasible: usize,
+    /// Solves infeasible with `margin` that succeeded when the barriers kept only touching
+    /// distance (the margin is a preference; contact is the hard limit).
+    #[serde(default)]
+    pub relaxed: usize,
     /// Non-finite nominal commands rejected to braking.
     pub invalid_commands: usize,
 }
@@ -152,7 +157,7 @@ impl SafetyFilter {
             self.stats.interventions += 1;
             return self.brake(v, a_max);
         }
-        self.collect(world, i, neighbours, pursuer_visible);
+        self.collect(world, i, neighbours, pursuer_visible, self.cfg.margin);
         let boxed = u_nom.x.abs() <= a_max && u_nom.y.abs() <= a_max;
         if boxed && self.rows.iter().all(|r| r.n.dot(&u_nom) >= r.rhs - 1e-12) {
             return u_nom;
@@ -175,12 +180,37 @@ impl SafetyFilter {
             }
         }
         self.stats.solves += 1;
+        let mut solved = self.solve_rows(u_nom, a_max);
+        if solved.is_none() && self.cfg.margin > 0.0 {
+            // Squeezed inside the margin (a narrow gap, a neighbour pressing): keep only the
+            // physical clearance rather than brake blindly.
+            self.collect(world, i, neighbours, pursuer_visible, 0.0);
+            solved = self.solve_rows(u_nom, a_max);
+            if solved.is_some() {
+                self.stats.relaxed += 1;
+            }
+        }
+        let u = match solved {
+            Some(u) => u,
+            None => {
+                self.stats.infeasible += 1;
+                self.brake(v, a_max)
+            }
+        };
+        if (u - u_nom).norm() > self.cfg.intervention_eps {
+            self.stats.interventions += 1;
+        }
+        u
+    }
+
+    /// The QP over the collected rows (the closest `max_rows` when there are more).
+    fn solve_rows(&mut self, u_nom: Vec2, a_max: Real) -> Option<Vec2> {
         let capacity = self.qp.capacity();
         if self.rows.len() > capacity {
             self.rows.sort_by(|a, b| a.gap.total_cmp(&b.gap));
         }
         // n . u >= rhs  <=>  (-n) . u <= -rhs
-        let solved = match self.cfg.solver {
+        match self.cfg.solver {
             QpSolver::Exact => {
                 self.halfplanes.clear();
                 self.halfplanes.extend(self.rows.iter().take(capacity).map(|r| (-r.n, -r.rhs)));
@@ -193,18 +223,7 @@ impl SafetyFilter {
                 }
                 self.qp.solve(u_nom, a_max).ok().map(|s| s.u)
             }
-        };
-        let u = match solved {
-            Some(u) => u,
-            None => {
-                self.stats.infeasible += 1;
-                self.brake(v, a_max)
-            }
-        };
-        if (u - u_nom).norm() > self.cfg.intervention_eps {
-            self.stats.interventions += 1;
         }
-        u
     }
 
     fn brake(&self, v: Vec2, a_max: Real) -> Vec2 {
@@ -221,13 +240,13 @@ impl SafetyFilter {
         Barrier { n, rhs, gap: h }
     }
 
-    fn collect(&mut self, world: &World, i: usize, neighbours: &[usize], pursuer_visible: bool) {
+    fn collect(&mut self, world: &World, i: usize, neighbours: &[usize], pursuer_visible: bool, m: Real) {
         self.rows.clear();
         let wc = world.config();
         let r = wc.uav.radius;
         let p = world.positions()[i];
         let v = world.velocities()[i];
-        let (m, range) = (self.cfg.margin, self.cfg.range);
+        let range = self.cfg.range;
         let mut rows = std::mem::take(&mut self.rows);
         let disc = |rows: &mut Vec<Barrier>, c: Vec2, vc: Vec2, reach: Real, share: Real| {
             let d_vec = p - c;

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, int_in, non_negative, positive};
+use crate::check::{Check, float_in, int_in, non_negative, positive};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::math::Real;
@@ -48,22 +48,61 @@ impl Default for RewardWeights {
     }
 }
 
+/// What the navigation term N measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Navigation {
+    /// CIHRL Eq. 16: N = sum_i sum_{T active} kappa_T |p_i - p_T|, every agent to every active target.
+    AllTargets,
+    /// N = sum_i kappa_{g_i} |p_i - p_{g_i}|, each agent to its own goal (inactive goals weigh
+    /// `inactive_goal_urgency`).
+    OwnGoal,
+}
+
+/// How the per-step rewards of an episode add up to its return.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EpisodeReturn {
+    /// The sum over the decision windows of each window's mean per-step reward (the papers'
+    /// high-level return; with full windows, the per-step sum / `decision_interval`).
+    WindowMean,
+    /// The sum of every step's reward.
+    StepSum,
+}
+
 /// The `[reward]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
     /// Component weights (the paper's table).
     pub weights: RewardWeights,
-    /// E counts agents closer than this to the pursuer, in m; also the "under threat" radius. Default 2.0.
+    /// E counts agents closer than this to the pursuer, in m (CIHRL Eq. 20); also the "in danger"
+    /// radius of `threat_time`. Default 2.0.
     pub enemy_radius: Real,
-    /// Urgency used in N for an agent whose goal is not an active target. Default 1.0
+    /// The navigation term. Default `own-goal`, chosen by measurement (README, "The reward
+    /// scale"); `all-targets` is CIHRL Eq. 16.
+    pub navigation: Navigation,
+    /// Urgency used by `own-goal` navigation for a goal that is not an active target. Default 1.0
     /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
     pub inactive_goal_urgency: Real,
+    /// Formation lag w_l of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1): the step's
+    /// formation term is F(t) = sum_k HD_k(t) - w_l F(t-1). In [0, 1); 0 = no lag. Default 0.3.
+    pub formation_lag: Real,
+    /// How the episode return (results' `reward` and components) sums the steps. Default
+    /// `window-mean`.
+    pub episode_return: EpisodeReturn,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { weights: RewardWeights::default(), enemy_radius: 2.0, inactive_goal_urgency: 1.0 }
+        Self {
+            weights: RewardWeights::default(),
+            enemy_radius: 2.0,
+            navigation: Navigation::OwnGoal,
+            inactive_goal_urgency: 1.0,
+            formation_lag: 0.3,
+            episode_return: EpisodeReturn::WindowMean,
+        }
     }
 }
 
@@ -103,6 +142,7 @@ impl RewardConfig {
         non_negative("weights.enemy", w.enemy)?;
         non_negative("weights.collision", w.collision)?;
         positive("enemy_radius", self.enemy_radius)?;
-        non_negative("inactive_goal_urgency", self.inactive_goal_urgency)
+        non_negative("inactive_goal_urgency", self.inactive_goal_urgency)?;
+        float_in("formation_lag", self.formation_lag, 0.0, 1.0, true)
     }
 }

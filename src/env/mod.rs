@@ -4,15 +4,18 @@
 //! Rank 4: uses `world`, `dynamics` and `control`.
 
 mod config;
+mod episode_return;
 mod observation;
 mod pursuer;
 mod reward;
 mod swarm_env;
 
-pub use config::{EnvConfig, EpisodeConfig, RewardConfig, RewardWeights};
+pub use config::{EnvConfig, EpisodeConfig, EpisodeReturn, Navigation, RewardConfig, RewardWeights};
+pub use episode_return::ReturnAccumulator;
 pub use observation::{EpisodeInfo, Observation, PursuerSighting};
 pub use pursuer::{GreedyPursuer, IdlePursuer, PursuerPolicy, PursuerView};
 pub use reward::{
-    RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, navigation_term,
+    RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, lagged_formation,
+    navigation_all_targets, navigation_own_goal,
 };
 pub use swarm_env::{StepOutcome, SwarmEnv};

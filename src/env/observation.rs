@@ -7,7 +7,7 @@ use crate::dynamics::LowLevelMetrics;
 use crate::math::{Real, Vec2};
 use crate::world::{GoalId, Target};
 
-/// The pursuer as an agent sees it (only within the observation radius).
+/// The pursuer as an agent sees it (always, or within `sensors.enemy_range` when that is set).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PursuerSighting {
     /// Position, in m.
@@ -25,7 +25,7 @@ pub struct Observation {
     pub position: Vec2,
     /// Own velocity, in m/s.
     pub velocity: Vec2,
-    /// The pursuer, when within the observation radius; `None` means unseen.
+    /// The pursuer, when in the observation (see [`PursuerSighting`]); `None` means unseen.
     pub pursuer: Option<PursuerSighting>,
     /// All active targets with their urgency (known to every agent, as in the paper).
     pub targets: Vec<Target>,
@@ -60,6 +60,13 @@ pub struct EpisodeInfo {
     pub safety: SafetyStats,
     /// The low layer's figures (max tilt, altitude error, acceleration tracking; zero for the point mass).
     pub low_level: LowLevelMetrics,
-    /// Agent-seconds spent within the pursuer's enemy radius, in s.
+    /// Agent-seconds spent within the pursuer's enemy radius (in danger), in s.
     pub threat_time: Real,
+    /// Agent-seconds spent in a stable formation (a group of >= `targets.min_members` whose
+    /// Hausdorff error is below `targets.max_formation_error`), in s.
+    #[serde(default)]
+    pub formation_time: Real,
+    /// UAVs that touched an obstacle, a wall or another UAV at least once.
+    #[serde(default)]
+    pub collided_uavs: usize,
 }

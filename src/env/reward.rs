@@ -1,4 +1,5 @@
-//! The per-step reward components F, N, C, E, K (all >= 0) and their weighted total.
+//! The per-step reward components F, N, C, E, K and their weighted total, as CIHRL defines them
+//! (TNNLS 2025, Appendix A, Eqs. 15-22), which RALLY adopts.
 //!
 //! Each term is a pure function of the quantities it is defined on, so tests can check it on a
 //! hand-built scene; [`crate::env::SwarmEnv`] gathers those quantities every step.
@@ -6,17 +7,20 @@
 use serde::{Deserialize, Serialize};
 
 use crate::math::{Real, Vec2};
+use crate::world::Target;
 
 use super::config::RewardWeights;
 
 /// The five reward components of one step (or their sums over an episode).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RewardTerms {
-    /// Formation F: sum over formations of the Hausdorff distance to the ideal shape, in m.
+    /// Formation F: sum over formations of the Hausdorff distance to the ideal shape, in m, less
+    /// the formation lag times the previous step's F (Eq. 15).
     pub formation: Real,
-    /// Navigation N: sum over agents of urgency x distance to goal / arena half width.
+    /// Navigation N: urgency-weighted distances in m, every agent to every active target (Eq. 16)
+    /// or each agent to its own goal.
     pub navigation: Real,
-    /// Completion C: sum over covered targets of urgency x covering members.
+    /// Completion C: sum over targets of urgency x the members of the formations covering it (Eq. 17-18).
     pub completion: Real,
     /// Enemy E: sum over agents of max(enemy_radius - distance to pursuer, 0), in m.
     pub enemy: Real,
@@ -40,11 +44,45 @@ impl RewardTerms {
         self.enemy += o.enemy;
         self.collision += o.collision;
     }
+
+    /// Every component times its weight (all >= 0 for non-negative components).
+    pub fn weighted(&self, w: &RewardWeights) -> RewardTerms {
+        RewardTerms {
+            formation: w.formation * self.formation,
+            navigation: w.navigation * self.navigation,
+            completion: w.completion * self.completion,
+            enemy: w.enemy * self.enemy,
+            collision: w.collision * self.collision,
+        }
+    }
+
+    /// Every component times `s`.
+    pub fn scaled(&self, s: Real) -> RewardTerms {
+        RewardTerms {
+            formation: self.formation * s,
+            navigation: self.navigation * s,
+            completion: self.completion * s,
+            enemy: self.enemy * s,
+            collision: self.collision * s,
+        }
+    }
 }
 
-/// N = sum_i kappa_{g_i} |p_i - p_{g_i}| / half_width, where `urgency[i]` is kappa of agent i's goal.
-pub fn navigation_term(positions: &[Vec2], goal_points: &[Vec2], urgency: &[Real], half_width: Real) -> Real {
-    positions.iter().zip(goal_points).zip(urgency).map(|((p, g), k)| k * (p - g).norm() / half_width).sum()
+/// N of CIHRL Eq. 16: sum_i sum_T kappa_T |p_i - p_T| over the active targets, in m.
+pub fn navigation_all_targets(positions: &[Vec2], targets: &[Target]) -> Real {
+    positions.iter().map(|p| targets.iter().map(|t| t.urgency * (p - t.position).norm()).sum::<Real>()).sum()
+}
+
+/// N to the own goal: sum_i kappa_{g_i} |p_i - p_{g_i}|, in m, where `urgency[i]` is kappa of
+/// agent i's goal.
+pub fn navigation_own_goal(positions: &[Vec2], goal_points: &[Vec2], urgency: &[Real]) -> Real {
+    positions.iter().zip(goal_points).zip(urgency).map(|((p, g), k)| k * (p - g).norm()).sum()
+}
+
+/// F of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1) with F = -R_f: `hausdorff_sum - lag *
+/// previous`, where `previous` is F(t-1) (0 at the first step).
+pub fn lagged_formation(hausdorff_sum: Real, previous: Real, lag: Real) -> Real {
+    hausdorff_sum - lag * previous
 }
 
 /// E = sum_i max(radius - |p_i - p_e|, 0).
@@ -100,7 +138,33 @@ mod tests {
     fn navigation_and_enemy_by_hand() {
         let p = [vec2(3.0, 4.0), vec2(0.0, 0.0)];
         let g = [vec2(0.0, 0.0), vec2(0.0, 0.0)];
-        assert!((navigation_term(&p, &g, &[0.5, 1.0], 10.0) - 0.25).abs() < 1e-12);
+        // 0.5 x 5 m + 1.0 x 0 m.
+        assert!((navigation_own_goal(&p, &g, &[0.5, 1.0]) - 2.5).abs() < 1e-12);
         assert!((enemy_term(&p, vec2(0.0, 1.5), 2.0) - 0.5).abs() < 1e-12);
+        // Two targets at (0, 0) with urgency 0.5 and at (3, 0) with urgency 1: agent 0 is 5 m and
+        // 4 m away, agent 1 is 0 m and 3 m away: 0.5 x 5 + 4 + 0 + 3 = 9.5.
+        let t = [
+            Target { goal: 0, position: vec2(0.0, 0.0), urgency: 0.5 },
+            Target { goal: 1, position: vec2(3.0, 0.0), urgency: 1.0 },
+        ];
+        assert!((navigation_all_targets(&p, &t) - 9.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_formation_lag_subtracts_a_share_of_the_last_step() {
+        // HD sums 1.0, 1.0, 0.2 with w_l = 0.3: F = 1.0, 1.0 - 0.3 = 0.7, 0.2 - 0.21 = -0.01.
+        let f1 = lagged_formation(1.0, 0.0, 0.3);
+        let f2 = lagged_formation(1.0, f1, 0.3);
+        let f3 = lagged_formation(0.2, f2, 0.3);
+        assert_eq!(f1, 1.0);
+        assert!((f2 - 0.7).abs() < 1e-12);
+        assert!((f3 + 0.01).abs() < 1e-12);
+        // A constant HD sum h settles at h / (1 + w_l).
+        let mut f = 0.0;
+        for _ in 0..200 {
+            f = lagged_formation(1.3, f, 0.3);
+        }
+        assert!((f - 1.0).abs() < 1e-12);
+        assert_eq!(lagged_formation(0.8, 5.0, 0.0), 0.8);
     }
 }

@@ -9,12 +9,16 @@
 use crate::control::{FormationPlan, Planner, SafetyFilter, ideal_shape, nominal_command};
 use crate::dynamics::{LowLevel, LowLevelMetrics, PointMass, make_low_level};
 use crate::math::{Real, Vec2, centroid, hausdorff};
-use crate::world::{BodyKind, GoalId, PursuerKind, World};
+use crate::world::{BodyKind, CoverRule, DecayPer, GoalId, PursuerKind, World};
 
 use super::config::EnvConfig;
+use super::config::Navigation;
 use super::observation::{EpisodeInfo, Observation, PursuerSighting};
 use super::pursuer::{PursuerPolicy, PursuerView};
-use super::reward::{RewardTerms, collision_term, completion_term, enemy_term, navigation_term};
+use super::reward::{
+    RewardTerms, collision_term, completion_term, enemy_term, lagged_formation, navigation_all_targets,
+    navigation_own_goal,
+};
 
 /// What one step returns.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -51,6 +55,10 @@ pub struct SwarmEnv {
     covers: Vec<(Real, usize)>,
     rel: Vec<Vec2>,
     ideal: Vec<Vec2>,
+    /// F of the previous step (the formation lag's memory; 0 before the first step).
+    last_formation: Real,
+    /// Which agents have touched an obstacle, wall or UAV this episode.
+    collided: Vec<bool>,
 }
 
 impl SwarmEnv {
@@ -80,6 +88,8 @@ impl SwarmEnv {
             covers: Vec::new(),
             rel: Vec::new(),
             ideal: Vec::new(),
+            last_formation: 0.0,
+            collided: Vec::new(),
         };
         env.reset(seed);
         env
@@ -107,6 +117,8 @@ impl SwarmEnv {
             })
             .collect();
         self.neighbours = vec![Vec::new(); n];
+        self.last_formation = 0.0;
+        self.collided = vec![false; n];
         self.safety.reset_stats();
         self.info = EpisodeInfo {
             min_separation: self.cfg.world.comm.radius,
@@ -230,10 +242,18 @@ impl SwarmEnv {
         &self.info
     }
 
-    /// Whether agent `i` currently sees the pursuer (strictly within the observation radius).
+    /// Whether agent `i` currently has the pursuer in its observation: always when
+    /// `sensors.enemy_range` is 0 (the paper's o_i), else strictly within that range; never when
+    /// there is no pursuer.
     pub fn sees_pursuer(&self, i: usize) -> bool {
-        let r = self.cfg.world.sensors.obs_radius;
-        self.world.positions().get(i).is_some_and(|p| (p - self.world.pursuer_position()).norm() < r)
+        if self.cfg.world.pursuer.kind == PursuerKind::None {
+            return false;
+        }
+        let r = self.cfg.world.sensors.enemy_range;
+        self.world
+            .positions()
+            .get(i)
+            .is_some_and(|p| r == 0.0 || (p - self.world.pursuer_position()).norm() < r)
     }
 
     /// Fills `out` with agent `i`'s observation o_i.
@@ -382,11 +402,13 @@ impl SwarmEnv {
         let r = wc.uav.radius;
         let mut terms = RewardTerms::default();
 
-        // Formations: groups of at least min_members; F and coverage.
+        // Formations: groups of at least min_members; F (Eq. 15) and coverage (Eq. 17-19).
         let active = self.world.targets().active();
         self.covering.clear();
         self.covering.resize(active.len(), 0);
         self.covers.clear();
+        let mut hausdorff_sum = 0.0;
+        let mut in_formation = 0;
         for g in &self.planner.current().groups {
             if g.members.len() < tc.min_members {
                 continue;
@@ -397,28 +419,48 @@ impl SwarmEnv {
             self.ideal.clear();
             self.ideal.extend(ideal_shape(g.members.len(), g.radius));
             let err = hausdorff(&self.rel, &self.ideal);
-            terms.formation += err;
+            hausdorff_sum += err;
             if err >= tc.max_formation_error {
                 continue;
             }
+            in_formation += g.members.len();
+            let n = g.members.len();
+            let count = match tc.decay_per {
+                DecayPer::Member => n,
+                DecayPer::Formation => 1,
+            };
             for (k, t) in active.iter().enumerate() {
-                if g.members.iter().all(|&a| (positions[a] - t.position).norm() <= tc.cover_radius) {
-                    self.covering[k] += 1;
-                    self.covers.push((t.urgency, g.members.len()));
+                let covers = match tc.cover_rule {
+                    CoverRule::Centroid => (c - t.position).norm() <= tc.cover_radius,
+                    CoverRule::AllMembers => {
+                        g.members.iter().all(|&a| (positions[a] - t.position).norm() <= tc.cover_radius)
+                    }
+                };
+                if covers {
+                    self.covering[k] += count;
+                    self.covers.push((t.urgency, n));
                 }
             }
         }
+        terms.formation = lagged_formation(hausdorff_sum, self.last_formation, self.cfg.reward.formation_lag);
+        self.last_formation = terms.formation;
         terms.completion = completion_term(&self.covers);
+        self.info.formation_time += in_formation as Real * self.cfg.episode.dt;
 
-        // Navigation, with each agent's goal urgency (inactive goals use the configured value).
-        let grid = self.world.targets().grid();
-        self.goal_points.clear();
-        self.goal_points.extend(self.goals.iter().map(|&g| grid[g]));
-        self.urgency.clear();
-        let inactive = self.cfg.reward.inactive_goal_urgency;
-        self.urgency
-            .extend(self.goals.iter().map(|&g| self.world.targets().urgency_of(g).unwrap_or(inactive)));
-        terms.navigation = navigation_term(positions, &self.goal_points, &self.urgency, wc.arena.half_width);
+        // Navigation (Eq. 16): every agent to every active target, or each to its own goal.
+        terms.navigation = match self.cfg.reward.navigation {
+            Navigation::AllTargets => navigation_all_targets(positions, active),
+            Navigation::OwnGoal => {
+                let grid = self.world.targets().grid();
+                self.goal_points.clear();
+                self.goal_points.extend(self.goals.iter().map(|&g| grid[g]));
+                self.urgency.clear();
+                let inactive = self.cfg.reward.inactive_goal_urgency;
+                let targets = self.world.targets();
+                self.urgency.extend(self.goals.iter().map(|&g| targets.urgency_of(g).unwrap_or(inactive)));
+                navigation_own_goal(positions, &self.goal_points, &self.urgency)
+            }
+        };
 
         // Enemy interference and threat time.
         let pe = self.world.pursuer_position();
@@ -448,10 +490,21 @@ impl SwarmEnv {
                 (BodyKind::Uav(_), BodyKind::Pursuer) | (BodyKind::Pursuer, BodyKind::Uav(_)) => {
                     self.info.pursuer_contacts += 1
                 }
-                (BodyKind::Uav(_), _) | (_, BodyKind::Uav(_)) => self.info.collisions += 1,
+                (BodyKind::Uav(a), other) | (other, BodyKind::Uav(a)) => {
+                    self.info.collisions += 1;
+                    for i in [Some(a), if let BodyKind::Uav(b) = other { Some(b) } else { None }]
+                        .into_iter()
+                        .flatten()
+                    {
+                        if let Some(c) = self.collided.get_mut(i) {
+                            *c = true;
+                        }
+                    }
+                }
                 _ => {}
             }
         }
+        self.info.collided_uavs = self.collided.iter().filter(|&&c| c).count();
 
         self.info.coverage_steps += self.covering.iter().filter(|&&c| c > 0).count();
         let completed = self.world.targets_mut().apply_coverage(&self.covering);

@@ -64,7 +64,7 @@ pub struct RmixConfig {
     /// Gradient updates after every training episode (once the buffer holds a batch). Default 8.
     pub updates_per_episode: usize,
     /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
-    /// step are O(10^4)). Default 1e-4.
+    /// step are O(10^2) under the default `window-mean` return). Default 0.01.
     pub reward_scale: f64,
     /// The agent network.
     pub agent: QNetConfig,
@@ -93,7 +93,7 @@ impl Default for RmixConfig {
             test_interval: 3_000,
             test_nepisode: 8,
             updates_per_episode: 8,
-            reward_scale: 1e-4,
+            reward_scale: 0.01,
             agent: QNetConfig::default(),
         }
     }

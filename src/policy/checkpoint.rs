@@ -73,11 +73,7 @@ pub fn run_spec(kind: ActionKind, env: &EnvConfig, roles: usize, agent_id: bool)
 
 /// The observation scales of `env`.
 pub fn run_scale(env: &EnvConfig) -> FeatureScale {
-    FeatureScale {
-        half_width: env.world.arena.half_width,
-        obs_radius: env.world.sensors.obs_radius,
-        ray_range: env.world.sensors.ray_range,
-    }
+    FeatureScale { half_width: env.world.arena.half_width, ray_range: env.world.sensors.ray_range }
 }
 
 /// The section of a checkpoint's config that holds the trainer of `kind`.

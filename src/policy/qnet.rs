@@ -4,8 +4,8 @@
 //! too —, actions = roles) and CIHRL's goal network (extra = one-hot of the own current goal and
 //! the histogram of the neighbours' goals, actions = the goals of G).
 //!
-//! Features are scaled to about [-1, 1]: positions per arena half width, relative positions of
-//! the pursuer per observation radius, rays per ray range. Only o_i and messages from agents in
+//! Features are scaled to about [-1, 1]: positions and the relative positions of the pursuer and
+//! the targets per arena half width, rays per ray range. Only o_i and messages from agents in
 //! reach enter, so the network is decentralised as the paper's agent network.
 
 use serde::{Deserialize, Serialize};
@@ -63,10 +63,8 @@ pub struct FeatureSpec {
 /// Scales of the observation, from the config.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FeatureScale {
-    /// Arena half width, in m.
+    /// Arena half width, in m (positions, and the pursuer's and targets' relative positions).
     pub half_width: f64,
-    /// Observation radius, in m.
-    pub obs_radius: f64,
     /// Ray range, in m.
     pub ray_range: f64,
 }
@@ -98,7 +96,7 @@ impl FeatureSpec {
         out.extend([o.velocity.x as f32, o.velocity.y as f32]);
         match &o.pursuer {
             Some(e) => {
-                let d = (e.position - o.position) / scale.obs_radius;
+                let d = (e.position - o.position) / h;
                 out.extend([1.0, d.x as f32, d.y as f32, e.velocity.x as f32, e.velocity.y as f32]);
             }
             None => out.extend([0.0; 5]),
@@ -202,7 +200,7 @@ mod tests {
             goal: 1,
             neighbours: vec![0, 2],
         };
-        let scale = FeatureScale { half_width: 10.0, obs_radius: 3.0, ray_range: 3.0 };
+        let scale = FeatureScale { half_width: 10.0, ray_range: 3.0 };
         let mut out = Vec::new();
         spec(ActionKind::Roles).encode(&o, &scale, 2, &[0, 0, 2], &mut out);
         let want = [
@@ -211,10 +209,10 @@ mod tests {
             0.5,
             0.0, // own
             1.0,
-            0.5,
+            0.15,
             0.0,
             0.0,
-            0.25, // pursuer 1.5 m east of it, seen
+            0.25, // pursuer 1.5 m east of it (per half width 10 m), seen
             -0.5,
             1.0,
             0.5,

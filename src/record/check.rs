@@ -1,15 +1,16 @@
 //! Re-checking a log: the episode totals recomputed from `/state` (and `/decision`) must equal
 //! the totals recorded in the `/episode` end message, exactly.
 //!
-//! Exact is the right bar: the runner sums the per-step values in step order, the log holds
-//! each value in its shortest round-trip form, and the sums here run in the same order, so any
-//! difference is a real one (a lost, duplicated or altered message). Besides the sums, every
+//! Exact is the right bar: the runner sums the per-step values in step order (into the episode
+//! return of the log's `reward.episode_return`), the log holds each value in its shortest
+//! round-trip form, and the sums here run in the same order through the same
+//! [`ReturnAccumulator`], so any difference is a real one (a lost, duplicated or altered message). Besides the sums, every
 //! step's R is recomputed from its components with the recorded weights and the environment's
 //! own formula.
 
 use serde::Serialize;
 
-use crate::env::RewardTerms;
+use crate::env::{EpisodeReturn, ReturnAccumulator, RewardTerms};
 use crate::math::Real;
 
 use super::messages::EpisodeEnd;
@@ -20,9 +21,9 @@ use super::reader::EpisodeLog;
 pub struct Recomputed {
     /// `/state` messages (= steps).
     pub steps: usize,
-    /// Sum of the steps' R.
+    /// The steps' R added up as the episode return.
     pub reward: Real,
-    /// Sums of the steps' components.
+    /// The steps' components added up the same way.
     pub terms: RewardTerms,
     /// Sum of the steps' completed targets.
     pub targets_completed: usize,
@@ -72,19 +73,31 @@ impl Check {
 /// Sums a log's messages in step order.
 pub fn recompute(log: &EpisodeLog) -> Recomputed {
     let mut r = Recomputed { steps: log.states.len(), ..Recomputed::default() };
+    let mut ret = ReturnAccumulator::new(return_rule(log), log.start.decision_interval);
     for s in &log.states {
-        r.reward += s.reward.total;
-        r.terms.add(&s.reward.terms());
+        ret.push(s.reward.total, &s.reward.terms());
         r.targets_completed += s.events.completed;
         r.coverage_steps += s.events.covered;
         r.collisions += s.events.collisions;
         r.pursuer_contacts += s.events.pursuer_contacts;
     }
+    (r.reward, r.terms) = ret.totals();
     let mut rounds: Vec<usize> = log.decisions.iter().map(|d| d.round).collect();
     rounds.dedup();
     r.decisions = rounds.len();
     r.goal_changes = log.decisions.iter().filter(|d| d.goal != d.intent).count();
     r
+}
+
+/// How the log's run added up its episode return: its config's `reward.episode_return`; logs
+/// written before that key summed every step.
+fn return_rule(log: &EpisodeLog) -> EpisodeReturn {
+    log.start
+        .config
+        .get("reward")
+        .and_then(|r| r.get("episode_return"))
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or(EpisodeReturn::StepSum)
 }
 
 /// Re-checks `log`: per-step consistency always, the totals when the log has them.

@@ -2,7 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvConfig, EpisodeInfo, PursuerPolicy, RewardTerms, StepOutcome, SwarmEnv};
+use crate::env::{
+    EnvConfig, EpisodeInfo, PursuerPolicy, ReturnAccumulator, RewardTerms, StepOutcome, SwarmEnv,
+};
 use crate::llm::{CallTrace, LlmStats};
 use crate::math::Real;
 use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
@@ -36,10 +38,17 @@ impl EpisodeObserver for () {}
 pub struct EpisodeResult {
     /// Episode seed.
     pub seed: u64,
-    /// Sum of the weighted reward R over the episode.
+    /// The episode return: the weighted reward R added up as `reward.episode_return` says (by
+    /// default the sum over the decision windows of each window's mean).
     pub reward: Real,
-    /// Sums of each reward component over the episode.
+    /// Each reward component added up the same way.
     pub terms: RewardTerms,
+    /// Each component times its weight (all >= 0: the return is `completion` minus the rest).
+    #[serde(default)]
+    pub weighted: RewardTerms,
+    /// Number of UAVs.
+    #[serde(default)]
+    pub agents: usize,
     /// The environment's statistics.
     pub info: EpisodeInfo,
     /// Decision rounds taken.
@@ -63,12 +72,15 @@ pub fn run_episode(
     let mut env = SwarmEnv::new(cfg.clone(), seed);
     policy.reset(seed);
     pursuer.reset(seed);
-    let mut result = EpisodeResult { seed, ..EpisodeResult::default() };
+    let mut result = EpisodeResult { seed, agents: env.num_agents(), ..EpisodeResult::default() };
     observer.on_start(&env);
     let mut state = Vec::new();
     let mut goals = Vec::new();
+    let mut ret = ReturnAccumulator::new(cfg.reward.episode_return, cfg.episode.decision_interval);
     while !env.done() {
         if !observer.keep_going() {
+            (result.reward, result.terms) = ret.totals();
+            result.weighted = result.terms.weighted(&cfg.reward.weights);
             return result;
         }
         if env.decision_due() {
@@ -97,10 +109,11 @@ pub fn run_episode(
             env.set_goals(&goals);
         }
         let out = env.step(pursuer);
-        result.reward += out.reward;
-        result.terms.add(&out.terms);
+        ret.push(out.reward, &out.terms);
         observer.on_step(&env, &out);
     }
+    (result.reward, result.terms) = ret.totals();
+    result.weighted = result.terms.weighted(&cfg.reward.weights);
     result.info = env.info().clone();
     if let Some(stats) = policy.llm_stats() {
         result.llm = stats.clone();

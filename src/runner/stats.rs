@@ -11,12 +11,21 @@ use super::episode::EpisodeResult;
 
 /// The metrics summarised for every evaluation, in table order, with what each one is.
 pub const METRICS: &[(&str, &str)] = &[
-    ("reward", "total weighted reward R, summed over the episode"),
-    ("formation", "formation term F, episode sum"),
-    ("navigation", "navigation term N, episode sum"),
-    ("completion", "completion term C, episode sum"),
-    ("enemy", "enemy term E, episode sum"),
-    ("collision", "collision term K, episode sum"),
+    (
+        "reward",
+        "the episode return: weighted reward R, summed over the decision windows of each window's mean step (reward.episode_return)",
+    ),
+    ("reward_per_agent", "the return per UAV, reward / N (CIHRL's R_H / N)"),
+    ("formation", "formation term F, summed as the return (>= 0)"),
+    ("navigation", "navigation term N, in m, summed as the return"),
+    ("completion", "completion term C, summed as the return"),
+    ("enemy", "enemy term E, in m, summed as the return"),
+    ("collision", "collision term K, summed as the return"),
+    ("r_formation", "the formation part of the return, -w_f F"),
+    ("r_navigation", "the navigation part of the return, -w_n N (CIHRL's R_n)"),
+    ("r_completion", "the completion part of the return, +w_tc C (CIHRL's R_t)"),
+    ("r_enemy", "the enemy part of the return, -w_e E (CIHRL's R_e)"),
+    ("r_collision", "the collision part of the return, -w_c K"),
     ("targets_completed", "targets whose urgency reached 0"),
     ("coverage_steps", "target-steps with an active target covered"),
     ("collisions", "UAV contacts with obstacles, walls or UAVs"),
@@ -24,7 +33,13 @@ pub const METRICS: &[(&str, &str)] = &[
     ("min_separation", "smallest UAV-UAV centre distance, in m"),
     ("min_obstacle_gap", "smallest UAV-obstacle free distance, in m"),
     ("min_wall_gap", "smallest UAV-wall free distance, in m"),
-    ("threat_time", "agent-seconds within the pursuer's enemy radius, in s"),
+    ("threat_time", "agent-seconds within the pursuer's enemy radius, summed over the UAVs, in s"),
+    ("danger_time", "seconds per UAV within the pursuer's enemy radius, threat_time / N (CIHRL's E), in s"),
+    (
+        "formation_time",
+        "seconds per UAV in a stable formation (>= C_min members, Hausdorff error < 1 m), in s",
+    ),
+    ("collision_probability", "share of the UAVs that touched an obstacle, wall or UAV at least once"),
     ("goal_changes", "final goals that differed from the initial intent"),
     ("interventions", "agent-steps where the safety filter changed the command"),
     ("qp_solves", "agent-steps where clarabel solved the safety QP"),
@@ -44,13 +59,21 @@ pub const METRICS: &[(&str, &str)] = &[
 
 /// The value of every metric of [`METRICS`] for one episode, in the same order.
 pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
+    // Per-UAV figures of a result without its agent count (files of older versions) stay finite.
+    let n = r.agents.max(1) as f64;
     [
         r.reward,
+        r.reward / n,
         r.terms.formation,
         r.terms.navigation,
         r.terms.completion,
         r.terms.enemy,
         r.terms.collision,
+        -r.weighted.formation,
+        -r.weighted.navigation,
+        r.weighted.completion,
+        -r.weighted.enemy,
+        -r.weighted.collision,
         r.info.targets_completed as f64,
         r.info.coverage_steps as f64,
         r.info.collisions as f64,
@@ -59,6 +82,9 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
         r.info.min_obstacle_gap,
         r.info.min_wall_gap,
         r.info.threat_time,
+        r.info.threat_time / n,
+        r.info.formation_time / n,
+        r.info.collided_uavs as f64 / n,
         r.goal_changes as f64,
         r.info.safety.interventions as f64,
         r.info.safety.solves as f64,

@@ -3,9 +3,10 @@
 //!
 //! [`TransitionCollector`] is an [`EpisodeObserver`]: at every decision round it encodes each
 //! agent's features (the same the policy saw: o_i and g'_i, or for CIHRL its goal and its
-//! neighbours' goals), its action (role or goal) and the global state s; it sums the reward of the
-//! steps until the next round, which closes the transition with s' (the episode's end closes the
-//! last one with done).
+//! neighbours' goals), its action (role or goal) and the global state s; its reward is the round's
+//! share of the episode return (the mean step reward until the next round under `window-mean`,
+//! their sum under `step-sum`), and the next round closes the transition with s' (the episode's
+//! end closes the last one with done).
 //!
 //! [`offline_transitions`] turns an episode log (`eval --record`, `collect-gpt`) into transitions
 //! by re-simulating it: the log holds the seed, the resolved config and every agent's role,
@@ -19,7 +20,7 @@ use anyhow::{Context, bail};
 
 use crate::config::Config;
 use crate::decision::Role;
-use crate::env::{StepOutcome, SwarmEnv};
+use crate::env::{EpisodeReturn, StepOutcome, SwarmEnv};
 use crate::learn::Transition;
 use crate::policy::{
     ActionKind, Decision, DecisionContext, FeatureScale, FeatureSpec, HighLevelPolicy, PursuerFactory,
@@ -38,6 +39,8 @@ pub struct TransitionCollector {
     reward_scale: f64,
     pending: Option<(Transition, bool)>,
     reward: f64,
+    steps: usize,
+    window_mean: bool,
     /// The finished transitions, in order.
     pub transitions: Vec<Transition>,
     /// Rounds whose action could not be stored (a role outside the role set).
@@ -56,6 +59,8 @@ impl TransitionCollector {
             reward_scale,
             pending: None,
             reward: 0.0,
+            steps: 0,
+            window_mean: true,
             transitions: Vec::new(),
             skipped: 0,
         }
@@ -63,7 +68,9 @@ impl TransitionCollector {
 
     fn close(&mut self, next: Option<(&[f32], &[f32])>) {
         if let Some((mut t, valid)) = self.pending.take() {
-            t.reward = (self.reward * self.reward_scale) as f32;
+            // The round's share of the episode return: its mean step under `window-mean`.
+            let r = if self.window_mean { self.reward / self.steps.max(1) as f64 } else { self.reward };
+            t.reward = (r * self.reward_scale) as f32;
             t.done = next.is_none();
             if let Some((s, f)) = next {
                 t.next_state = s.to_vec();
@@ -76,6 +83,7 @@ impl TransitionCollector {
             }
         }
         self.reward = 0.0;
+        self.steps = 0;
     }
 }
 
@@ -111,8 +119,10 @@ impl EpisodeObserver for TransitionCollector {
         self.pending = Some((t, valid));
     }
 
-    fn on_step(&mut self, _env: &SwarmEnv, outcome: &StepOutcome) {
+    fn on_step(&mut self, env: &SwarmEnv, outcome: &StepOutcome) {
+        self.window_mean = env.config().reward.episode_return == EpisodeReturn::WindowMean;
         self.reward += outcome.reward;
+        self.steps += 1;
     }
 
     fn on_finish(&mut self, _env: &SwarmEnv, _result: &EpisodeResult) {

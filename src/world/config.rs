@@ -153,10 +153,16 @@ pub struct TargetConfig {
     pub ys: Vec<Real>,
     /// Number K of simultaneously active target regions. Default 2.
     pub active: usize,
-    /// Urgency decrease per step per covering formation (the paper's omega_d). Default 0.003.
+    /// Urgency decrease per step per unit of coverage (CIHRL's w_d, Eq. 19). Default 0.003.
     pub urgency_decay: Real,
-    /// A formation covers a target when all members are within this distance of it, in m. Default 3.0.
+    /// What one covering formation counts towards the decay (and the completion term): its
+    /// members n_k (CIHRL's TR_k = n_k, Eq. 18-19) or 1. Default `member`.
+    pub decay_per: DecayPer,
+    /// A formation covers a target within this distance of it, in m (CIHRL's delta_task). Default 3.0.
     pub cover_radius: Real,
+    /// Which positions must lie within `cover_radius`: the formation's centroid (CIHRL, Eq. 18)
+    /// or every member. Default `centroid`.
+    pub cover_rule: CoverRule,
     /// Smallest group that counts as a formation (the paper's C_min). Default 3.
     pub min_members: usize,
     /// Largest formation error (Hausdorff distance to the ideal shape) that still covers, in m. Default 1.0.
@@ -170,19 +176,42 @@ impl Default for TargetConfig {
             ys: vec![-8.0, 0.0, 8.0],
             active: 2,
             urgency_decay: 0.003,
+            decay_per: DecayPer::Member,
             cover_radius: 3.0,
+            cover_rule: CoverRule::Centroid,
             min_members: 3,
             max_formation_error: 1.0,
         }
     }
 }
 
+/// What one covering formation adds to a target's coverage count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecayPer {
+    /// Its members n_k: a formation of 4 finishes a target in 84 steps (CIHRL Eq. 19).
+    Member,
+    /// 1 per formation, whatever its size (334 steps).
+    Formation,
+}
+
+/// Which positions of a formation must be near a target for it to cover it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CoverRule {
+    /// The centroid of the members (CIHRL Eq. 18).
+    Centroid,
+    /// Every member.
+    AllMembers,
+}
+
 /// On-board sensing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensorConfig {
-    /// Observation radius delta_obs: the pursuer is seen within it, in m. Default 3.0.
-    pub obs_radius: Real,
+    /// The enemy's position and velocity are in o_i when it is closer than this, in m; 0 (the
+    /// default) = always, as in the paper's o_i. 3.0 is the earlier limited-sensing variant.
+    pub enemy_range: Real,
     /// Number of range rays, evenly spaced from +x counter-clockwise. Default 8.
     pub rays: usize,
     /// Maximum ray range, in m (a ray that hits nothing reads this). Default 3.0.
@@ -191,7 +220,7 @@ pub struct SensorConfig {
 
 impl Default for SensorConfig {
     fn default() -> Self {
-        Self { obs_radius: 3.0, rays: 8, ray_range: 3.0 }
+        Self { enemy_range: 0.0, rays: 8, ray_range: 3.0 }
     }
 }
 
@@ -224,7 +253,7 @@ pub struct WorldConfig {
     pub obstacles: ObstacleConfig,
     /// Target grid and urgency.
     pub targets: TargetConfig,
-    /// Rays and observation radius.
+    /// Rays and the enemy's sensing range.
     pub sensors: SensorConfig,
     /// Neighbour radius and hops.
     pub comm: CommConfig,
@@ -300,7 +329,7 @@ impl TargetConfig {
 impl SensorConfig {
     /// The first value outside its range (keys inside `[sensors]`).
     pub fn check(&self) -> Check {
-        positive("obs_radius", self.obs_radius)?;
+        non_negative("enemy_range", self.enemy_range)?;
         int_in("rays", self.rays, 1, 1024)?;
         positive("ray_range", self.ray_range)
     }

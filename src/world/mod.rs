@@ -10,8 +10,8 @@ mod targets;
 mod world;
 
 pub use config::{
-    ArenaConfig, CommConfig, MAX_AGENTS, ObstacleConfig, PursuerConfig, PursuerKind, SensorConfig,
-    TargetConfig, UavConfig, WorldConfig,
+    ArenaConfig, CommConfig, CoverRule, DecayPer, MAX_AGENTS, ObstacleConfig, PursuerConfig, PursuerKind,
+    SensorConfig, TargetConfig, UavConfig, WorldConfig,
 };
 pub use layout::{Obstacle, obstacle_count, place_obstacles, spawn_pursuer, spawn_uavs};
 pub use targets::{GoalId, Target, TargetSet};

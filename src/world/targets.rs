@@ -1,8 +1,8 @@
 //! The candidate goal grid G and the K active target regions with their urgency.
 //!
-//! Urgency starts at 1 and falls by `urgency_decay` per step for every formation covering the
-//! target (who counts as a covering formation is decided by the controller's grouping, one rank
-//! up, and passed in). At zero the target is completed and resampled to an inactive grid point.
+//! Urgency starts at 1 and falls by `urgency_decay` per step per unit of coverage (CIHRL Eq. 19:
+//! a covering formation counts its members; which formations cover, and what each counts, is
+//! decided by the environment from the controller's grouping, and passed in). At zero the target is completed and resampled to an inactive grid point.
 
 use rand::RngExt;
 
@@ -69,7 +69,8 @@ impl TargetSet {
         self.completed
     }
 
-    /// Applies one step of coverage: `covering[k]` formations cover active target `k`.
+    /// Applies one step of coverage: active target `k` is covered `covering[k]` times (its
+    /// covering members, or formations, as [`super::DecayPer`] says).
     ///
     /// Returns how many targets completed this step. A completed target is replaced by an
     /// inactive grid point (never one of the currently active ones) with urgency 1.
@@ -133,7 +134,7 @@ mod tests {
     }
 
     #[test]
-    fn urgency_decays_per_formation_and_resamples_to_an_inactive_point() {
+    fn urgency_decays_per_unit_of_coverage_and_resamples_to_an_inactive_point() {
         let cfg = TargetConfig::default();
         for seed in 0..20 {
             let mut ts = TargetSet::new(&cfg, stream(seed, Stream::Targets));
@@ -154,6 +155,27 @@ mod tests {
             assert_eq!(t.urgency, 1.0);
             assert!(!before.contains(&t.goal), "resampled onto an active point");
             assert_eq!(ts.completed(), 1);
+        }
+    }
+
+    #[test]
+    fn a_count_of_m_finishes_a_target_in_ceil_one_over_m_w_d_steps() {
+        let cfg = TargetConfig::default();
+        for m in 3..=8usize {
+            let mut ts = TargetSet::new(&cfg, stream(1, Stream::Targets));
+            let mut k = 0;
+            loop {
+                k += 1;
+                let expected = 1.0 - 0.003 * m as Real * k as Real;
+                if ts.apply_coverage(&[m, 0]) > 0 {
+                    assert!(expected <= 1e-9, "m = {m}: finished early at step {k}");
+                    break;
+                }
+                assert!((ts.active()[0].urgency - expected).abs() < 1e-9, "m = {m}, step {k}");
+            }
+            // 1 / (0.003 m) steps, rounded up: 112, 84, 67, 56, 48, 42 for m = 3..8.
+            let want = [112, 84, 67, 56, 48, 42][m - 3];
+            assert_eq!(k, want, "m = {m}");
         }
     }
 }
