@@ -14,6 +14,7 @@ mod mock_server;
 mod perf;
 mod safety;
 mod shard;
+mod shipped;
 mod support;
 mod pursuer;
 mod record;

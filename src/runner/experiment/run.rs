@@ -229,21 +229,30 @@ pub(super) fn draw_figures(
                 let path = dir.join(format!("{stem}.{ext}"));
                 match (fig.kind, &fig.x) {
                     (FigureKind::Curve, Some(x)) => {
-                        let points = arms
-                            .iter()
-                            .zip(&report.arms)
-                            .filter_map(|(arm, r)| {
-                                let m = r.metrics.iter().find(|m| &m.summary.metric == metric)?;
-                                let s = &m.summary;
-                                Some(CurvePoint {
-                                    x: config_number(&arm.config, x)?,
-                                    mean: s.mean,
-                                    low: s.ci95_low.unwrap_or(s.mean),
-                                    high: s.ci95_high.unwrap_or(s.mean),
-                                })
-                            })
-                            .collect();
-                        let series = [CurveSeries { name: metric.clone(), points }];
+                        // One line per policy, so arms of two policies swept over the same key
+                        // (rally and cihrl against uav.count) are two curves.
+                        let mut series: Vec<CurveSeries> = Vec::new();
+                        for (arm, r) in arms.iter().zip(&report.arms) {
+                            let Some(m) = r.metrics.iter().find(|m| &m.summary.metric == metric) else {
+                                continue;
+                            };
+                            let Some(at) = config_number(&arm.config, x) else { continue };
+                            let s = &m.summary;
+                            let point = CurvePoint {
+                                x: at,
+                                mean: s.mean,
+                                low: s.ci95_low.unwrap_or(s.mean),
+                                high: s.ci95_high.unwrap_or(s.mean),
+                            };
+                            let name = arm.config.policy.kind.name().to_string();
+                            match series.iter_mut().find(|c| c.name == name) {
+                                Some(c) => c.points.push(point),
+                                None => series.push(CurveSeries { name, points: vec![point] }),
+                            }
+                        }
+                        if let [one] = series.as_mut_slice() {
+                            one.name = metric.clone();
+                        }
                         draw_curves(&path, &title, x, metric, &series)?;
                     }
                     _ => {
