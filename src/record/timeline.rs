@@ -172,9 +172,11 @@ pub fn render_timeline(log: &EpisodeLog, rounds: &[Round]) -> String {
         }
         let w = &r.window;
         if w.last_step >= w.first_step {
+            // The mean step is what the default episode return (window-mean) adds for the window.
+            let mean = w.reward / (w.last_step + 1 - w.first_step) as Real;
             s.push_str(&format!(
-                "  steps {}-{}: reward {:.3} | covered {} target-steps, completed {} | pursuer contacts {} | collisions {}\n",
-                w.first_step, w.last_step, w.reward, w.covered, w.completed, w.pursuer_contacts, w.collisions
+                "  steps {}-{}: reward {:.3} (mean {:.3} per step) | covered {} target-steps, completed {} | pursuer contacts {} | collisions {}\n",
+                w.first_step, w.last_step, w.reward, mean, w.covered, w.completed, w.pursuer_contacts, w.collisions
             ));
         }
     }
