@@ -117,10 +117,19 @@ fn table_names_every_metric_and_the_run() {
     for part in ["policy rules", "agents 11", "episodes 2", "seed 0", "config ", "run run"] {
         assert!(header.contains(part), "header lacks {part:?}: {header}");
     }
-    for m in rally::runner::METRICS {
-        assert!(table.lines().any(|l| l.starts_with(&format!("{} ", m.0))), "table lacks {}:\n{table}", m.0);
+    // Every metric but the llm_* ones, which a policy that asks no LLM leaves out of the table.
+    let has = |m: &str| table.lines().any(|l| l.starts_with(&format!("{m} ")));
+    for (m, _) in rally::runner::METRICS {
+        assert_eq!(has(m), !m.starts_with("llm_"), "{m} in the table of the rules policy:\n{table}");
     }
     assert!(table.contains("ci95"), "{table}");
+    // An LLM policy's table has them.
+    let mut args = vec!["eval", "--agents", "4", "--episodes", "1", "--policy", "rally", "--out", "llm"];
+    args.extend_from_slice(SHORT);
+    let table = ok(tmp.path(), &args);
+    for (m, _) in rally::runner::METRICS {
+        assert!(table.lines().any(|l| l.starts_with(&format!("{m} "))), "table lacks {m}:\n{table}");
+    }
 }
 
 #[test]

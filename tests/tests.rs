@@ -6,6 +6,7 @@ mod config;
 mod dynamics;
 mod env;
 mod experiment;
+mod first_hour;
 mod llm;
 mod llm_cli;
 mod llm_local;

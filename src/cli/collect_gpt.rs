@@ -45,6 +45,10 @@ pub struct CollectGptArgs {
     /// Collection directory: config.toml, episodes/ (one MCAP log per episode), collect.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Continue the collection in DIR with its config.toml: finished episodes (by seed) are
     /// skipped, unfinished ones run again. Config flags may be repeated if they give the same
     /// config (thread counts and prices may differ); other ones are refused, naming the key.
@@ -86,9 +90,18 @@ fn fresh_layers(args: &CollectGptArgs) -> Layers {
     layers
 }
 
+/// Before the first episode: an OpenAI-compatible endpoint that cannot answer (no key for a
+/// remote one, nothing listening) would make every call fail, so it is an error here.
+fn check_backend(cfg: &crate::config::Config) -> anyhow::Result<()> {
+    if cfg.llm.backend == crate::llm::BackendKind::Openai {
+        crate::llm::preflight(&cfg.llm).map_err(|e| anyhow::anyhow!("collect-gpt: {e}"))?;
+    }
+    Ok(())
+}
+
 /// Runs `rally collect-gpt`.
 pub fn run(args: CollectGptArgs) -> anyhow::Result<()> {
-    let dir = RunDir::create(&args.out)?;
+    let dir = RunDir::claim(&args.out, "collect-gpt", args.force)?;
     let saved = dir.path().join(RunDir::CONFIG);
     let cfg = if args.resume {
         if !saved.is_file() {
@@ -97,12 +110,15 @@ pub fn run(args: CollectGptArgs) -> anyhow::Result<()> {
         let given =
             any_config_flag(&args.layers.layers()) || !args.llm.sugar().is_empty() || args.few_shot.is_some();
         let fresh = if given { Some(resolve_traced(&fresh_layers(&args))?) } else { None };
-        resume_config(dir.path(), &saved, fresh, RUN_ONLY)?
+        let cfg = resume_config(dir.path(), &saved, fresh, RUN_ONLY)?;
+        check_backend(&cfg)?;
+        cfg
     } else {
         let cfg = resolve(&fresh_layers(&args))?;
         if saved.exists() {
             bail!("{} already holds a collection; pass --resume to continue it", dir.path().display());
         }
+        check_backend(&cfg)?;
         // The config goes first, so even a run killed at once can be resumed.
         dir.write_config(&cfg)?;
         cfg
@@ -128,6 +144,15 @@ pub fn run(args: CollectGptArgs) -> anyhow::Result<()> {
     };
     let report = collect(&cfg, &opts)?;
     let total = report.already_finished.len() + report.finished.len();
+    if let Some(error) = &report.gave_up {
+        bail!(
+            "collect-gpt stopped: {} calls in a row got no answer (collect.max_consecutive_failures), the last: {error}; {total} of {} episodes finished in {}; fix the endpoint, then resume with: rally collect-gpt --resume --out {}",
+            cfg.collect.max_consecutive_failures,
+            report.episodes,
+            dir.path().display(),
+            dir.path().display()
+        );
+    }
     if report.interrupted {
         bail!(
             "collect-gpt interrupted: {total} of {} episodes finished in {} (unfinished ones are re-run); resume with: rally collect-gpt --resume --out {}",

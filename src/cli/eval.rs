@@ -44,6 +44,10 @@ pub struct EvalArgs {
     /// Output on stdout.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// No progress bar and no timing line on stderr (the bar is hidden anyway when stderr is not a terminal).
     #[arg(long, short)]
     pub quiet: bool,
@@ -111,7 +115,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if shard.indices(cfg.eval.episodes).next().is_none() {
         anyhow::bail!("--shard {shard} owns no episode: eval.episodes is {}", cfg.eval.episodes);
     }
-    let dir = RunDir::create(args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval")))?;
+    let out = args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval"));
+    let dir = RunDir::claim(out, "eval", args.force)?;
     // The config goes first, so even an interrupted run leaves what it was running.
     dir.write_config(&cfg)?;
     let record = args.record.clone().map(|d| d.unwrap_or_else(|| dir.path().join("episodes")));
@@ -183,7 +188,10 @@ pub fn render_table(report: &EvalReport, dir: &Path) -> String {
         dir.display(),
     );
     let header = ["metric", "mean", "std", "ci95 low", "ci95 high", "min", "max"];
-    let rows: Vec<[String; 7]> = report.summary.iter().map(row).collect();
+    // The llm_* rows are all zero for a policy that asks no LLM (results.json keeps them).
+    let asks_llm = report.summary.iter().any(|m| m.metric == "llm_calls" && m.max > 0.0);
+    let rows: Vec<[String; 7]> =
+        report.summary.iter().filter(|m| asks_llm || !m.metric.starts_with("llm_")).map(row).collect();
     let mut widths = header.map(str::len);
     for r in &rows {
         for (w, cell) in widths.iter_mut().zip(r) {

@@ -10,8 +10,8 @@ use anyhow::{Context, bail};
 use clap::Args;
 
 use crate::config::Sugar;
-use crate::runner::Shard;
 use crate::runner::experiment::{CliLayers, ExperimentOptions, ExperimentSpec, run_experiment};
+use crate::runner::{RunDir, Shard};
 
 use super::LlmArgs;
 
@@ -24,6 +24,10 @@ pub struct ExperimentArgs {
     /// Run directory; a half-finished sweep there is resumed [default: runs/experiment-NAME].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Episodes per arm, overriding the file's `episodes` (not for training sweeps: their file's
     /// `train_seeds` sets the runs per arm).
     #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::ranged(1, crate::config::MAX_EPISODES))]
@@ -78,6 +82,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         .with_context(|| format!("experiment file {}", args.file.display()))?;
     let out = args.out.unwrap_or_else(|| PathBuf::from("runs").join(format!("experiment-{}", spec.name)));
     let shard = args.shard.unwrap_or_default();
+    RunDir::claim(&out, "experiment", args.force)?;
     let opts =
         ExperimentOptions { out: out.clone(), jobs: args.jobs, quiet: args.quiet, spec_text: text, shard };
     let run = run_experiment(&spec, &arms, &opts)?;
@@ -111,7 +116,10 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     }
     for arm in &run.report.arms {
         if let Some(m) = arm.metrics.first() {
-            let ci = m.summary.ci95_half_width().map_or(String::new(), |h| format!(" +- {h:.4}"));
+            let ci = m
+                .summary
+                .ci95_half_width()
+                .map_or(String::new(), |h| format!(" +- {h:.4} (95% CI half-width)"));
             say(format!(
                 "  {:<16} {} = {:.4}{ci} (n = {})",
                 arm.name,

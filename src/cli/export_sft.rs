@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::config::{Layers, resolve};
-use crate::runner::{check_dataset_name, export_sft, write_dataset};
+use crate::runner::{RunDir, check_dataset_name, export_sft, write_dataset};
 
 /// `rally export-sft DIR... --out DATA`.
 #[derive(Clone, Debug, Args)]
@@ -21,6 +21,10 @@ pub struct ExportSftArgs {
     /// Output directory (e.g. LLaMA-Factory's data/; an existing dataset_info.json gets the entry added).
     #[arg(long, value_name = "DATA")]
     pub out: PathBuf,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Dataset name: NAME.json, its dataset_info.json key, NAME.samples.jsonl, NAME.summary.json.
     #[arg(long, value_name = "NAME", default_value = "rally_sft")]
     pub name: String,
@@ -45,6 +49,7 @@ pub fn run(args: ExportSftArgs) -> anyhow::Result<()> {
             let _ = writeln!(io::stderr(), "export-sft: {line}");
         }
     }
+    RunDir::claim(&args.out, "export-sft", args.force)?;
     let files = write_dataset(&export.dataset, &args.out, &args.name)?;
     let mut text = export.dataset.render();
     text.push_str(&format!(

@@ -25,6 +25,10 @@ pub struct MergeArgs {
     /// Run directory for the merged results.json and config.toml.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Output on stdout.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
@@ -71,7 +75,8 @@ pub fn run(args: MergeArgs) -> anyhow::Result<()> {
     let total = first.config.eval.episodes;
     let reports: Vec<EvalReport> = shards.iter().map(|s| s.report.clone()).collect();
     let merged = merge_reports(&reports, total).context("cannot merge the shards")?;
-    let dir = RunDir::create(&args.out)?;
+    // A merged run is an eval run (its results.json is what one eval would write).
+    let dir = RunDir::claim(&args.out, "eval", args.force)?;
     dir.write(RunDir::CONFIG, first.config_text.as_bytes())?;
     let json = to_json(&merged)?;
     dir.write(RunDir::RESULTS, json.as_bytes())?;

@@ -59,16 +59,41 @@ pub enum Command {
     /// Run a declared sweep of arms on shared seeds; write results.json, report.md and figures.
     Experiment(ExperimentArgs),
     /// Run episodes with a teacher model (GPT-4o) and record every call; resumable.
+    #[command(
+        mut_arg("episodes", |a| a.help("Episodes to collect (eval.episodes), in [1, 1000000] [config default: 30]")),
+        mut_arg("jobs", |a| a.help("Episodes collected at once (eval.jobs), 0 = one per core, in [0, 1024] [config default: 0]")),
+        mut_arg("policy", |a| a.help("The LLM policy that asks the teacher (policy.kind): rally, one-stage or ditto [collect-gpt default: rally]")),
+        mut_arg("backend", |a| a.help("LLM backend (llm.backend): openai (the teacher's server), local, replay or rules [collect-gpt default: openai]")),
+        mut_arg("model", |a| a.help("Model name sent to the server, or the .gguf file for --llm local (llm.model) [collect-gpt default: gpt-4o]")),
+        mut_arg("endpoints", |a| a.help("Server base URL up to /v1 (llm.endpoints); repeatable: agent i uses endpoint i mod count [collect-gpt default: https://api.openai.com/v1]"))
+    )]
     CollectGpt(CollectGptArgs),
     /// Filter recorded calls with the Check score into a LLaMA-Factory ShareGPT dataset.
     ExportSft(ExportSftArgs),
     /// Combine the run directories of `rally eval --shard K/N` jobs into the unsharded run's results.
     Merge(MergeArgs),
     /// Train the PPO pursuer against the swarm; metrics.csv, curve.png and a checkpoint.
+    #[command(
+        mut_arg("episodes", |a| a.hide(true)),
+        mut_arg("jobs", |a| a.hide(true)),
+        mut_arg("policy", |a| a.help("The swarm's high-level policy while the pursuer trains (policy.kind) [config default: rules]"))
+    )]
     TrainPursuer(TrainPursuerArgs),
     /// Train the RMIX role network (offline buffer from episode logs, then online CTDE episodes).
+    #[command(
+        mut_arg("episodes", |a| a.hide(true)),
+        mut_arg("jobs", |a| a.hide(true)),
+        mut_arg("policy", |a| a.hide(true)),
+        mut_arg("out", |a| a.help("Run directory [default: runs/train-rmix-<UTC time>]"))
+    )]
     TrainRmix(TrainArgs),
     /// Train the CIHRL baseline's goal network (same trainer, goals as actions, no LLM).
+    #[command(
+        mut_arg("episodes", |a| a.hide(true)),
+        mut_arg("jobs", |a| a.hide(true)),
+        mut_arg("policy", |a| a.hide(true)),
+        mut_arg("out", |a| a.help("Run directory [default: runs/train-cihrl-<UTC time>]"))
+    )]
     TrainCihrl(TrainArgs),
 }
 
@@ -86,6 +111,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
         Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),
     }
+}
+
+/// `flag` was given to a command that has no use for it (the flag is hidden from its help): an
+/// error naming what the command uses instead, rather than a value silently ignored.
+pub(crate) fn unused_flag(command: &str, flag: &str, given: bool, instead: &str) -> anyhow::Result<()> {
+    if given {
+        anyhow::bail!("{flag} does not apply to `rally {command}`: {instead}; see `rally {command} --help`");
+    }
+    Ok(())
 }
 
 /// The flags that build the configuration, shared by every subcommand.

@@ -27,6 +27,10 @@ pub struct TrainPursuerArgs {
     /// With --resume DIR it may be given as that same DIR (the original command's flags).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Continue the run in DIR from its last checkpoint, with its config.toml; config flags may be
     /// repeated if they give that config (only ppo.steps, thread counts and [record] may differ);
     /// --steps may raise the budget.
@@ -39,6 +43,10 @@ pub struct TrainPursuerArgs {
 
 /// Runs `rally train-pursuer`.
 pub fn run(args: TrainPursuerArgs) -> anyhow::Result<()> {
+    let l = &args.layers;
+    let budget = "its budget is --steps (ppo.steps), ppo.envs episodes per update";
+    super::unused_flag("train-pursuer", "--episodes", l.episodes.is_some(), budget)?;
+    super::unused_flag("train-pursuer", "--jobs", l.jobs.is_some(), "its rollout threads are ppo.jobs")?;
     if let (Some(dir), Some(out)) = (&args.resume, &args.out)
         && dir != out
     {
@@ -62,6 +70,7 @@ pub fn run(args: TrainPursuerArgs) -> anyhow::Result<()> {
         (Some(d), _) | (None, Some(d)) => d.clone(),
         (None, None) => default_run_dir(Path::new("runs"), "train-pursuer"),
     };
+    RunDir::claim(&out, "train-pursuer", args.force)?;
     let opts = TrainOptions {
         steps: args.steps.map(|s| s as usize),
         out: out.clone(),

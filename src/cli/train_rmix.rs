@@ -22,9 +22,13 @@ pub struct TrainArgs {
     /// The config layers ([rmix] / [cihrl] hold the trainer's keys).
     #[command(flatten)]
     pub layers: LayerArgs,
-    /// Run directory [default: runs/train-rmix-<UTC time> or runs/train-cihrl-<UTC time>].
+    /// Run directory [default: runs/train-NAME-<UTC time>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into --out even when it is not empty and not a run of this command (files of the
+    /// same names are overwritten).
+    #[arg(long)]
+    pub force: bool,
     /// Episode logs (.mcap files or directories of them, from `eval --record` or `collect-gpt`)
     /// whose recorded decisions seed the replay buffer before online training.
     #[arg(long, value_name = "LOGS", num_args = 1..)]
@@ -41,7 +45,7 @@ pub struct TrainArgs {
     /// DIR/curves.csv and DIR/curves.png (the convergence comparison).
     #[arg(long, conflicts_with_all = ["mixer", "resume"])]
     pub compare: bool,
-    /// Threads for episodes and matrix products [default: 1; the machine is shared].
+    /// Threads for episodes and matrix products (1 keeps the whole run on one core).
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
     pub threads: u16,
     /// No per-test lines on stderr.
@@ -52,6 +56,18 @@ pub struct TrainArgs {
 /// Runs `train-rmix` (`kind = Roles`) or `train-cihrl` (`kind = Goals`).
 pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
     let name = section(kind);
+    let command = format!("train-{name}");
+    let l = &args.layers;
+    let budget =
+        format!("the budget is {name}.t_max decision steps, tests run {name}.test_nepisode episodes");
+    super::unused_flag(&command, "--episodes", l.episodes.is_some(), &budget)?;
+    super::unused_flag(&command, "--jobs", l.jobs.is_some(), "its threads are --threads")?;
+    let own = if kind == ActionKind::Roles {
+        "the rally policy with the network's roles"
+    } else {
+        "the goal network"
+    };
+    super::unused_flag(&command, "--policy", l.policy.is_some(), &format!("it trains {own}"))?;
     let mut layers = args.layers.layers();
     if let Some(m) = &args.mixer {
         let key = format!("{name}.mixer");
@@ -61,6 +77,7 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), &format!("train-{name}")));
+    RunDir::claim(&out, &format!("train-{name}"), args.force)?;
     let cfg = if args.resume {
         // The run's config.toml; a run written before it was saved has only the config beside
         // the checkpoint (rmix.toml / cihrl.toml, then without a [checkpoint] header).

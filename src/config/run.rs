@@ -35,11 +35,14 @@ pub struct CollectConfig {
     pub price_prompt_per_mtok: f64,
     /// Price of completion tokens, in USD per million. Default 10 (GPT-4o's list price).
     pub price_completion_per_mtok: f64,
+    /// Stop the collection (exit 2, resumable) after this many calls in a row got no answer; 0 =
+    /// never. Default 16 (one decision round of 8 agents).
+    pub max_consecutive_failures: usize,
 }
 
 impl Default for CollectConfig {
     fn default() -> Self {
-        Self { price_prompt_per_mtok: 2.5, price_completion_per_mtok: 10.0 }
+        Self { price_prompt_per_mtok: 2.5, price_completion_per_mtok: 10.0, max_consecutive_failures: 16 }
     }
 }
 
@@ -63,6 +66,7 @@ impl CollectConfig {
     /// The first value outside its range (keys inside `[collect]`).
     pub fn check(&self) -> Check {
         non_negative("price_prompt_per_mtok", self.price_prompt_per_mtok)?;
-        non_negative("price_completion_per_mtok", self.price_completion_per_mtok)
+        non_negative("price_completion_per_mtok", self.price_completion_per_mtok)?;
+        int_in("max_consecutive_failures", self.max_consecutive_failures, 0, 1_000_000)
     }
 }

@@ -147,6 +147,46 @@ pub struct ChatClient {
     jitter: AtomicU64,
 }
 
+/// Checks, before any call, what would make every call of a run fail: an endpoint that is not on
+/// this machine while no API key is set (`llm.api_key_env`), and an endpoint nothing listens on
+/// (a TCP connection within `llm.connect_timeout`; no request is sent). The first problem found
+/// is the error, naming the endpoint or the variable.
+pub fn preflight(cfg: &LlmConfig) -> Result<(), LlmError> {
+    let key_set =
+        !cfg.api_key_env.is_empty() && std::env::var(&cfg.api_key_env).is_ok_and(|k| !k.trim().is_empty());
+    for e in &cfg.endpoints {
+        let uri: ureq::http::Uri =
+            e.parse().map_err(|err| LlmError::Client(format!("endpoint {e:?} is not a URL: {err}")))?;
+        let host = uri.host().unwrap_or_default().trim_start_matches('[').trim_end_matches(']').to_string();
+        let local = host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback());
+        if !local && !key_set {
+            let var = if cfg.api_key_env.is_empty() {
+                "(none)".to_string()
+            } else {
+                format!("${}", cfg.api_key_env)
+            };
+            return Err(LlmError::Client(format!(
+                "endpoint {e} is not on this machine and no API key is set (llm.api_key_env: {var} is unset or empty)"
+            )));
+        }
+        let https = uri.scheme_str() == Some("https");
+        let port = uri.port_u16().unwrap_or(if https { 443 } else { 80 });
+        let timeout = Duration::from_secs_f64(cfg.connect_timeout);
+        let addrs: Vec<std::net::SocketAddr> =
+            std::net::ToSocketAddrs::to_socket_addrs(&(host.as_str(), port))
+                .map_err(|err| LlmError::Client(format!("cannot resolve the endpoint {e}: {err}")))?
+                .collect();
+        let reached = addrs.iter().any(|a| std::net::TcpStream::connect_timeout(a, timeout).is_ok());
+        if !reached {
+            return Err(LlmError::Client(format!(
+                "cannot reach the endpoint {e} (nothing accepted a connection to {host}:{port} within {} s)",
+                cfg.connect_timeout
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// `base` + `/chat/completions`, unless it already ends so.
 fn completions_url(base: &str) -> String {
     let b = base.trim_end_matches('/');

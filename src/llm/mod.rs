@@ -29,7 +29,7 @@ mod stats;
 pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, TaskFacts, render_messages};
 pub use backend::Answer;
 pub use cache::{ResponseCache, cache_key};
-pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply};
+pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply, preflight};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
 pub use error::{CallError, LlmError};
 pub use few_shot::{FewShot, FewShotSet};

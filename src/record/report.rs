@@ -214,7 +214,7 @@ fn stats_line(end: &EpisodeEnd) -> String {
     let int = |k: &str| num(k).map_or("n/a".to_string(), |v| format!("{v}"));
     let real = |k: &str| num(k).map_or("n/a".to_string(), |v| format!("{v:.3}"));
     format!(
-        "targets completed {} | coverage steps {} | collisions {} | pursuer contacts {} | min separation {} m | threat time {} s | decisions {} | goal changes {}",
+        "targets completed {} | coverage steps {} | collisions {} | pursuer contacts {} | min separation {} m | threat time {} agent-s | decisions {} | goal changes {}",
         int("targets_completed"),
         int("coverage_steps"),
         int("collisions"),

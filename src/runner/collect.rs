@@ -89,6 +89,10 @@ pub struct CollectReport {
     pub missing: Vec<u64>,
     /// Whether the session was stopped before it ran everything.
     pub interrupted: bool,
+    /// Set when the session stopped because `collect.max_consecutive_failures` calls in a row got
+    /// no answer: the last one's error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gave_up: Option<String>,
     /// This session's calls.
     pub calls: CallCounts,
     /// This session's wall time, in s.
@@ -128,6 +132,10 @@ struct Progress {
     failed: AtomicU64,
     prompt: AtomicU64,
     completion: AtomicU64,
+    /// Calls in a row without an answer (reset by any answer).
+    streak: AtomicU64,
+    /// The error of the call that reached `collect.max_consecutive_failures`.
+    gave_up: std::sync::Mutex<Option<String>>,
 }
 
 impl Progress {
@@ -151,10 +159,11 @@ impl Progress {
         let tokens = c.prompt_tokens + c.completion_tokens;
         let minutes = (elapsed.as_secs_f64() / 60.0).max(1e-9);
         format!(
-            "collect-gpt: {}/{total} episodes (+{} running) | {} calls, {} tokens, ${:.2} | per minute: {:.1} episodes, {:.0} calls, {} tokens, ${:.2}",
+            "collect-gpt: {}/{total} episodes (+{} running) | {} calls ({} failed), {} tokens, ${:.2} | per minute: {:.1} episodes, {:.0} calls, {} tokens, ${:.2}",
             already + done,
             self.running.load(Ordering::Relaxed),
             c.calls,
+            c.failed_calls,
             kilo(tokens as f64),
             c.spend_usd,
             done as f64 / minutes,
@@ -181,6 +190,8 @@ struct CollectObserver<'a> {
     inner: RecordingObserver,
     progress: &'a Progress,
     stop: &'a AtomicBool,
+    /// `collect.max_consecutive_failures` (0 = never give up).
+    max_failures: u64,
     finished: bool,
 }
 
@@ -199,6 +210,17 @@ impl EpisodeObserver for CollectObserver<'_> {
             p.calls.fetch_add(1, Ordering::Relaxed);
             if c.reply.is_none() {
                 p.failed.fetch_add(1, Ordering::Relaxed);
+                let streak = p.streak.fetch_add(1, Ordering::SeqCst) + 1;
+                if self.max_failures > 0 && streak >= self.max_failures {
+                    let mut gave_up = p.gave_up.lock().unwrap_or_else(|e| e.into_inner());
+                    if gave_up.is_none() {
+                        *gave_up = Some(c.error.clone().unwrap_or_else(|| "no answer".to_string()));
+                    }
+                    // Ends the session as Ctrl-C would: rounds in flight finish, logs close.
+                    self.stop.store(true, Ordering::SeqCst);
+                }
+            } else {
+                p.streak.store(0, Ordering::SeqCst);
             }
             if c.source == Source::Network {
                 p.network.fetch_add(1, Ordering::Relaxed);
@@ -260,7 +282,9 @@ pub fn collect(cfg: &Config, opts: &CollectOptions) -> anyhow::Result<CollectRep
         let sink = McapSink::create(&episode_log_path(&logs, k, seed), &cfg.record)?;
         let recorder = Recorder::new(cfg.record.clone(), Some(sink), None);
         let inner = RecordingObserver::new(recorder, episode_meta(cfg, seed));
-        let mut observer = CollectObserver { inner, progress: &progress, stop, finished: false };
+        let max_failures = cfg.collect.max_consecutive_failures as u64;
+        let mut observer =
+            CollectObserver { inner, progress: &progress, stop, max_failures, finished: false };
         progress.running.fetch_add(1, Ordering::Relaxed);
         setup.run(seed, &mut observer);
         progress.running.fetch_sub(1, Ordering::Relaxed);
@@ -294,11 +318,13 @@ pub fn collect(cfg: &Config, opts: &CollectOptions) -> anyhow::Result<CollectRep
     finished.sort_unstable();
     let missing: Vec<u64> =
         todo.iter().map(|&k| seed_of(k)).filter(|s| finished.binary_search(s).is_err()).collect();
+    let gave_up = progress.gave_up.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let report = CollectReport {
         episodes: n,
         seed: cfg.seed,
         already_finished: already,
         interrupted: !missing.is_empty(),
+        gave_up,
         finished,
         missing,
         calls: progress.counts(cfg),
@@ -332,9 +358,12 @@ fn report_progress(
         std::thread::sleep(Duration::from_millis(50));
         if stop.load(Ordering::SeqCst) && !told_stop {
             told_stop = true;
-            say(
-                "collect-gpt: stopping: finishing the calls in flight and closing the logs (again to quit at once)",
-            );
+            let gave_up = progress.gave_up.lock().map(|g| g.is_some()).unwrap_or(false);
+            say(if gave_up {
+                "collect-gpt: stopping after too many failed calls in a row: finishing the calls in flight and closing the logs"
+            } else {
+                "collect-gpt: stopping: finishing the calls in flight and closing the logs (again to quit at once)"
+            });
         }
         if last.elapsed() >= every {
             last = Instant::now();

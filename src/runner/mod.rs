@@ -36,7 +36,7 @@ pub use recording::{RecordingObserver, episode_log_path, episode_meta, llm_call}
 pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
 pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};
-pub use stats::{METRICS, MetricSummary, metric_values, summarize};
+pub use stats::{METRICS, MetricSummary, metric_values, summarize, support};
 pub use train_plot::{compare_mixers, plot_run};
 pub use train_pursuer::{
     METRICS_HEADER, MetricsRow, PURSUER_CHECKPOINT, TrainOptions, TrainReport, train_pursuer,

@@ -41,8 +41,42 @@ impl RunDir {
     /// Name of the resolved-config file.
     pub const CONFIG: &'static str = "config.toml";
 
+    /// Name of the marker that says which command made the directory (`command = "eval"`).
+    pub const MARKER: &'static str = ".rally-run";
+
+    /// Creates `path` for a run of `command` and marks it, or reuses it when it is empty or
+    /// already a run of the same command (which the command then resumes or overwrites as it
+    /// documents). Any other non-empty directory is refused, naming what it holds, unless
+    /// `force` (then it is reused and re-marked; files of the same names are overwritten).
+    pub fn claim(path: impl Into<PathBuf>, command: &str, force: bool) -> anyhow::Result<Self> {
+        let path = path.into();
+        if !force && path.exists() {
+            let holds = marked_command(&path);
+            let empty = fs::read_dir(&path).map(|mut d| d.next().is_none()).unwrap_or(false);
+            let hint = "choose another --out, or pass --force to write into it anyway";
+            match holds {
+                Some(c) if c == command => {}
+                Some(c) => {
+                    anyhow::bail!("{} holds a `rally {c}` run, not `rally {command}`; {hint}", path.display())
+                }
+                None if path.is_file() => anyhow::bail!("{} is a file, not a run directory", path.display()),
+                None if !empty => anyhow::bail!(
+                    "{} is not empty and is not a rally run directory (no {}); {hint}",
+                    path.display(),
+                    Self::MARKER
+                ),
+                None => {}
+            }
+        }
+        let dir = Self::create(path)?;
+        if marked_command(dir.path()).as_deref() != Some(command) {
+            dir.write(Self::MARKER, format!("command = {command:?}\n").as_bytes())?;
+        }
+        Ok(dir)
+    }
+
     /// Creates `path` (and its parents) if needed; an existing directory is reused and its files
-    /// are overwritten.
+    /// are overwritten. The commands go through [`RunDir::claim`], which checks what is there.
     pub fn create(path: impl Into<PathBuf>) -> anyhow::Result<Self> {
         let path = path.into();
         fs::create_dir_all(&path)
@@ -71,6 +105,13 @@ impl RunDir {
     pub fn write_results<T: serde::Serialize>(&self, results: &T) -> anyhow::Result<PathBuf> {
         self.write(Self::RESULTS, to_json(results)?.as_bytes())
     }
+}
+
+/// The command named by the marker of `dir`, if it has a readable one.
+fn marked_command(dir: &Path) -> Option<String> {
+    let text = fs::read_to_string(dir.join(RunDir::MARKER)).ok()?;
+    let table: toml::Table = toml::from_str(&text).ok()?;
+    table.get("command")?.as_str().map(str::to_string)
 }
 
 /// Pretty JSON with a final newline: the exact bytes of `results.json` and of `--format json`.
@@ -110,5 +151,35 @@ mod tests {
         assert_ne!(a, b);
         let name = a.file_name().unwrap().to_str().unwrap();
         assert!(name.starts_with("eval-") && name.ends_with('Z') && !name.contains(':'), "{name}");
+    }
+
+    #[test]
+    fn a_run_directory_is_claimed_only_by_its_own_command_unless_forced() {
+        let root = tempfile::tempdir().unwrap();
+        let out = root.path().join("run");
+        RunDir::claim(&out, "eval", false).unwrap();
+        fs::write(out.join("results.json"), b"{}").unwrap();
+        // The same command again (a re-run, a resume) is fine; another command is refused.
+        RunDir::claim(&out, "eval", false).unwrap();
+        let e = RunDir::claim(&out, "train-rmix", false).unwrap_err().to_string();
+        assert!(
+            e.contains("holds a `rally eval` run, not `rally train-rmix`") && e.contains("--force"),
+            "{e}"
+        );
+        // A foreign non-empty directory is refused; an empty one is taken.
+        let foreign = root.path().join("photos");
+        fs::create_dir_all(&foreign).unwrap();
+        RunDir::claim(&foreign, "eval", false).unwrap();
+        let other = root.path().join("notes");
+        fs::create_dir_all(&other).unwrap();
+        fs::write(other.join("todo.txt"), b"x").unwrap();
+        let e = RunDir::claim(&other, "eval", false).unwrap_err().to_string();
+        assert!(e.contains("is not empty and is not a rally run directory"), "{e}");
+        // --force takes it and marks it, leaving what was there.
+        RunDir::claim(&other, "eval", true).unwrap();
+        assert!(other.join("todo.txt").exists());
+        RunDir::claim(&other, "eval", false).unwrap();
+        RunDir::claim(&out, "train-rmix", true).unwrap();
+        RunDir::claim(&out, "train-rmix", false).unwrap();
     }
 }

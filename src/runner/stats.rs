@@ -3,6 +3,11 @@
 //!
 //! The metrics are read from [`EpisodeResult`]s in a fixed order ([`METRICS`]), so a summary is a
 //! pure function of the results and identical for identical results.
+//!
+//! A metric that cannot be negative (a count, a time, a distance) or lies in [0, 1] (a
+//! probability) has its interval intersected with that support ([`support`]): the true mean
+//! lies there, so the clipped interval covers it at least as often as the t interval does, and
+//! a count is never reported with a negative bound.
 
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -56,6 +61,28 @@ pub const METRICS: &[(&str, &str)] = &[
     ("llm_fallbacks", "final goals set by a role fallback, plus unusable stage-1 intents"),
     ("llm_tokens", "LLM prompt plus completion tokens"),
 ];
+
+/// The range a metric's values (and so its mean) can take: [0, 1] for probabilities, [0, inf)
+/// for counts, times and distances, the whole line for returns and signed reward parts.
+pub fn support(metric: &str) -> (f64, f64) {
+    const SIGNED: &[&str] = &[
+        "reward",
+        "reward_per_agent",
+        "formation",
+        "r_formation",
+        "r_navigation",
+        "r_completion",
+        "r_enemy",
+        "r_collision",
+    ];
+    if metric == "collision_probability" {
+        (0.0, 1.0)
+    } else if SIGNED.contains(&metric) || !METRICS.iter().any(|(m, _)| *m == metric) {
+        (f64::NEG_INFINITY, f64::INFINITY)
+    } else {
+        (0.0, f64::INFINITY)
+    }
+}
 
 /// The value of every metric of [`METRICS`] for one episode, in the same order.
 pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
@@ -147,6 +174,14 @@ impl MetricSummary {
         }
     }
 
+    /// [`MetricSummary::of`] with the interval intersected with `[lo, hi]`, the values' support.
+    pub fn of_within(metric: &str, values: &[f64], (lo, hi): (f64, f64)) -> Self {
+        let mut s = Self::of(metric, values);
+        s.ci95_low = s.ci95_low.map(|v| v.clamp(lo, hi));
+        s.ci95_high = s.ci95_high.map(|v| v.clamp(lo, hi));
+        s
+    }
+
     /// Half the width of the confidence interval, when it is defined.
     pub fn ci95_half_width(&self) -> Option<f64> {
         Some((self.ci95_high? - self.ci95_low?) / 2.0)
@@ -167,7 +202,7 @@ pub fn summarize(results: &[EpisodeResult]) -> Vec<MetricSummary> {
         .enumerate()
         .map(|(m, (name, _))| {
             let column: Vec<f64> = rows.iter().map(|row| row[m]).collect();
-            MetricSummary::of(name, &column)
+            MetricSummary::of_within(name, &column, support(name))
         })
         .collect()
 }
@@ -194,6 +229,25 @@ mod tests {
         let half = 3.182446 * std / 2.0;
         assert!((s.ci95_half_width().unwrap() - half).abs() < 1e-5);
         assert_eq!((s.min, s.max), (1.0, 4.0));
+    }
+
+    #[test]
+    fn a_count_s_interval_stays_within_its_support() {
+        // 29 zeros and one 3: mean 0.1, std 0.5477, t interval 0.1 -+ 2.045 x 0.1 = [-0.1045, 0.3045].
+        let mut v = vec![0.0; 29];
+        v.push(3.0);
+        let t = MetricSummary::of("collisions", &v);
+        assert!((t.ci95_low.unwrap() + 0.1045).abs() < 1e-3, "{t:?}");
+        let s = MetricSummary::of_within("collisions", &v, support("collisions"));
+        assert_eq!(s.ci95_low, Some(0.0));
+        assert_eq!(s.ci95_high, t.ci95_high);
+        assert_eq!((s.mean, s.std), (t.mean, t.std));
+        // A probability stays within [0, 1]; a return is not clipped.
+        assert_eq!(support("collision_probability"), (0.0, 1.0));
+        assert_eq!(support("reward").0, f64::NEG_INFINITY);
+        let summary =
+            summarize(&[EpisodeResult::default(), EpisodeResult { seed: 1, ..EpisodeResult::default() }]);
+        assert!(summary.iter().all(|m| m.ci95_low.is_some()));
     }
 
     #[test]

@@ -38,9 +38,10 @@ pub struct SftConfig {
     /// tau_r: the reward that followed a call must be at least this. The reward that followed is
     /// the swarm reward R summed over the decision window after the call (the
     /// `episode.decision_interval` steps until the next decision), divided by the number of
-    /// agents: the agent's equal share. At the defaults (8 UAVs, 50-step windows) an episode sums
-    /// to about -3e5..-5e5, i.e. -15000..-25000 per window and about -1900..-3100 per agent, so
-    /// -3000 drops the worst windows. Default -3000 (the paper's table).
+    /// agents: the agent's equal share. At the defaults (8 UAVs, 50-step windows, rules backend)
+    /// the steps of an episode sum to about -2.9e5 (a window-mean return of about -5,800), i.e.
+    /// about -14,000 per window and -1,800 per agent, so -3000 drops the worst windows. Default
+    /// -3000 (the paper's table).
     pub reward_min: f64,
     /// L_min: fewest tokens in the reply I*. Tokens are the completion tokens the server reported
     /// for the call; when it reported none, ceil(chars / chars_per_token). Default 200.

@@ -9,7 +9,7 @@ use std::fmt::Write;
 
 use serde::Serialize;
 
-use crate::runner::{METRICS, MetricSummary};
+use crate::runner::{METRICS, MetricSummary, support};
 
 use super::learning::LearningCurve;
 use super::train::{TRAIN_METRICS, TrainRun};
@@ -34,7 +34,7 @@ impl ArmMetric {
         let mut sorted = values.to_vec();
         sorted.sort_by(f64::total_cmp);
         Self {
-            summary: MetricSummary::of(metric, values),
+            summary: MetricSummary::of_within(metric, values, support(metric)),
             median: quantile(&sorted, 0.5),
             q1: quantile(&sorted, 0.25),
             q3: quantile(&sorted, 0.75),
