@@ -91,7 +91,7 @@ pub fn recompute(log: &EpisodeLog) -> Recomputed {
 
 /// How the log's run added up its episode return: its config's `reward.episode_return`; logs
 /// written before that key summed every step.
-fn return_rule(log: &EpisodeLog) -> EpisodeReturn {
+pub(crate) fn return_rule(log: &EpisodeLog) -> EpisodeReturn {
     log.start
         .config
         .get("reward")

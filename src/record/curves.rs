@@ -6,6 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::error::RecordError;
+use super::raster::Raster;
 use super::render::{FONT, check_size, font_ready, write_png};
 
 /// One line of a [`plot_curves`] chart.
@@ -43,7 +44,7 @@ pub fn plot_curves(
     let (w, h) = size;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let root = Raster(BitMapBackend::with_buffer(&mut buf, (w, h))).into_drawing_area();
         let e = |e: DrawingAreaErrorKind<_>| fail(e.to_string());
         root.fill(&WHITE).map_err(e)?;
         let font = |px: u32| (FONT, px).into_font();

@@ -1,5 +1,6 @@
 //! Figures of sweeps and training runs, as PNG or SVG (by the file's extension): box plots (one box
-//! per arm: median, quartiles, whiskers at 1.5 IQR) and curves (mean with 95% CI bars against a
+//! per arm: quartiles, median, mean, whiskers to the furthest values within 1.5 IQR, the values
+//! beyond as circles, and a key saying so) and curves (mean with 95% CI bars against a
 //! swept value, or any series of points), written atomically.
 
 use std::path::Path;
@@ -11,6 +12,7 @@ use crate::fsio::write_atomic;
 
 use super::error::RecordError;
 use super::plot::compact;
+use super::raster::Raster;
 use super::render::{FONT, font_ready, write_png};
 
 /// Figure size, in px.
@@ -76,9 +78,13 @@ impl Figure for BoxFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let BoxFigure { title, y_desc, series } = *self;
         let text = font_ready();
-        let names: Vec<String> = series.iter().map(|s| s.name.clone()).collect();
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
         let (lo, hi) = range(series.iter().flat_map(|s| s.values.iter().copied()));
-        let mut chart = ChartBuilder::on(root);
+        let n = series.len().max(1) as f64;
+        // The key says what each mark is; it gets a strip of its own under the chart.
+        let (root, key) =
+            root.split_vertically(root.dim_in_pixel().1.saturating_sub(if text { 28 } else { 0 }));
+        let mut chart = ChartBuilder::on(&root);
         chart.margin(15).x_label_area_size(if text { 40 } else { 0 }).y_label_area_size(if text {
             80
         } else {
@@ -87,36 +93,95 @@ impl Figure for BoxFigure<'_> {
         if text {
             chart.caption(title, (FONT, 22).into_font());
         }
-        let mut chart = chart
-            .build_cartesian_2d(names[..].into_segmented(), lo as f32..hi as f32)
-            .map_err(|e| e.to_string())?;
+        let mut chart = chart.build_cartesian_2d(-0.5..n - 0.5, lo..hi).map_err(err)?;
         if text {
+            let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
             chart
                 .configure_mesh()
                 .disable_x_mesh()
+                .x_labels(series.len().max(1))
                 .y_desc(y_desc)
-                .y_label_formatter(&|v: &f32| compact(&f64::from(*v)))
-                .x_label_formatter(&|v: &SegmentValue<&String>| match v {
-                    SegmentValue::CenterOf(s) => s.to_string(),
-                    _ => String::new(),
+                .y_label_formatter(&compact)
+                .x_label_formatter(&|v: &f64| {
+                    let k = v.round();
+                    let at = (v - k).abs() < 1e-6 && k >= 0.0;
+                    if at {
+                        names.get(k as usize).map_or_else(String::new, |s| s.to_string())
+                    } else {
+                        String::new()
+                    }
                 })
                 .label_style((FONT, 15))
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(err)?;
         }
         for (k, s) in series.iter().enumerate() {
-            let finite: Vec<f64> = s.values.iter().copied().filter(|v| v.is_finite()).collect();
-            if finite.is_empty() {
+            let mut v: Vec<f64> = s.values.iter().copied().filter(|v| v.is_finite()).collect();
+            if v.is_empty() {
                 continue;
             }
-            let q = Quartiles::new(&finite);
-            let color = PALETTE[k % PALETTE.len()];
-            let boxed = Boxplot::new_vertical(SegmentValue::CenterOf(&names[k]), &q)
-                .width(40)
-                .style(color.stroke_width(2));
-            chart.draw_series(std::iter::once(boxed)).map_err(|e| e.to_string())?;
+            v.sort_by(f64::total_cmp);
+            let b = BoxStats::of(&v);
+            let c = PALETTE[k % PALETTE.len()];
+            let x = k as f64;
+            let (half, cap) = (0.18, 0.09);
+            let line = |pts: Vec<(f64, f64)>| PathElement::new(pts, c.stroke_width(2));
+            let a = chart.plotting_area();
+            a.draw(&Rectangle::new([(x - half, b.q1), (x + half, b.q3)], c.mix(0.12).filled()))
+                .map_err(err)?;
+            a.draw(&Rectangle::new([(x - half, b.q1), (x + half, b.q3)], c.stroke_width(2))).map_err(err)?;
+            a.draw(&PathElement::new(vec![(x - half, b.median), (x + half, b.median)], c.stroke_width(3)))
+                .map_err(err)?;
+            // Both whiskers alike: to the furthest values within 1.5 IQR of the box, with caps.
+            for (from, to) in [(b.q3, b.high), (b.q1, b.low)] {
+                a.draw(&line(vec![(x, from), (x, to)])).map_err(err)?;
+                a.draw(&line(vec![(x - cap, to), (x + cap, to)])).map_err(err)?;
+            }
+            for &o in v.iter().filter(|&&o| o < b.low || o > b.high) {
+                a.draw(&Circle::new((x, o), 3, c.stroke_width(1))).map_err(err)?;
+            }
+            // The mean, a diamond.
+            let d = (hi - lo) * 0.012;
+            let w = 0.05;
+            let diamond = vec![(x, b.mean + d), (x + w, b.mean), (x, b.mean - d), (x - w, b.mean)];
+            a.draw(&Polygon::new(diamond, BLACK.filled())).map_err(err)?;
+        }
+        if text {
+            let key_text = "box: quartiles, bar: median, diamond: mean, whiskers: furthest values within 1.5 IQR, circles: beyond";
+            key.draw_text(key_text, &(FONT, 14).into_font().color(&RGBColor(80, 80, 80)), (95, 4))
+                .map_err(err)?;
         }
         Ok(())
+    }
+}
+
+/// The five marks of one box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct BoxStats {
+    q1: f64,
+    median: f64,
+    q3: f64,
+    /// The smallest value >= q1 - 1.5 IQR.
+    low: f64,
+    /// The largest value <= q3 + 1.5 IQR.
+    high: f64,
+    mean: f64,
+}
+
+impl BoxStats {
+    /// Of `sorted` (ascending, finite, not empty); quartiles by linear interpolation.
+    fn of(sorted: &[f64]) -> Self {
+        let q = |p: f64| {
+            let h = p * (sorted.len() - 1) as f64;
+            let (i, f) = (h.floor() as usize, h - h.floor());
+            sorted[i] + f * (sorted[(i + 1).min(sorted.len() - 1)] - sorted[i])
+        };
+        let (q1, median, q3) = (q(0.25), q(0.5), q(0.75));
+        let iqr = q3 - q1;
+        let low = sorted.iter().copied().find(|&v| v >= q1 - 1.5 * iqr).unwrap_or(q1);
+        let high = sorted.iter().rev().copied().find(|&v| v <= q3 + 1.5 * iqr).unwrap_or(q3);
+        let mean = sorted.iter().sum::<f64>() / sorted.len() as f64;
+        Self { q1, median, q3, low, high, mean }
     }
 }
 
@@ -217,7 +282,7 @@ fn render(path: &Path, figure: &impl Figure) -> Result<(), RecordError> {
         Some("png") => {
             let mut buf = vec![255u8; w as usize * h as usize * 3];
             {
-                let root = BitMapBackend::with_buffer(&mut buf, SIZE).into_drawing_area();
+                let root = Raster(BitMapBackend::with_buffer(&mut buf, SIZE)).into_drawing_area();
                 root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
                 figure.draw(&root).map_err(fail)?;
                 root.present().map_err(|e| fail(e.to_string()))?;
@@ -238,4 +303,23 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     }
     let pad = ((hi - lo) * 0.05).max(1e-6 * (1.0 + lo.abs()));
     (lo - pad, hi + pad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_marks_by_hand() {
+        // 1..=9 and an outlier 40: quartiles by interpolation over 10 values: q1 = 3.25,
+        // median 5.5, q3 = 7.75; IQR 4.5, so the whiskers end at 1 and 9 and 40 lies beyond.
+        let mut v: Vec<f64> = (1..=9).map(f64::from).collect();
+        v.push(40.0);
+        let b = BoxStats::of(&v);
+        assert_eq!((b.q1, b.median, b.q3), (3.25, 5.5, 7.75));
+        assert_eq!((b.low, b.high), (1.0, 9.0));
+        assert_eq!(b.mean, 8.5);
+        let one = BoxStats::of(&[2.0]);
+        assert_eq!((one.q1, one.median, one.q3, one.low, one.high, one.mean), (2.0, 2.0, 2.0, 2.0, 2.0, 2.0));
+    }
 }

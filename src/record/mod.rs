@@ -25,6 +25,7 @@ mod live;
 mod figures;
 mod messages;
 mod plot;
+mod raster;
 mod reader;
 mod recorder;
 mod render;

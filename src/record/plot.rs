@@ -1,14 +1,21 @@
 //! `--plot`: the reward components over time, from `/state`. The top panel has each weighted
-//! component per step (-wf F, -wn N, +wc C, -we E, -wk K) and their sum R; the bottom panel
-//! has the cumulative R, so one picture shows what dominates the reward and when.
+//! component per step (-wf F, -wn N, +wc C, -we E, -wk K) and their sum R, with the legend in a
+//! column of its own beside the data; the bottom panel has the episode return so far as the run's
+//! `reward.episode_return` adds it up (by default the step sum over the decision interval, which
+//! equals the sum of the windows' mean steps at every window's end), so it ends at the episode's
+//! `reward` and one picture shows what dominates the reward and when.
 
 use std::path::Path;
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use crate::env::EpisodeReturn;
 use crate::math::Real;
 
+use super::check::return_rule;
 use super::error::RecordError;
+use super::raster::Raster;
 use super::reader::EpisodeLog;
 use super::render::{FONT, check_size, font_ready, write_png};
 
@@ -76,6 +83,17 @@ fn range(values: impl Iterator<Item = Real>) -> (Real, Real) {
     (lo - pad, hi + pad)
 }
 
+/// What one step's R adds to the running episode return of `log`'s run: 1 / decision_interval
+/// under `window-mean` (the step sum over the interval equals the sum of the windows' mean steps
+/// at every window's end; the return itself jumps by a whole window's mean at each window's
+/// first step), 1 under `step-sum`.
+pub(crate) fn return_per_step(log: &EpisodeLog) -> Real {
+    match return_rule(log) {
+        EpisodeReturn::WindowMean => 1.0 / log.start.decision_interval.max(1) as Real,
+        EpisodeReturn::StepSum => 1.0,
+    }
+}
+
 /// Plots the reward components of `log` over time into a PNG of `size` at `path` (atomically).
 pub fn plot_rewards(log: &EpisodeLog, path: &Path, size: (u32, u32)) -> Result<(), RecordError> {
     let fail = |reason: String| RecordError::Render { path: path.to_path_buf(), reason };
@@ -89,17 +107,25 @@ pub fn plot_rewards(log: &EpisodeLog, path: &Path, size: (u32, u32)) -> Result<(
     let all = series(log);
     let dt = log.start.dt;
     let t_end = log.states.len() as Real * dt;
-    let mut cumulative = Vec::with_capacity(log.states.len());
+    let per = return_per_step(log);
     let mut sum = 0.0;
-    for s in &log.states {
-        sum += s.reward.total;
-        cumulative.push(sum);
-    }
+    let cumulative: Vec<Real> = log
+        .states
+        .iter()
+        .map(|s| {
+            sum += s.reward.total;
+            sum * per
+        })
+        .collect();
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let root = Raster(BitMapBackend::with_buffer(&mut buf, (w, h))).into_drawing_area();
         let e = |e: DrawingAreaErrorKind<_>| fail(e.to_string());
         root.fill(&WHITE).map_err(e)?;
         let (top, bottom) = root.split_vertically(h * 65 / 100);
+        // The legend gets a column of its own, so it never hides the data.
+        let legend_w = if text { (w / 5).clamp(150, 260) } else { 0 };
+        let (top, legend) = top.split_horizontally(w - legend_w);
+        let (bottom, _) = bottom.split_horizontally(w - legend_w);
         let font = |px: u32| (FONT, px).into_font();
         let label_px = (h / 50).clamp(10, 18);
         let area = if text { (h / 14).clamp(24, 60) } else { 0 };
@@ -123,23 +149,17 @@ pub fn plot_rewards(log: &EpisodeLog, path: &Path, size: (u32, u32)) -> Result<(
         }
         for s in &all {
             let points = s.values.iter().enumerate().map(|(k, &v)| ((k + 1) as Real * dt, v));
-            let color = s.color;
-            let drawn = chart.draw_series(LineSeries::new(points, color.stroke_width(2))).map_err(e)?;
-            if text {
-                drawn
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
-            }
+            chart.draw_series(LineSeries::new(points, s.color.stroke_width(2))).map_err(e)?;
         }
         if text {
-            chart
-                .configure_series_labels()
-                .label_font(font(label_px))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::LowerLeft)
-                .draw()
-                .map_err(e)?;
+            let row = (label_px * 2) as i32;
+            let y0 = (area as i32).max(row);
+            for (k, s) in all.iter().enumerate() {
+                let y = y0 + k as i32 * row;
+                legend.draw(&PathElement::new(vec![(4, y), (26, y)], s.color.stroke_width(3))).map_err(e)?;
+                let style = font(label_px).into_text_style(&legend).pos(Pos::new(HPos::Left, VPos::Center));
+                legend.draw(&Text::new(s.name.clone(), (32, y), style)).map_err(e)?;
+            }
         }
 
         let (lo, hi) = range(cumulative.iter().copied());
@@ -150,7 +170,7 @@ pub fn plot_rewards(log: &EpisodeLog, path: &Path, size: (u32, u32)) -> Result<(
             chart
                 .configure_mesh()
                 .x_desc("t (s)")
-                .y_desc("cumulative R")
+                .y_desc("episode return so far")
                 .y_label_formatter(&compact)
                 .label_style(font(label_px))
                 .draw()

@@ -17,6 +17,8 @@ use crate::math::Real;
 
 use super::error::RecordError;
 use super::messages::{AgentState, BodyState, TargetState};
+use super::plot::return_per_step;
+use super::raster::Raster;
 use super::reader::EpisodeLog;
 use super::scene::{role_name, role_rgb, urgency_rgb};
 use super::timeline::{Round, timeline};
@@ -100,6 +102,21 @@ fn draw_err(path: &Path) -> impl Fn(String) -> RecordError + '_ {
     move |reason| RecordError::Render { path: path.to_path_buf(), reason }
 }
 
+/// Radius of a target's disc at urgency 1, in m (it shrinks linearly with the urgency).
+const URGENT_DISC: Real = 1.2;
+
+/// The circle of `radius` about `c` as a closed path, cut at the arena's walls (points outside
+/// [-hw, hw]^2 move onto the nearest wall, which traces the circle's intersection with the
+/// arena, so nothing is drawn outside it).
+fn clipped_circle(c: (Real, Real), radius: Real, hw: Real) -> Vec<(Real, Real)> {
+    (0..=72)
+        .map(|k| {
+            let a = k as Real * std::f64::consts::TAU / 72.0;
+            ((c.0 + radius * a.cos()).clamp(-hw, hw), (c.1 + radius * a.sin()).clamp(-hw, hw))
+        })
+        .collect()
+}
+
 /// Draws the arena at `step` into an RGB buffer of `opts.size`. `goals` overrides the goals
 /// drawn as lines (a decision frame shows the new ones).
 fn draw_frame(
@@ -116,7 +133,7 @@ fn draw_frame(
         snapshot(log, step).ok_or_else(|| format!("step {step} is not in the log"))?;
     let text = font_ready();
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let root = Raster(BitMapBackend::with_buffer(&mut buf, (w, h))).into_drawing_area();
         let e = |e: DrawingAreaErrorKind<_>| e.to_string();
         let title_h = if text { (h / 16).clamp(18, 40) } else { 0 };
         let legend_h = title_h;
@@ -144,12 +161,18 @@ fn draw_frame(
         }
         for t in targets {
             let c = rgb(urgency_rgb(t.urgency));
-            let r = px(start.cover_radius * t.urgency.clamp(0.05, 1.0)).max(3);
-            plot.draw(&Circle::new((t.x, t.y), r, c.mix(0.22).filled())).map_err(e)?;
-            plot.draw(&Circle::new((t.x, t.y), r, c.stroke_width(2))).map_err(e)?;
+            // The cover zone as a thin outline, a disc that shrinks with the urgency, both cut at
+            // the walls; the urgency label sits outside the largest formation's ring.
+            let zone = clipped_circle((t.x, t.y), start.cover_radius, hw);
+            plot.draw(&PathElement::new(zone, c.mix(0.5).stroke_width(1))).map_err(e)?;
+            let disc = clipped_circle((t.x, t.y), URGENT_DISC * t.urgency.clamp(0.05, 1.0), hw);
+            plot.draw(&Polygon::new(disc.clone(), c.mix(0.25).filled())).map_err(e)?;
+            plot.draw(&PathElement::new(disc, c.stroke_width(2))).map_err(e)?;
             if text {
                 let st = TextStyle::from((FONT, small + 2).into_font()).color(&c);
-                plot.draw(&Text::new(format!("{:.2}", t.urgency), (t.x - 0.5, t.y + 0.9), st)).map_err(e)?;
+                let dx = if t.x > hw * 0.5 { -2.9 } else { 1.6 };
+                let dy = if t.y > hw * 0.7 { -1.9 } else { 1.6 };
+                plot.draw(&Text::new(format!("{:.2}", t.urgency), (t.x + dx, t.y + dy), st)).map_err(e)?;
             }
         }
         for o in &start.obstacles {
@@ -162,10 +185,9 @@ fn draw_frame(
         }
         if start.pursuer_active {
             let p = pursuer;
-            let er = px(start.enemy_radius).max(2);
-            plot.draw(&Circle::new((p.x, p.y), er, RGBColor(200, 40, 40).mix(0.08).filled())).map_err(e)?;
-            plot.draw(&Circle::new((p.x, p.y), er, RGBColor(200, 40, 40).mix(0.6).stroke_width(1)))
-                .map_err(e)?;
+            let reach = clipped_circle((p.x, p.y), start.enemy_radius, hw);
+            plot.draw(&Polygon::new(reach.clone(), RGBColor(200, 40, 40).mix(0.08).filled())).map_err(e)?;
+            plot.draw(&PathElement::new(reach, RGBColor(200, 40, 40).mix(0.6).stroke_width(1))).map_err(e)?;
         }
         // Trails: the last `trail` positions of each UAV.
         let first = step.saturating_sub(opts.trail);
@@ -208,9 +230,10 @@ fn draw_frame(
         }
         if text {
             // + 0.0 turns the empty sum, -0.0, into 0.
-            let reward: Real = log.states.iter().take(step).map(|s| s.reward.total).sum::<Real>() + 0.0;
+            let sum: Real = log.states.iter().take(step).map(|s| s.reward.total).sum::<Real>();
+            let reward = sum * return_per_step(log) + 0.0;
             let title = format!(
-                "seed {}  step {step}/{}  t {:.1} s  reward {reward:.1}",
+                "seed {}  step {step}/{}  t {:.1} s  return {reward:.1}",
                 start.seed,
                 start.steps,
                 step as Real * start.dt
