@@ -10,8 +10,10 @@ For every file it checks, without any rally code:
 - every `/scene` message decodes with the FileDescriptorSet the file carries (mcap-protobuf-support)
   into a SceneUpdate whose entities are in frame `world`, with one `uav/I` per UAV;
 - every JSON message validates against the JSON Schema the file carries (jsonschema);
-- the episode's recorded total reward equals the sum of the per-step rewards of `/state`, in
-  step order (Python floats are IEEE doubles, so the sum is exact as in rally).
+- the episode's recorded return equals the per-step rewards of `/state` added up as the run's
+  `reward.episode_return` says (from the `/episode` start message's config): "window-mean" sums
+  each decision window's mean step (the window's sum times 1 / its length), "step-sum" every
+  step; in step order (Python floats are IEEE doubles, so the result is exact as in rally).
 
 The last line is `mcap_check: N passed, M failed`; the exit code is 1 if anything failed.
 """
@@ -55,6 +57,7 @@ def check_file(path, args, report):
         invalid = []
         rewards = []
         end = None
+        rule = None
         bad_scenes = 0
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             topic = channel.topic
@@ -76,16 +79,29 @@ def check_file(path, args, report):
                 rewards.append((doc["step"], doc["reward"]["total"]))
             elif topic == "/episode" and doc["phase"] == "end":
                 end = doc
+            elif topic == "/episode" and doc["phase"] == "start":
+                rule = doc["config"]["reward"]["episode_return"]
         report(seen == expected, f"{path}: messages read {seen} == {expected}")
         report(bad_scenes == 0, f"{path}: {seen['/scene']} /scene messages decode as SceneUpdates in frame world "
                f"with {args.agents} UAVs ({bad_scenes} bad)")
         report(not invalid, f"{path}: every JSON message validates against its schema {invalid[:3]}")
         rewards.sort()
         total = 0.0
-        for _, r in rewards:
-            total += r
+        if rule == "step-sum":
+            for _, r in rewards:
+                total += r
+        else:
+            # The windows start at step 0; a last, shorter window counts with its own mean.
+            k = args.decision_interval
+            values = [r for _, r in rewards]
+            for w in range(0, len(values), k):
+                window = 0.0
+                for r in values[w:w + k]:
+                    window += r
+                total += window * (1.0 / len(values[w:w + k]))
+        report(rule in ("window-mean", "step-sum"), f"{path}: the start message names the return rule ({rule})")
         report(end is not None and end["reward"] == total,
-               f"{path}: recorded reward {end and end['reward']} == sum of /state rewards {total}")
+               f"{path}: recorded return {end and end['reward']} == the /state rewards added up by {rule}: {total}")
 
 
 def main():
