@@ -423,8 +423,8 @@ impl SwarmEnv {
             if err >= tc.max_formation_error {
                 continue;
             }
-            in_formation += g.members.len();
             let n = g.members.len();
+            in_formation += n;
             let count = match tc.decay_per {
                 DecayPer::Member => n,
                 DecayPer::Formation => 1,

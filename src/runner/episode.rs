@@ -60,6 +60,14 @@ pub struct EpisodeResult {
     pub llm: LlmStats,
 }
 
+impl EpisodeResult {
+    /// The return, its components and their weighted parts from the steps `ret` has added up.
+    fn set_return(&mut self, ret: &ReturnAccumulator, cfg: &EnvConfig) {
+        (self.reward, self.terms) = ret.totals();
+        self.weighted = self.terms.weighted(&cfg.reward.weights);
+    }
+}
+
 /// Runs one episode of `seed` to its step limit, or until the observer stops it (then the
 /// result holds the sums so far and `on_finish` is not called).
 pub fn run_episode(
@@ -79,8 +87,7 @@ pub fn run_episode(
     let mut ret = ReturnAccumulator::new(cfg.reward.episode_return, cfg.episode.decision_interval);
     while !env.done() {
         if !observer.keep_going() {
-            (result.reward, result.terms) = ret.totals();
-            result.weighted = result.terms.weighted(&cfg.reward.weights);
+            result.set_return(&ret, cfg);
             return result;
         }
         if env.decision_due() {
@@ -112,8 +119,7 @@ pub fn run_episode(
         ret.push(out.reward, &out.terms);
         observer.on_step(&env, &out);
     }
-    (result.reward, result.terms) = ret.totals();
-    result.weighted = result.terms.weighted(&cfg.reward.weights);
+    result.set_return(&ret, cfg);
     result.info = env.info().clone();
     if let Some(stats) = policy.llm_stats() {
         result.llm = stats.clone();

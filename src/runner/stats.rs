@@ -245,9 +245,14 @@ mod tests {
         // A probability stays within [0, 1]; a return is not clipped.
         assert_eq!(support("collision_probability"), (0.0, 1.0));
         assert_eq!(support("reward").0, f64::NEG_INFINITY);
-        let summary =
-            summarize(&[EpisodeResult::default(), EpisodeResult { seed: 1, ..EpisodeResult::default() }]);
-        assert!(summary.iter().all(|m| m.ci95_low.is_some()));
+        // summarize clips by the same support: collisions 0 and 3 have a t interval reaching
+        // 1.5 - 12.706 x 1.5 below 0; the return of -1 and -4 is not clipped.
+        let mut hit = EpisodeResult { seed: 1, reward: -4.0, ..EpisodeResult::default() };
+        hit.info.collisions = 3;
+        let summary = summarize(&[EpisodeResult { reward: -1.0, ..EpisodeResult::default() }, hit]);
+        let of = |name: &str| summary.iter().find(|m| m.metric == name).unwrap();
+        assert_eq!(of("collisions").ci95_low, Some(0.0));
+        assert!(of("reward").ci95_high.unwrap() > 0.0, "the return's bound is not clipped");
     }
 
     #[test]
