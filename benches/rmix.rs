@@ -13,8 +13,15 @@ use rand::RngExt;
 
 fn bench(c: &mut Criterion) {
     let (agents, state_dim) = (8, 4 * 8 + 4 + 6);
-    let spec =
-        FeatureSpec { kind: ActionKind::Roles, targets: 2, rays: 8, goals: 9, agents: None, actions: 3 };
+    let spec = FeatureSpec {
+        kind: ActionKind::Roles,
+        targets: 2,
+        rays: 8,
+        goals: 9,
+        agents: None,
+        actions: 3,
+        messages: false,
+    };
     let mut rng = substream(0, Stream::Learn, 7);
     let mut buffer = ReplayBuffer::new(4096, state_dim, agents, spec.dim());
     for _ in 0..4096 {

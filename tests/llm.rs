@@ -31,7 +31,7 @@ fn config(n: usize, decisions: usize, kind: PolicyKind) -> Config {
 }
 
 /// An `openai` backend on `url` with fast failure settings and the cache off.
-fn openai(url: &str) -> LlmConfig {
+pub fn openai(url: &str) -> LlmConfig {
     LlmConfig {
         backend: BackendKind::Openai,
         endpoints: vec![url.to_string()],

@@ -66,8 +66,53 @@ fn a_short_run_lowers_td_loss_and_the_goal_network_beats_random_goals() {
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + s.rows.len());
     assert!(
-        csv.starts_with("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return")
+        csv.starts_with(
+            "phase,t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return"
+        )
     );
+}
+
+#[test]
+fn an_offline_phase_of_llm_role_episodes_fills_the_buffer_then_online_training_runs() {
+    // Algorithm 1, step 1 then step 2: 2 episodes of 4 decision rounds with the LLM's proposed
+    // roles (the rules backend proposes by its rank rule) put 2 x 4 transitions in the buffer
+    // before any update; the online phase then trains and tests as usual.
+    let mut cfg = small();
+    cfg.rmix.offline_episodes = 2;
+    cfg.rmix.t_max = 160;
+    cfg.rmix.test_nepisode = 1;
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(&cfg, dir.path(), ActionKind::Roles, false);
+    assert_eq!((s.offline_episodes, s.offline_transitions), (2, 8));
+    assert!(s.offline_return.is_finite() && s.offline_return < 0.0, "{}", s.offline_return);
+    assert_eq!(s.rows[0].phase, "offline");
+    assert_eq!((s.rows[0].t_env, s.rows[0].updates), (0, 0));
+    assert_eq!(s.rows[0].train_return, s.offline_return);
+    assert!(
+        s.rows.len() >= 2 && s.rows[1..].iter().all(|r| r.phase == "online" && r.updates > 0),
+        "{:?}",
+        s.rows
+    );
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    let phases: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(phases[0], "offline");
+    assert!(phases[1..].iter().all(|p| *p == "online"));
+    // The offline episodes' returns are those of the rally policy flying the proposals, i.e. the
+    // rules roles offline (a second reader of the same seeds).
+    let mut eval = cfg.clone();
+    eval.policy.kind = rally::policy::PolicyKind::Rally;
+    eval.policy.roles_from = rally::policy::RoleSource::Llm;
+    let factory = rally::policy::PolicyFactory::new(&eval.policy, &eval.llm, &eval.env()).unwrap();
+    let mean: f64 = (0..2u64)
+        .map(|e| {
+            let mut p = factory.make();
+            let mut q = rally::policy::make_pursuer(&eval.pursuer).unwrap();
+            let seed = cfg.seed + rally::runner::OFFLINE_SEEDS + e;
+            rally::runner::run_episode(&eval.env(), p.as_mut(), q.as_mut(), seed, &mut ()).reward
+        })
+        .sum::<f64>()
+        / 2.0;
+    assert!((mean - s.offline_return).abs() < 1e-9, "{mean} vs {}", s.offline_return);
 }
 
 #[test]

@@ -20,5 +20,6 @@ mod support;
 mod pursuer;
 mod record;
 mod rmix;
+mod role_sources;
 mod round_timeout;
 mod setup;

@@ -23,9 +23,12 @@ use super::resume::{RUN_ONLY, any_config_flag, resume_config};
 use super::{LayerArgs, LlmArgs};
 
 /// What collect-gpt sets unless a later layer (`--set`, a flag) says otherwise: the paper's
-/// teacher through the two-stage consensus, one few-shot example, room for 200-400 tokens.
+/// teacher through the two-stage consensus with its own role proposals as the roles flown (the
+/// offline collection of Algorithm 1, so the logs seed `train-rmix --offline`), one few-shot
+/// example, room for 200-400 tokens.
 const COLLECT_DEFAULTS: &[&str] = &[
     "policy.kind=\"rally\"",
+    "policy.roles_from=\"llm\"",
     "llm.backend=\"openai\"",
     "llm.model=\"gpt-4o\"",
     "llm.endpoints=[\"https://api.openai.com/v1\"]",

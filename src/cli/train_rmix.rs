@@ -33,6 +33,11 @@ pub struct TrainArgs {
     /// whose recorded decisions seed the replay buffer before online training.
     #[arg(long, value_name = "LOGS", num_args = 1..)]
     pub offline: Vec<PathBuf>,
+    /// Step 1 of Algorithm 1 (rmix.offline_episodes): first run N episodes whose roles are the
+    /// LLM's stage-1 proposals (the [llm] backend; rules proposes by its rank rule) into the
+    /// buffer, then train online [config default: 0]. train-rmix only.
+    #[arg(long = "offline-episodes", value_name = "N")]
+    pub offline_episodes: Option<u64>,
     /// Continue the run in --out from its last checkpoint (exactly, as if never stopped), with the
     /// config saved beside it. Config flags may be repeated if they give that config; only the
     /// budget (`t_max`), thread counts and `[record]` may differ.
@@ -69,6 +74,13 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
     };
     super::unused_flag(&command, "--policy", l.policy.is_some(), &format!("it trains {own}"))?;
     let mut layers = args.layers.layers();
+    let proposals = kind != ActionKind::Roles && args.offline_episodes.is_some();
+    super::unused_flag(&command, "--offline-episodes", proposals, "the goal network has no role proposals")?;
+    if let Some(n) = args.offline_episodes {
+        let value = toml::Value::Integer(i64::try_from(n).unwrap_or(i64::MAX));
+        let key = "rmix.offline_episodes".to_string();
+        layers.sugar.push(Sugar { flag: "--offline-episodes".into(), key, value });
+    }
     if let Some(m) = &args.mixer {
         let key = format!("{name}.mixer");
         layers.sugar.push(Sugar { flag: "--mixer".into(), key, value: toml::Value::String(m.clone()) });
@@ -113,13 +125,14 @@ pub fn run(args: TrainArgs, kind: ActionKind) -> anyhow::Result<()> {
     for r in &runs {
         let best = r.rows.iter().map(|m| m.test_return).fold(f64::NEG_INFINITY, f64::max);
         println!(
-            "{name} ({} mixer): test return {:.1} (untrained {:.1}, random actions {:.1}, best {:.1}); {} offline transitions; {:.0} s",
+            "{name} ({} mixer): test return {:.1} (untrained {:.1}, random actions {:.1}, best {:.1}); {} offline transitions ({} LLM-role episodes); {:.0} s",
             r.mixer,
             r.final_return,
             r.initial_return,
             r.random_return,
             best,
             r.offline_transitions,
+            r.offline_episodes,
             r.wall_seconds
         );
     }

@@ -34,7 +34,7 @@ use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
 use crate::learn::PpoConfig;
 use crate::learn::RmixConfig;
 use crate::llm::LlmConfig;
-use crate::policy::PolicyConfig;
+use crate::policy::{PolicyConfig, QNetConfig};
 use crate::record::RecordConfig;
 use crate::sft::SftConfig;
 use crate::world::{
@@ -43,7 +43,7 @@ use crate::world::{
 };
 
 /// The whole resolved configuration of a run.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Base seed; episode k of a run uses seed `seed + k`. Default 0.
@@ -90,6 +90,37 @@ pub struct Config {
     pub rmix: RmixConfig,
     /// The CIHRL baseline's trainer (`rally train-cihrl`): the same keys, goals as actions.
     pub cihrl: RmixConfig,
+}
+
+impl Default for Config {
+    /// Every section at its default, except that `[rmix.agent]` reads no messages
+    /// ([`QNetConfig::roles_default`]) while `[cihrl.agent]` does.
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            episode: EpisodeConfig::default(),
+            arena: ArenaConfig::default(),
+            uav: UavConfig::default(),
+            pursuer: PursuerConfig::default(),
+            obstacles: ObstacleConfig::default(),
+            targets: TargetConfig::default(),
+            sensors: SensorConfig::default(),
+            comm: CommConfig::default(),
+            control: ControlConfig::default(),
+            safety: SafetyConfig::default(),
+            dynamics: DynamicsConfig::default(),
+            reward: RewardConfig::default(),
+            policy: PolicyConfig::default(),
+            llm: LlmConfig::default(),
+            eval: EvalConfig::default(),
+            record: RecordConfig::default(),
+            collect: CollectConfig::default(),
+            sft: SftConfig::default(),
+            ppo: PpoConfig::default(),
+            rmix: RmixConfig { agent: QNetConfig::roles_default(), ..RmixConfig::default() },
+            cihrl: RmixConfig::default(),
+        }
+    }
 }
 
 impl Config {

@@ -9,7 +9,7 @@
 use toml::Value;
 
 use super::Config;
-use crate::check::{Check, Invalid, fail, float_in, int_in, positive, within};
+use crate::check::{Check, Invalid, fail, float_in, int_in, positive, require, within};
 
 use super::error::{ConfigError, list};
 use super::layers::to_table;
@@ -98,6 +98,13 @@ impl Config {
         within("reward", self.reward.check())?;
         within("rmix", self.rmix.check())?;
         within("cihrl", self.cihrl.check())?;
+        // The goal network has no role proposals to collect.
+        require(
+            self.cihrl.offline_episodes == 0,
+            "cihrl.offline_episodes",
+            self.cihrl.offline_episodes,
+            "0 (LLM role proposals seed [rmix] only)",
+        )?;
         within("policy", self.policy.check())?;
         within("llm", self.llm.check())?;
         within("eval", self.eval.check())?;

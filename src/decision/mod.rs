@@ -128,6 +128,31 @@ pub mod fallback_or_none {
     }
 }
 
+/// Serde for `Option<Role>` as one word, `none` for no role (the logs' `proposed_role`; absent
+/// in logs written before proposals existed, read as `none`).
+pub mod role_or_none {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use super::Role;
+
+    /// Writes `none` or the role's word.
+    pub fn serialize<S: Serializer>(r: &Option<Role>, s: S) -> Result<S::Ok, S::Error> {
+        match r {
+            None => s.serialize_str("none"),
+            Some(r) => r.serialize(s),
+        }
+    }
+
+    /// Reads `none` or a role's word.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Role>, D::Error> {
+        let word = String::deserialize(d)?;
+        if word == "none" {
+            return Ok(None);
+        }
+        Role::deserialize(serde::de::value::StrDeserializer::<D::Error>::new(&word)).map(Some)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -136,6 +161,8 @@ mod tests {
     struct Logged {
         #[serde(with = "fallback_or_none")]
         fallback: Option<Fallback>,
+        #[serde(with = "role_or_none", default)]
+        proposed_role: Option<Role>,
         source: Source,
         verdict: Verdict,
         stage: Stage,
@@ -150,18 +177,30 @@ mod tests {
     fn the_log_words_are_the_ones_the_schema_lists() {
         let a = Logged {
             fallback: None,
+            proposed_role: None,
             source: Source::Network,
             verdict: Verdict::Illegal,
             stage: Stage::OneStage,
         };
         let text = serde_json::to_string(&a).unwrap();
-        assert_eq!(text, r#"{"fallback":"none","source":"network","verdict":"illegal","stage":"one-stage"}"#);
+        assert_eq!(
+            text,
+            r#"{"fallback":"none","proposed_role":"none","source":"network","verdict":"illegal","stage":"one-stage"}"#
+        );
         assert_eq!(serde_json::from_str::<Logged>(&text).unwrap(), a);
-        let b = Logged { fallback: Some(Fallback::OwnIntent), ..a };
+        // An old log without the field reads as no proposal.
+        let old = text.replace(r#""proposed_role":"none","#, "");
+        assert_eq!(serde_json::from_str::<Logged>(&old).unwrap(), a);
+        let c = Logged { proposed_role: Some(Role::Coordinator), ..a };
+        let text_c = serde_json::to_string(&c).unwrap();
+        assert!(text_c.contains(r#""proposed_role":"coordinator""#), "{text_c}");
+        assert_eq!(serde_json::from_str::<Logged>(&text_c).unwrap(), c);
+        let b = Logged { fallback: Some(Fallback::OwnIntent), ..c };
         let text = serde_json::to_string(&b).unwrap();
         assert!(text.contains(r#""fallback":"own-intent""#), "{text}");
         assert_eq!(serde_json::from_str::<Logged>(&text).unwrap(), b);
         assert!(serde_json::from_str::<Logged>(&text.replace("own-intent", "nobody")).is_err());
+        assert!(serde_json::from_str::<Logged>(&text.replace("coordinator", "boss")).is_err());
         // Display is the serde word.
         for (json, shown) in
             [word(Fallback::Leader), word(Source::Local), word(Verdict::Failed), word(Stage::Central)]

@@ -63,6 +63,9 @@ pub struct RmixConfig {
     pub test_nepisode: usize,
     /// Gradient updates after every training episode (once the buffer holds a batch). Default 8.
     pub updates_per_episode: usize,
+    /// Step 1 of Algorithm 1: episodes run before online training with the roles the LLM
+    /// proposes in its stage-1 answers, stored in the buffer (`[rmix]` only). Default 0.
+    pub offline_episodes: u64,
     /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
     /// step are O(10^2) under the default `window-mean` return). Default 0.01.
     pub reward_scale: f64,
@@ -93,6 +96,7 @@ impl Default for RmixConfig {
             test_interval: 3_000,
             test_nepisode: 8,
             updates_per_episode: 8,
+            offline_episodes: 0,
             reward_scale: 0.01,
             agent: QNetConfig::default(),
         }

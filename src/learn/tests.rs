@@ -9,7 +9,15 @@ use crate::policy::{ActionKind, FeatureSpec, argmax};
 use crate::rng::{Stream, substream};
 
 fn spec() -> FeatureSpec {
-    FeatureSpec { kind: ActionKind::Roles, targets: 1, rays: 1, goals: 1, agents: None, actions: 2 }
+    FeatureSpec {
+        kind: ActionKind::Roles,
+        targets: 1,
+        rays: 1,
+        goals: 1,
+        agents: None,
+        actions: 2,
+        messages: true,
+    }
 }
 
 fn cfg(mixer: MixerKind) -> RmixConfig {

@@ -247,7 +247,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
         vars.insert("num_neighbours", lines.len().to_string());
         vars.insert("neighbours", if lines.is_empty() { "- none in reach".into() } else { lines.join("\n") });
     }
-    if ask.stage == Stage::Ditto {
+    if matches!(ask.stage, Stage::Ditto | Stage::Init) {
         let lines: Vec<String> = Role::set(r.roles)
             .iter()
             .map(|&role| format!("- {}: {}", role.name(), prompts.strategy(role)))
@@ -259,7 +259,9 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
     // Few-shot examples (llm.few_shot) go between the static part and the question, so the
     // system message stays a prefix shared by every request.
     let step = if ask.stage == Stage::Central { 0 } else { r.step };
-    for e in prompts.few_shot().pick(ask.stage, ask.agent, step, r.grid, FEW_SHOT_TOLERANCE) {
+    for e in
+        prompts.few_shot().pick(ask.stage, ask.agent, step, r.grid, FEW_SHOT_TOLERANCE, Role::set(r.roles))
+    {
         messages.push(ChatMessage { role: "user", content: e.user.clone() });
         messages.push(ChatMessage { role: "assistant", content: e.assistant.clone() });
     }
@@ -297,7 +299,7 @@ fn central_vars(vars: &mut Vars, r: &Round<'_>) {
 pub enum Shape {
     /// "My priority is P, next target point is [x, y]", optionally after "My role is R. ".
     Intent {
-        /// The roles DITTO may name; empty for no role prefix.
+        /// The roles a stage-1 or DITTO answer may name; empty for no role prefix (one-stage).
         roles: Vec<Role>,
     },
     /// "I recommend going to target [x, y]".
@@ -310,8 +312,8 @@ impl Shape {
     /// The shape of `ask`'s answer within a round of `roles` roles.
     pub fn of(ask: &Ask, r: &Round<'_>) -> Self {
         match ask.stage {
-            Stage::Init | Stage::OneStage => Shape::Intent { roles: Vec::new() },
-            Stage::Ditto => Shape::Intent { roles: Role::set(r.roles).to_vec() },
+            Stage::OneStage => Shape::Intent { roles: Vec::new() },
+            Stage::Init | Stage::Ditto => Shape::Intent { roles: Role::set(r.roles).to_vec() },
             Stage::Cons => Shape::Recommend,
             Stage::Central => Shape::Lines(r.observations.len()),
         }

@@ -11,11 +11,11 @@
 //! a goal of the round's grid, starting at `(agent + step) mod count`, so agents and rounds see
 //! different examples while a re-run sees the same ones.
 
-use crate::decision::Stage;
+use crate::decision::{Role, Stage};
 use crate::math::{Real, Vec2};
 
 use super::error::LlmError;
-use super::parse::{Reading, read_intent, read_recommendation};
+use super::parse::{Reading, read_intent, read_recommendation, read_role};
 
 /// One example: the question and the answer a teacher should give.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -39,12 +39,13 @@ fn bad(message: String) -> LlmError {
     LlmError::Template { template: "few_shot".into(), message }
 }
 
-/// The stage whose examples serve `stage` (one-stage answers in stage 1's shape).
+/// The stage whose examples serve `stage` (one-stage, DITTO and CoNavGPT questions have other
+/// shapes: they get none).
 fn source_stage(stage: Stage) -> Option<Stage> {
     match stage {
-        Stage::Init | Stage::OneStage => Some(Stage::Init),
+        Stage::Init => Some(Stage::Init),
         Stage::Cons => Some(Stage::Cons),
-        Stage::Ditto | Stage::Central => None,
+        Stage::OneStage | Stage::Ditto | Stage::Central => None,
     }
 }
 
@@ -118,8 +119,17 @@ impl FewShotSet {
     }
 
     /// The examples a call of `stage` by `agent` at `step` shows: up to [`Self::per_call`] of the
-    /// stage's examples whose answer names a point of `grid` (within `tol`), in rotation.
-    pub fn pick(&self, stage: Stage, agent: usize, step: usize, grid: &[Vec2], tol: Real) -> Vec<&FewShot> {
+    /// stage's examples whose answer names a point of `grid` (within `tol`) and no role outside
+    /// `roles` (a stage-1 answer's "My role is R."), in rotation.
+    pub fn pick(
+        &self,
+        stage: Stage,
+        agent: usize,
+        step: usize,
+        grid: &[Vec2],
+        tol: Real,
+        roles: &[Role],
+    ) -> Vec<&FewShot> {
         let Some(source) = source_stage(stage).filter(|_| self.per_call > 0) else { return Vec::new() };
         let usable: Vec<&FewShot> = self
             .examples
@@ -130,7 +140,8 @@ impl FewShotSet {
                     Stage::Cons => read_recommendation(&e.assistant),
                     _ => read_intent(&e.assistant).map(|(_, p)| p),
                 };
-                Reading::of(point, grid, tol).goal().is_some()
+                let role_fits = read_role(&e.assistant, &Role::ALL).is_none_or(|r| roles.contains(&r));
+                Reading::of(point, grid, tol).goal().is_some() && role_fits
             })
             .collect();
         if usable.is_empty() {
@@ -146,7 +157,7 @@ mod tests {
     use super::*;
     use crate::math::vec2;
 
-    const TEXT: &str = "Intro text, ignored.\n\n## init\n### user\nQ1\n### assistant\nThinking.\nMy priority is urgency, next target point is [8, 8]\n\n## cons\n### user\nQ2\n### assistant\nI recommend going to target [0, 0]\n\n## init\n### user\nQ3\n### assistant\nMy priority is safety, next target point is [5, 5]\n";
+    const TEXT: &str = "Intro text, ignored.\n\n## init\n### user\nQ1\n### assistant\nThinking.\nMy priority is urgency, next target point is [8, 8]\n\n## cons\n### user\nQ2\n### assistant\nI recommend going to target [0, 0]\n\n## init\n### user\nQ3\n### assistant\nMy role is Coordinator. My priority is safety, next target point is [5, 5]\n";
 
     #[test]
     fn sections_parse_into_examples() {
@@ -163,22 +174,27 @@ mod tests {
     #[test]
     fn picks_only_examples_legal_on_the_grid_and_none_when_off() {
         let mut set = FewShotSet::parse(TEXT).unwrap();
+        let all = Role::set(3);
         let grid = [vec2(8.0, 8.0), vec2(0.0, 0.0)];
-        assert!(set.pick(Stage::Init, 0, 0, &grid, 0.5).is_empty(), "per_call 0 shows none");
+        assert!(set.pick(Stage::Init, 0, 0, &grid, 0.5, all).is_empty(), "per_call 0 shows none");
         set.set_per_call(1);
         // [5, 5] is not on this grid, so stage 1 always shows the first example.
         for agent in 0..4 {
-            let p = set.pick(Stage::Init, agent, 50, &grid, 0.5);
+            let p = set.pick(Stage::Init, agent, 50, &grid, 0.5, all);
             assert_eq!(p.len(), 1);
             assert_eq!(p[0].user, "Q1");
         }
-        assert_eq!(set.pick(Stage::Cons, 3, 0, &grid, 0.5)[0].user, "Q2");
-        assert_eq!(set.pick(Stage::OneStage, 0, 0, &grid, 0.5)[0].user, "Q1");
-        assert!(set.pick(Stage::Ditto, 0, 0, &grid, 0.5).is_empty());
+        assert_eq!(set.pick(Stage::Cons, 3, 0, &grid, 0.5, all)[0].user, "Q2");
+        assert!(set.pick(Stage::OneStage, 0, 0, &grid, 0.5, all).is_empty(), "one-stage has its own shape");
+        assert!(set.pick(Stage::Ditto, 0, 0, &grid, 0.5, all).is_empty());
         // Both stage-1 examples legal: agents rotate through them.
         let wide = [vec2(8.0, 8.0), vec2(5.0, 5.0)];
-        let a = set.pick(Stage::Init, 0, 0, &wide, 0.5)[0].user.clone();
-        let b = set.pick(Stage::Init, 1, 0, &wide, 0.5)[0].user.clone();
+        let a = set.pick(Stage::Init, 0, 0, &wide, 0.5, all)[0].user.clone();
+        let b = set.pick(Stage::Init, 1, 0, &wide, 0.5, all)[0].user.clone();
         assert_ne!(a, b);
+        // With two roles (Commander, Executor) the Coordinator example is not shown.
+        for agent in 0..4 {
+            assert_eq!(set.pick(Stage::Init, agent, 0, &wide, 0.5, Role::set(2))[0].user, "Q1");
+        }
     }
 }

@@ -32,7 +32,7 @@ const AGENT_VARS: &[&str] =
 const KINDS: &[(&str, bool, &[&str])] = &[
     ("x_task", false, &[]),
     ("cot", false, &[]),
-    ("y_init", true, &[]),
+    ("y_init", true, &["role_list"]),
     ("y_cons", true, &["role", "role_strategy", "intent", "neighbours", "num_neighbours"]),
     ("one_stage", true, &["role", "role_strategy"]),
     ("ditto", true, &["role_list"]),

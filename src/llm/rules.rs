@@ -36,11 +36,20 @@ pub struct RulesConfig {
     pub threat_weight: Real,
     /// The pursuer threatens goals and paths within this distance, in m. Default 4.0.
     pub threat_radius: Real,
+    /// Hysteresis of stage 1: an agent keeps the goal it flies to unless another goal scores
+    /// more than this much higher (score units; 0 = always the best-scored goal). Default 0.0.
+    pub switch_margin: Real,
 }
 
 impl Default for RulesConfig {
     fn default() -> Self {
-        Self { urgency_weight: 1.0, distance_weight: 0.6, threat_weight: 1.5, threat_radius: 4.0 }
+        Self {
+            urgency_weight: 1.0,
+            distance_weight: 0.6,
+            threat_weight: 1.5,
+            threat_radius: 4.0,
+            switch_margin: 0.0,
+        }
     }
 }
 
@@ -117,13 +126,20 @@ impl RulesReasoner {
             - self.cfg.threat_weight * self.threat(o, p)
     }
 
-    /// Stage 1: the best goal by score (ties to the lower index) and its sentence.
+    /// Stage 1: the best goal by score (ties to the lower index) and its sentence; the goal the
+    /// agent flies to stays unless the best beats it by more than `switch_margin`.
     pub fn intent(&self, o: &Observation, grid: &[Vec2], half_width: Real) -> Intent {
         let mut best = (0, Real::NEG_INFINITY);
         for g in 0..grid.len() {
             let s = self.score(o, g, grid, half_width);
             if s > best.1 {
                 best = (g, s);
+            }
+        }
+        if self.cfg.switch_margin > 0.0 && o.goal < grid.len() && o.goal != best.0 {
+            let keep = self.score(o, o.goal, grid, half_width);
+            if keep >= best.1 - self.cfg.switch_margin {
+                best = (o.goal, keep);
             }
         }
         let (goal, score) = best;
@@ -231,7 +247,11 @@ fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
     let Some(o) = round.observations.get(ask.agent) else { return String::new() };
     let (grid, hw) = (round.grid, round.half_width);
     match ask.stage {
-        Stage::Init | Stage::OneStage => r.intent(o, grid, hw).text,
+        Stage::Init => {
+            let role = proposed_role(r, round, ask.agent);
+            format!("My role is {}. {}", role.name(), r.intent(o, grid, hw).text)
+        }
+        Stage::OneStage => r.intent(o, grid, hw).text,
         Stage::Ditto => {
             // Self-cognition without neighbours: lead when leading is a choice (DITTO's greed).
             let roles = Role::set(round.roles);
@@ -260,6 +280,25 @@ fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
         }
         Stage::Central => central_plan(r, round),
     }
+}
+
+/// The rules backend's stage-1 role proposal for `agent`: its rank rule ([`RulesReasoner::role`])
+/// over the intent scores of the agent and of its direct neighbours (`o_i.neighbours`), which the
+/// deterministic reasoner can work out from their observations in the round (an LLM sees only
+/// o_i); the agent nearest the seen pursuer among them may be the Decoy. With `comm.hops = 1`
+/// this is the role the `rules` role source gives.
+fn proposed_role(r: &RulesReasoner, round: &Round<'_>, agent: usize) -> Role {
+    let obs = round.observations;
+    let (grid, hw) = (round.grid, round.half_width);
+    let o = &obs[agent];
+    let score = |k: usize| r.intent(&obs[k], grid, hw).score;
+    let hood: Vec<usize> = o.neighbours.iter().copied().filter(|&j| j < obs.len()).collect();
+    let others: Vec<Real> = hood.iter().map(|&j| score(j)).collect();
+    let closest = o.pursuer.is_some_and(|e| {
+        let d = (o.position - e.position).norm();
+        hood.iter().all(|&j| (obs[j].position - e.position).norm() > d)
+    });
+    r.role(score(agent), &others, round.roles, closest)
 }
 
 /// The rules CoNavGPT planner: active targets by urgency, each filled with the nearest agents up

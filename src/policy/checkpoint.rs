@@ -55,7 +55,7 @@ impl From<NnError> for PolicyError {
 }
 
 /// The feature layout a run with `env` and `roles` roles gives the network of `kind`.
-pub fn run_spec(kind: ActionKind, env: &EnvConfig, roles: usize, agent_id: bool) -> FeatureSpec {
+pub fn run_spec(kind: ActionKind, env: &EnvConfig, roles: usize, agent: &QNetConfig) -> FeatureSpec {
     let t = &env.world.targets;
     let goals = t.xs.len() * t.ys.len();
     FeatureSpec {
@@ -63,11 +63,12 @@ pub fn run_spec(kind: ActionKind, env: &EnvConfig, roles: usize, agent_id: bool)
         targets: t.active,
         rays: env.world.sensors.rays,
         goals,
-        agents: agent_id.then_some(env.world.uav.count),
+        agents: agent.agent_id.then_some(env.world.uav.count),
         actions: match kind {
             ActionKind::Roles => Role::set(roles).len(),
             ActionKind::Goals => goals,
         },
+        messages: agent.messages,
     }
 }
 
@@ -191,6 +192,7 @@ impl QCheckpointHeader {
                 ActionKind::Roles => Role::set(run.policy.roles).len(),
                 ActionKind::Goals => goals,
             },
+            messages: agent.messages,
         };
         Ok(Self { spec, agent })
     }
@@ -209,7 +211,7 @@ pub fn from_parts(
     let bad = |reason: String| PolicyError::Checkpoint { path: path.to_path_buf(), reason };
     let QCheckpointHeader { spec: trained, agent: net_cfg } =
         QCheckpointHeader::read(kind, toml).map_err(bad)?;
-    let run = run_spec(kind, env, roles, net_cfg.agent_id);
+    let run = run_spec(kind, env, roles, &net_cfg);
     let mismatch = [
         ("targets.active", trained.targets, run.targets),
         ("sensors.rays", trained.rays, run.rays),
@@ -243,8 +245,13 @@ mod tests {
         let path = dir.path().join("rmix.safetensors");
         let env = EnvConfig::default();
         let mut store = ParamStore::new(substream(3, Stream::Learn, 0));
-        QNet::new(&mut store, "agent", run_spec(ActionKind::Roles, &env, 3, false), &QNetConfig::default())
-            .unwrap();
+        QNet::new(
+            &mut store,
+            "agent",
+            run_spec(ActionKind::Roles, &env, 3, &QNetConfig::default()),
+            &QNetConfig::default(),
+        )
+        .unwrap();
         // A training mixer beside the agent network is ignored by the policy.
         store.linear("mixer.hyper_b_1", 4, 2).unwrap();
         store.save(&path).unwrap();
@@ -256,7 +263,7 @@ mod tests {
     fn a_header_round_trips_and_agrees_with_the_run_config_it_replaces() {
         let env = EnvConfig::default();
         let header = QCheckpointHeader {
-            spec: run_spec(ActionKind::Roles, &env, 3, false),
+            spec: run_spec(ActionKind::Roles, &env, 3, &QNetConfig::default()),
             agent: QNetConfig::default(),
         };
         let text = format!("{TOML}\n{}", header.to_toml());

@@ -66,6 +66,7 @@ impl HighLevelPolicy for CihrlPolicy {
                 Decision {
                     goal,
                     role: Role::Executor,
+                    proposed_role: None,
                     intent: goal,
                     initial_text: String::new(),
                     consensus_text: String::new(),

@@ -28,13 +28,28 @@ pub enum PolicyKind {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RoleSource {
-    /// The RMIX role network, k_i = argmax_k Q_i(o_i, g'_i, k) (the paper's method).
+    /// The LLM's own proposal, read from its stage-1 answer ("My role is R."): the paper's
+    /// offline-collection policy pi_GPT of Algorithm 1. `rally` only (one-stage has no stage 1).
+    Llm,
+    /// The RMIX role network, k_i = argmax_k Q_i(o_i, g'_i, k), which overrides the proposal
+    /// (the paper's deployment).
     Rmix,
     /// The rules reasoner's role rule (rank of the intent's score among the agents in reach).
     /// The default: it fits every setting, and the shipped network is not significantly better
     /// on the rules backend (README, "RMIX role network").
     #[default]
     Rules,
+}
+
+impl RoleSource {
+    /// The name in configs and results.
+    pub fn name(self) -> &'static str {
+        match self {
+            RoleSource::Llm => "llm",
+            RoleSource::Rmix => "rmix",
+            RoleSource::Rules => "rules",
+        }
+    }
 }
 
 impl PolicyKind {
@@ -69,7 +84,8 @@ pub struct PolicyConfig {
     pub kind: PolicyKind,
     /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
     pub roles: usize,
-    /// Role source of `rally` and `one-stage`: `rmix` (the role network) or `rules`. Default rules.
+    /// Role source of `rally` and `one-stage`: `llm` (the stage-1 proposal; `rally` only), `rmix`
+    /// (the role network) or `rules`. Default rules.
     pub roles_from: RoleSource,
     /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
     /// `models/rmix.safetensors`, built into the binary. Default "".
@@ -97,6 +113,13 @@ impl PolicyConfig {
     /// The first value outside its range (keys inside `[policy]`).
     pub fn check(&self) -> Check {
         int_in("roles", self.roles, 1, 4)?;
+        if self.kind == PolicyKind::OneStage && self.roles_from == RoleSource::Llm {
+            return crate::check::fail(
+                "roles_from",
+                "\"llm\"",
+                "\"rules\" or \"rmix\" for one-stage (it has no stage-1 role proposal)",
+            );
+        }
         non_negative("rules.urgency_weight", self.rules.urgency_weight)?;
         non_negative("rules.distance_weight", self.rules.distance_weight)?;
         non_negative("rules.threat_weight", self.rules.threat_weight)?;

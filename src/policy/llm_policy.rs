@@ -1,7 +1,8 @@
 //! [`LlmPolicy`]: the LLM policies behind one decision loop.
 //!
-//! - `rally`: stage 1 asks every agent at once (LLM_init on o_i) and reads g'_i; the role seam
-//!   gives k_i; agents exchange (p, v, g', k) with the agents in reach; stage 2 asks every agent
+//! - `rally`: stage 1 asks every agent at once (LLM_init on o_i) and reads g'_i and the proposed
+//!   role k_GPT; the role source gives k_i (`llm`: the proposal; `rmix`: the role network on
+//!   (o_i, g'_i), overriding it; `rules`: the rank rule); agents exchange (p, v, g', k) with the agents in reach; stage 2 asks every agent
 //!   at once (LLM_cons on z_i) and reads g_i; an unusable answer takes the role fallback.
 //! - `one-stage`: roles first (from the rules intent, the seam's input), then one call per agent
 //!   with its role, no refinement.
@@ -22,12 +23,13 @@ use crate::llm::{
 use crate::world::GoalId;
 
 use super::roles::{RoleSelector, RuleRoles, role_fallback};
-use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig, PolicyKind};
+use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig, PolicyKind, RoleSource};
 
 /// An LLM policy (`rally`, `one-stage`, `ditto` or `conavgpt`).
 pub struct LlmPolicy {
     kind: PolicyKind,
     roles: usize,
+    source: RoleSource,
     service: Arc<LlmService>,
     selector: Box<dyn RoleSelector>,
     rules_roles: RuleRoles,
@@ -44,6 +46,7 @@ impl LlmPolicy {
         Self {
             kind: cfg.kind,
             roles: cfg.roles,
+            source: cfg.roles_from,
             selector: Box::new(rules_roles.clone()),
             rules_roles,
             service,
@@ -109,6 +112,34 @@ impl LlmPolicy {
         verdict
     }
 
+    /// The round's roles from the configured source: the LLM's stage-1 proposals (an answer
+    /// without a role of the set takes the rules role rule's, counted in `role_fallbacks`), or the
+    /// role seam (RMIX or the rules rank rule), which overrides them.
+    fn roles_of(
+        &mut self,
+        ctx: &DecisionContext<'_>,
+        intents: &[GoalId],
+        proposals: &[Option<Role>],
+    ) -> Vec<Role> {
+        if self.source != RoleSource::Llm {
+            return self.selector.roles(ctx, intents, self.roles);
+        }
+        if proposals.iter().all(Option::is_some) {
+            return proposals.iter().map(|r| r.unwrap_or(Role::Executor)).collect();
+        }
+        let rules = self.rules_roles.roles(ctx, intents, self.roles);
+        proposals
+            .iter()
+            .zip(rules)
+            .map(|(p, r)| {
+                p.unwrap_or_else(|| {
+                    self.stats.role_fallbacks += 1;
+                    r
+                })
+            })
+            .collect()
+    }
+
     fn tolerance(&self) -> f64 {
         self.service.config().goal_tolerance
     }
@@ -134,7 +165,10 @@ impl LlmPolicy {
                 })
             })
             .collect();
-        let roles = self.selector.roles(ctx, &intents, self.roles);
+        let set = Role::set(self.roles);
+        let proposals: Vec<Option<Role>> =
+            first.iter().map(|a| a.text.as_deref().and_then(|t| read_role(t, set))).collect();
+        let roles = self.roles_of(ctx, &intents, &proposals);
         let scores = self.rules_roles.scores(ctx, &intents);
         let hoods: Vec<Vec<NeighbourView>> = (0..n)
             .map(|i| {
@@ -178,6 +212,7 @@ impl LlmPolicy {
                 Decision {
                     goal,
                     role: roles[i],
+                    proposed_role: proposals[i],
                     intent: intents[i],
                     initial_text: first[i].text.clone().unwrap_or_default(),
                     consensus_text: a.text.clone().unwrap_or_default(),
@@ -207,11 +242,15 @@ impl LlmPolicy {
             .map(|i| {
                 let a = &answers[i];
                 let text = a.text.as_deref();
-                let role = roles[i].unwrap_or_else(|| {
-                    text.and_then(|t| read_role(t, Role::set(self.roles))).unwrap_or_else(|| {
-                        self.stats.role_fallbacks += 1;
-                        Role::Executor
-                    })
+                // DITTO's own role is its proposal and the role it takes.
+                let proposed = if roles[i].is_none() {
+                    text.and_then(|t| read_role(t, Role::set(self.roles)))
+                } else {
+                    None
+                };
+                let role = roles[i].or(proposed).unwrap_or_else(|| {
+                    self.stats.role_fallbacks += 1;
+                    Role::Executor
                 });
                 let reading = Reading::of(text.and_then(read_intent).map(|(_, p)| p), grid, tol);
                 self.judge(&asks[i], a, reading.goal().is_some());
@@ -225,6 +264,7 @@ impl LlmPolicy {
                 Decision {
                     goal,
                     role,
+                    proposed_role: proposed,
                     intent: goal,
                     initial_text: a.text.clone().unwrap_or_default(),
                     consensus_text: String::new(),
@@ -257,6 +297,7 @@ impl LlmPolicy {
                 Decision {
                     goal,
                     role: Role::Executor,
+                    proposed_role: None,
                     intent: goal,
                     initial_text: answer.text.clone().unwrap_or_default(),
                     consensus_text: String::new(),

@@ -72,6 +72,9 @@ pub struct Decision {
     pub goal: GoalId,
     /// The role k_i.
     pub role: Role,
+    /// The role the LLM proposed in its stage-1 answer (k_GPT of Algorithm 1), whatever the role
+    /// source then chose; `None` when the policy asks for no proposal or the answer named none.
+    pub proposed_role: Option<Role>,
     /// The initial intent g'_i.
     pub intent: GoalId,
     /// Stage-1 text ("My priority is P, next target point is [x, y]").

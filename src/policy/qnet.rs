@@ -1,8 +1,8 @@
 //! The per-agent Q-network shared by every agent, Q_i(o_i, extra_i, .), and the feature vector it
-//! reads: RMIX's role network (extra = one-hot of the initial intent g'_i and the histogram of
-//! the initial intents heard from the agents in reach — the exchange the rules role rule ranks
-//! too —, actions = roles) and CIHRL's goal network (extra = one-hot of the own current goal and
-//! the histogram of the neighbours' goals, actions = the goals of G).
+//! reads: RMIX's role network (extra = one-hot of the initial intent g'_i, the paper's
+//! RL_HI(o_i; g'_i); optionally the histogram of the initial intents heard from the agents in
+//! reach, `messages`; actions = roles) and CIHRL's goal network (extra = one-hot of the own
+//! current goal and the histogram of the neighbours' goals, actions = the goals of G).
 //!
 //! Features are scaled to about [-1, 1]: positions and the relative positions of the pursuer and
 //! the targets per arena half width, rays per ray range. Only o_i and messages from agents in
@@ -23,12 +23,28 @@ pub struct QNetConfig {
     /// Append a one-hot agent index to the input (pymarl's obs_agent_id). Default false, so one
     /// network serves any swarm size.
     pub agent_id: bool,
+    /// Append what the agents in reach said: their initial intents (RMIX) or broadcast goals
+    /// (CIHRL), as the share naming each goal. Default true here and in `[cihrl.agent]` (CIHRL's
+    /// consensus messages); `[rmix.agent]` defaults to false, the paper's RL_HI(o_i; g'_i) whose
+    /// roles are chosen before any exchange.
+    pub messages: bool,
 }
 
 impl Default for QNetConfig {
     fn default() -> Self {
-        Self { hidden: vec![64, 64], agent_id: false }
+        Self { hidden: vec![64, 64], agent_id: false, messages: true }
     }
+}
+
+impl QNetConfig {
+    /// The `[rmix.agent]` default: no messages, as Eq. (rl).
+    pub fn roles_default() -> Self {
+        Self { messages: false, ..Self::default() }
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// What the actions of the network are, and so what the extra input is.
@@ -56,6 +72,10 @@ pub struct FeatureSpec {
     /// Agents n when the agent id is an input, else None.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agents: Option<usize>,
+    /// Whether the heard intents / goals are an input ([`QNetConfig::messages`]; headers written
+    /// before the option existed had them).
+    #[serde(default = "yes")]
+    pub messages: bool,
     /// Number of actions (roles of `policy.roles`, or |G|).
     pub actions: usize,
 }
@@ -76,7 +96,10 @@ const OWN: usize = 4 + 5 + 1;
 impl FeatureSpec {
     /// The input width of the network.
     pub fn dim(&self) -> usize {
-        OWN + 3 * self.targets + self.rays + 2 * self.goals + self.agents.unwrap_or(0)
+        OWN + 3 * self.targets
+            + self.rays
+            + self.goals * (1 + usize::from(self.messages))
+            + self.agents.unwrap_or(0)
     }
 
     /// Appends agent `i`'s features to `out`. For roles `intent` is g'_i and `neighbour_goals`
@@ -115,19 +138,22 @@ impl FeatureSpec {
         }
         out.push(o.neighbours.len() as f32 / 8.0);
         let hot = out.len();
-        // One-hot g'_i (roles) or the own current goal (goals), then the share of the agents in
-        // reach heard naming each goal (their initial intents, resp. their broadcast goals).
+        // One-hot g'_i (roles) or the own current goal (goals), then (with messages) the share of
+        // the agents in reach heard naming each goal (their initial intents, resp. their goals).
         let own = match self.kind {
             ActionKind::Roles => intent,
             ActionKind::Goals => o.goal,
         };
-        out.extend(std::iter::repeat_n(0.0, 2 * self.goals));
+        let heard = if self.messages { self.goals } else { 0 };
+        out.extend(std::iter::repeat_n(0.0, self.goals + heard));
         if own < self.goals {
             out[hot + own] = 1.0;
         }
-        let w = 1.0 / neighbour_goals.len().max(1) as f32;
-        for &g in neighbour_goals.iter().filter(|&&g| g < self.goals) {
-            out[hot + self.goals + g] += w;
+        if self.messages {
+            let w = 1.0 / neighbour_goals.len().max(1) as f32;
+            for &g in neighbour_goals.iter().filter(|&&g| g < self.goals) {
+                out[hot + self.goals + g] += w;
+            }
         }
         if let Some(n) = self.agents {
             let id = out.len();
@@ -185,7 +211,7 @@ mod tests {
     use crate::world::Target;
 
     fn spec(kind: ActionKind) -> FeatureSpec {
-        FeatureSpec { kind, targets: 2, rays: 2, goals: 3, agents: Some(2), actions: 3 }
+        FeatureSpec { kind, targets: 2, rays: 2, goals: 3, agents: Some(2), actions: 3, messages: true }
     }
 
     #[test]
@@ -236,6 +262,12 @@ mod tests {
         spec(ActionKind::Goals).encode(&o, &scale, 0, &[0, 2, 2, 2], &mut out);
         assert_eq!(out.len(), spec(ActionKind::Goals).dim());
         assert_eq!(&out[18..24], &[0.0, 1.0, 0.0, 0.25, 0.0, 0.75]);
+        // Without messages (the paper's RL_HI(o_i; g'_i)) the heard part is gone, the rest stays.
+        let quiet = FeatureSpec { messages: false, ..spec(ActionKind::Roles) };
+        out.clear();
+        quiet.encode(&o, &scale, 2, &[0, 0, 2], &mut out);
+        assert_eq!(quiet.dim(), spec(ActionKind::Roles).dim() - 3);
+        assert_eq!(out, [&want[..21], &want[24..]].concat());
     }
 
     #[test]

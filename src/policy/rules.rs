@@ -54,6 +54,7 @@ impl HighLevelPolicy for RulesPolicy {
                 Decision {
                     goal,
                     role: roles[i],
+                    proposed_role: None,
                     intent: intents[i].goal,
                     initial_text: intents[i].text.clone(),
                     consensus_text: text,

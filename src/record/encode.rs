@@ -40,6 +40,8 @@ pub struct EpisodeMeta {
 pub struct AgentDecision<'a> {
     /// Role k_i.
     pub role: Role,
+    /// The role the stage-1 answer proposed.
+    pub proposed_role: Option<Role>,
     /// Initial intent g'_i.
     pub intent: GoalId,
     /// Final goal g_i.
@@ -172,6 +174,7 @@ impl EpisodeEncoder {
             time: step as Real * env.config().episode.dt,
             agent,
             role: d.role,
+            proposed_role: d.proposed_role,
             previous_goal: env.goals().get(agent).copied().unwrap_or(d.goal),
             intent: d.intent,
             goal: d.goal,

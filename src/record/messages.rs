@@ -248,6 +248,10 @@ pub struct DecisionMessage {
     pub agent: usize,
     /// Its role k_i.
     pub role: Role,
+    /// The role its stage-1 answer proposed (k_GPT), `none` when it named none or the policy asks
+    /// for none; absent in logs written before proposals existed.
+    #[serde(with = "crate::decision::role_or_none", default)]
+    pub proposed_role: Option<Role>,
     /// The goal it flew to before this round.
     pub previous_goal: GoalId,
     /// Its initial intent g'_i.

@@ -42,6 +42,7 @@ pub use train_pursuer::{
     METRICS_HEADER, MetricsRow, PURSUER_CHECKPOINT, TrainOptions, TrainReport, train_pursuer,
 };
 pub use train_q::{
-    QMetricsRow, QTrainOptions, TEST_SEEDS, TRAIN_SEEDS, TrainSummary, checkpoint_path, metrics_csv, train_q,
+    OFFLINE_SEEDS, QMetricsRow, QTrainOptions, TEST_SEEDS, TRAIN_SEEDS, TrainSummary, checkpoint_path,
+    metrics_csv, train_q,
 };
 pub use transitions::{TransitionCollector, expand_logs, offline_transitions};

@@ -91,6 +91,7 @@ impl EpisodeObserver for RecordingObserver {
             .iter()
             .map(|d| AgentDecision {
                 role: d.role,
+                proposed_role: d.proposed_role,
                 intent: d.intent,
                 goal: d.goal,
                 initial_text: &d.initial_text,

@@ -1,9 +1,12 @@
 //! The value-decomposition training loop of `rally train-rmix` and `rally train-cihrl`
-//! (Algorithm 1): seed the buffer from recorded episodes (optional), then alternate online
-//! episodes with epsilon-greedy actions (roles for RMIX inside the two-stage `rally` policy,
-//! goals for CIHRL) and `updates_per_episode` TD updates; every `test_interval` decision steps run
-//! the greedy policy on fixed test seeds, append a metrics row, and write a checkpoint, the
-//! metrics CSV and the learning-curve PNG.
+//! (Algorithm 1). Step 1, the offline experience: seed the buffer from recorded episodes
+//! (`--offline LOGS`, their executed roles) and from `offline_episodes` episodes of the two-stage
+//! `rally` policy whose roles are the LLM's own stage-1 proposals (the `[llm]` backend's; the
+//! rules backend proposes by its rank rule). Step 2, online: alternate episodes with
+//! epsilon-greedy actions (roles of the RMIX network inside `rally`, goals for CIHRL) and
+//! `updates_per_episode` TD updates; every `test_interval` decision steps run the greedy policy on
+//! fixed test seeds, append a metrics row, and write a checkpoint, the metrics CSV and the
+//! learning-curve PNG. The first metrics row (`phase = offline`) marks the end of step 1.
 //!
 //! Episodes and updates run in phases on the calling thread (call it inside a one-thread rayon
 //! pool to keep candle's matmuls on that thread too). Every draw comes from a seeded stream keyed
@@ -32,11 +35,14 @@ use super::episode::run_episode;
 use super::setup::RunSetup;
 use super::transitions::{TransitionCollector, expand_logs, offline_transitions};
 
-/// Training episodes use seeds `seed + TRAIN_SEEDS + e`, test episodes `seed + TEST_SEEDS + k`:
-/// both far from the evaluation seeds `seed + k`.
+/// Training episodes use seeds `seed + TRAIN_SEEDS + e`, offline (LLM-role) episodes
+/// `seed + OFFLINE_SEEDS + e`, test episodes `seed + TEST_SEEDS + k`: all far from the
+/// evaluation seeds `seed + k`.
 pub const TRAIN_SEEDS: u64 = 1_000_000;
 /// See [`TRAIN_SEEDS`].
 pub const TEST_SEEDS: u64 = 500_000;
+/// See [`TRAIN_SEEDS`].
+pub const OFFLINE_SEEDS: u64 = 2_000_000;
 
 /// How to run a training (what the config does not say).
 #[derive(Clone, Debug, Default)]
@@ -56,6 +62,10 @@ pub struct QTrainOptions {
 /// One row of `metrics.csv`, written at every test.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct QMetricsRow {
+    /// `offline` for the first row (written when the buffer holds the offline experience, before
+    /// any update), `online` after.
+    #[serde(default)]
+    pub phase: String,
     /// Online decision steps so far (pymarl's t_env).
     pub t_env: u64,
     /// Training episodes so far.
@@ -81,6 +91,10 @@ pub struct QMetricsRow {
     pub test_return: f64,
 }
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
 /// JSON has no NaN: a metric that does not exist yet is written as `null` and read back as NaN.
 mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
@@ -101,8 +115,14 @@ pub struct TrainSummary {
     pub trainer: String,
     /// The mixer ("rmix" or "vdn").
     pub mixer: String,
-    /// Transitions seeded from episode logs.
+    /// Transitions of the offline experience (episode logs and LLM-role episodes).
     pub offline_transitions: u64,
+    /// Episodes run with the LLM's proposed roles in the offline phase.
+    #[serde(default)]
+    pub offline_episodes: u64,
+    /// Mean return of those episodes (NaN without any; `null` in `train_state.json`).
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub offline_return: f64,
     /// Test return of uniformly random actions (the baseline a learned policy must beat).
     pub random_return: f64,
     /// Test return of the untrained greedy network.
@@ -132,6 +152,22 @@ struct Trainer<'a> {
 }
 
 impl Trainer<'_> {
+    /// The offline phase's policy: two-stage `rally` flying the LLM's proposed roles.
+    fn proposing_policy(&self) -> Option<Box<dyn HighLevelPolicy>> {
+        let s = self.setup.policies().service()?;
+        let cfg = PolicyConfig { roles_from: RoleSource::Llm, ..self.policy_cfg.clone() };
+        Some(Box::new(LlmPolicy::new(&cfg, s.clone(), task_facts(&self.cfg.env()))))
+    }
+
+    /// One offline episode of `seed` with the LLM's roles; its reward and transitions.
+    fn offline_episode(&self, seed: u64) -> Option<(f64, TransitionCollector)> {
+        let mut policy = self.proposing_policy()?;
+        let mut pursuer = self.setup.pursuers().make();
+        let mut c = self.collector();
+        let r = run_episode(self.setup.env(), policy.as_mut(), pursuer.as_mut(), seed, &mut c);
+        Some((r.reward, c))
+    }
+
     fn policy(&self, epsilon: f64, rng: Rng) -> Box<dyn HighLevelPolicy> {
         let scale = run_scale(&self.cfg.env());
         let net = self.learner.agent().clone();
@@ -148,7 +184,7 @@ impl Trainer<'_> {
 
     fn collector(&self) -> TransitionCollector {
         let env = self.cfg.env();
-        let spec = run_spec(self.kind, &env, self.cfg.policy.roles, self.tcfg.agent.agent_id);
+        let spec = run_spec(self.kind, &env, self.cfg.policy.roles, &self.tcfg.agent);
         TransitionCollector::new(
             spec,
             run_scale(&env),
@@ -194,10 +230,12 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
     let env = cfg.env();
     let n = cfg.uav.count;
     let state_dim = SwarmEnv::new(env.clone(), cfg.seed).state_dim();
-    let spec = run_spec(kind, &env, cfg.policy.roles, tcfg.agent.agent_id);
+    let spec = run_spec(kind, &env, cfg.policy.roles, &tcfg.agent);
     let learner = QLearner::new(tcfg, spec, n, state_dim, cfg.seed).context("cannot build the networks")?;
     let mut buffer = ReplayBuffer::new(tcfg.buffer_size, state_dim, n, spec.dim());
-    let policy_cfg = PolicyConfig { kind: PolicyKind::Rally, ..cfg.policy.clone() };
+    // Online, the network's roles override the proposals.
+    let policy_cfg =
+        PolicyConfig { kind: PolicyKind::Rally, roles_from: RoleSource::Rmix, ..cfg.policy.clone() };
     let mut own = cfg.clone();
     own.policy = match kind {
         ActionKind::Roles => PolicyConfig { roles_from: RoleSource::Rules, ..policy_cfg.clone() },
@@ -234,14 +272,30 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
                 s.offline_transitions += 1;
             }
         }
+        let offline = if kind == ActionKind::Roles { tcfg.offline_episodes } else { 0 };
+        let mut offline_sum = 0.0;
+        for e in 0..offline {
+            let Some((reward, c)) = tr.offline_episode(cfg.seed.wrapping_add(OFFLINE_SEEDS + e)) else {
+                break;
+            };
+            for x in &c.transitions {
+                buffer.push(x);
+            }
+            s.offline_transitions += c.transitions.len() as u64;
+            s.offline_episodes += 1;
+            offline_sum += reward;
+        }
+        s.offline_return =
+            if s.offline_episodes > 0 { offline_sum / s.offline_episodes as f64 } else { f64::NAN };
         s.random_return = tr.test(1.0);
         s.initial_return = tr.test(0.0);
         s.rows.push(QMetricsRow {
+            phase: "offline".into(),
             epsilon: tcfg.epsilon(0),
             td_loss: f64::NAN,
             q_tot: f64::NAN,
             grad_norm: f64::NAN,
-            train_return: f64::NAN,
+            train_return: s.offline_return,
             test_return: s.initial_return,
             ..QMetricsRow::default()
         });
@@ -255,11 +309,13 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
     let mut next_test = (t / tcfg.test_interval + 1) * tcfg.test_interval;
     if opts.verbose {
         eprintln!(
-            "{}: random {:.0}, untrained {:.0}; {} offline transitions; t_env {t} of {}",
+            "{}: random {:.0}, untrained {:.0}; {} offline transitions ({} LLM-role episodes, mean return {:.0}); t_env {t} of {}",
             section(kind),
             summary.random_return,
             summary.initial_return,
             summary.offline_transitions,
+            summary.offline_episodes,
+            summary.offline_return,
             tcfg.t_max
         );
     }
@@ -290,6 +346,7 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
                 }
             };
             let row = QMetricsRow {
+                phase: "online".into(),
                 t_env: t,
                 episode,
                 updates: tr.learner.updates(),
@@ -361,11 +418,13 @@ fn save(
 
 /// The metrics rows as CSV with a header line.
 pub fn metrics_csv(rows: &[QMetricsRow]) -> String {
-    let mut s =
-        String::from("t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n");
+    let mut s = String::from(
+        "phase,t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n",
+    );
     for r in rows {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{}\n",
+            if r.phase.is_empty() { "online" } else { &r.phase },
             r.t_env,
             r.episode,
             r.updates,

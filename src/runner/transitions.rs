@@ -148,6 +148,7 @@ impl HighLevelPolicy for Scripted {
             let keep = |o: &crate::env::Observation| Decision {
                 goal: o.goal,
                 role: Role::Executor,
+                proposed_role: None,
                 intent: o.goal,
                 initial_text: String::new(),
                 consensus_text: String::new(),
@@ -187,13 +188,13 @@ pub fn offline_transitions(path: &Path, train: &Config, kind: ActionKind) -> any
         EpisodeLog::read(path).with_context(|| format!("cannot read the episode log {}", path.display()))?;
     let cfg: Config = serde_json::from_value(log.start.config.clone())
         .with_context(|| format!("{}: its config is not one this rally reads", path.display()))?;
-    let agent_id = match kind {
-        ActionKind::Roles => train.rmix.agent.agent_id,
-        ActionKind::Goals => train.cihrl.agent.agent_id,
+    let agent = match kind {
+        ActionKind::Roles => &train.rmix.agent,
+        ActionKind::Goals => &train.cihrl.agent,
     };
     let (env, want) = (cfg.env(), train.env());
-    let spec = crate::policy::run_spec(kind, &want, train.policy.roles, agent_id);
-    let theirs = crate::policy::run_spec(kind, &env, train.policy.roles, agent_id);
+    let spec = crate::policy::run_spec(kind, &want, train.policy.roles, agent);
+    let theirs = crate::policy::run_spec(kind, &env, train.policy.roles, agent);
     if cfg.uav.count != train.uav.count || spec != theirs || cfg.targets.active != train.targets.active {
         bail!(
             "{}: recorded with {} UAVs, {} active targets, {} rays and {} grid points; training uses {}, {}, {}, {}",
@@ -217,6 +218,7 @@ pub fn offline_transitions(path: &Path, train: &Config, kind: ActionKind) -> any
         rounds[d.round].push(Decision {
             goal: d.goal,
             role: d.role,
+            proposed_role: None,
             intent: d.intent,
             initial_text: String::new(),
             consensus_text: String::new(),
