@@ -37,7 +37,8 @@ pub struct RulesConfig {
     /// The pursuer threatens goals and paths within this distance, in m. Default 4.0.
     pub threat_radius: Real,
     /// Hysteresis of stage 1: an agent keeps the goal it flies to unless another goal scores
-    /// more than this much higher (score units; 0 = always the best-scored goal). Default 0.0.
+    /// more than this much higher or the pursuer threatens it (score units; 0 = always the
+    /// best-scored goal). Default 0.0.
     pub switch_margin: Real,
 }
 
@@ -127,7 +128,8 @@ impl RulesReasoner {
     }
 
     /// Stage 1: the best goal by score (ties to the lower index) and its sentence; the goal the
-    /// agent flies to stays unless the best beats it by more than `switch_margin`.
+    /// agent flies to stays unless the best beats it by more than `switch_margin` or the pursuer
+    /// threatens it.
     pub fn intent(&self, o: &Observation, grid: &[Vec2], half_width: Real) -> Intent {
         let mut best = (0, Real::NEG_INFINITY);
         for g in 0..grid.len() {
@@ -136,7 +138,12 @@ impl RulesReasoner {
                 best = (g, s);
             }
         }
-        if self.cfg.switch_margin > 0.0 && o.goal < grid.len() && o.goal != best.0 {
+        // A goal the pursuer threatens is never kept for the margin's sake.
+        if self.cfg.switch_margin > 0.0
+            && o.goal < grid.len()
+            && o.goal != best.0
+            && self.threat(o, grid[o.goal]) == 0.0
+        {
             let keep = self.score(o, o.goal, grid, half_width);
             if keep >= best.1 - self.cfg.switch_margin {
                 best = (o.goal, keep);

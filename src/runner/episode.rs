@@ -55,6 +55,10 @@ pub struct EpisodeResult {
     pub decisions: usize,
     /// How often an agent's final goal differed from its initial intent (consensus changes).
     pub goal_changes: usize,
+    /// How often an agent's final goal differed from the goal it flew to before the round, from
+    /// the second round on (target swaps between rounds).
+    #[serde(default)]
+    pub goal_switches: usize,
     /// LLM figures (all zero for policies that ask no LLM); cache hits, retries and latencies
     /// are kept but not serialised, so cached re-runs give identical results.
     pub llm: LlmStats,
@@ -110,6 +114,10 @@ pub fn run_episode(
             goals
                 .extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));
             result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
+            if result.decisions > 0 {
+                let before = env.goals();
+                result.goal_switches += goals.iter().zip(before).filter(|(g, b)| g != b).count();
+            }
             result.decisions += 1;
             observer.on_decision(&env, &decisions);
             observer.on_llm_calls(&env, policy.last_calls());

@@ -46,6 +46,7 @@ pub const METRICS: &[(&str, &str)] = &[
     ),
     ("collision_probability", "share of the UAVs that touched an obstacle, wall or UAV at least once"),
     ("goal_changes", "final goals that differed from the initial intent"),
+    ("goal_switches", "final goals that differed from the goal flown to before the round (after round 1)"),
     ("interventions", "agent-steps where the safety filter changed the command"),
     ("qp_solves", "agent-steps where clarabel solved the safety QP"),
     (
@@ -113,6 +114,7 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
         r.info.formation_time / n,
         r.info.collided_uavs as f64 / n,
         r.goal_changes as f64,
+        r.goal_switches as f64,
         r.info.safety.interventions as f64,
         r.info.safety.solves as f64,
         (r.info.safety.infeasible + r.info.safety.invalid_commands) as f64,
