@@ -1,6 +1,9 @@
 //! [`QLearner`]: the shared agent network, the mixer, their target copies and Adam, with the TD
 //! update of Algorithm 1: `y = R + gamma (1 - done) Q_tot^-(s', argmax_k Q_i(o'_i, .))`, loss
 //! `mean (Q_tot(s, k) - y)^2`, then a soft (tau) or hard (every n updates) target update.
+//! `double_q` picks the argmax with the online agent network; without it the target network
+//! picks its own per-agent maxima, which is the paper's plain `y_tot = R + gamma max_k' Q_tot^-`
+//! because every mixer here is monotonic in each Q_i.
 //!
 //! The online and the target networks live in one [`ParamStore`] each (`agent.*` then
 //! `mixer.*`), so one checkpoint file holds a whole network and the agent part alone is what a
@@ -73,6 +76,7 @@ impl QLearner {
             hypernet_embed: cfg.hypernet_embed,
             activation: cfg.activation,
             outer_relu: cfg.outer_relu,
+            final_bias: cfg.final_bias,
         };
         let online = Net::new(seed, spec, &shape, cfg)?;
         let target = Net::new(seed, spec, &shape, cfg)?;

@@ -12,13 +12,14 @@ use crate::check::{Check, fail};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
-use super::mixer::MixerKind;
+use super::mixer::{FinalBias, MixerKind};
 
 /// The trainer's settings (`[rmix]`; `[cihrl]` has the same keys).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RmixConfig {
-    /// "rmix" (monotonic hypernetwork mixer) or "vdn" (sum). Default "rmix".
+    /// "rmix" (monotonic hypernetwork mixer), "vdn" (plain sum) or "weighted-vdn"
+    /// (sum_i |w_i| Q_i, learned per-agent weights starting at 1). Default "rmix".
     pub mixer: MixerKind,
     /// Mixing width E. Default 32 (the paper says 128 in its table, 16 in its text).
     pub mixing_embed_dim: usize,
@@ -30,6 +31,9 @@ pub struct RmixConfig {
     pub activation: Activation,
     /// The paper's ReLU on Q_tot (forces Q_tot >= 0). Default false.
     pub outer_relu: bool,
+    /// The RMIX mixer's last bias: "state" (pymarl's V(s), default) or "scalar" (the paper's
+    /// b2, one learned number).
+    pub final_bias: FinalBias,
     /// Transitions sampled per update. Default 256.
     pub batch_size: usize,
     /// Capacity of the replay buffer, in transitions. Default 20000.
@@ -41,6 +45,8 @@ pub struct RmixConfig {
     /// Global gradient-norm clip; 0 disables. Default 10 (pymarl).
     pub grad_norm_clip: f64,
     /// Double Q-learning: the online network picks the next actions, the target rates them.
+    /// false: the plain max of the paper's y_tot, `R + gamma max_k Q_tot^-(s', k)` (per-agent
+    /// maxima of the target network, which a monotonic mixer turns into the joint max).
     /// Default true.
     pub double_q: bool,
     /// < 1: soft target update with this tau after every update; >= 1: hard copy every this many
@@ -79,6 +85,7 @@ impl Default for RmixConfig {
             hypernet_embed: 64,
             activation: Activation::Elu,
             outer_relu: false,
+            final_bias: FinalBias::State,
             batch_size: 256,
             buffer_size: 20_000,
             gamma: 0.95,
@@ -193,5 +200,25 @@ mod tests {
         assert!(RmixConfig::default().check().is_ok());
         let c = RmixConfig { target_update_interval_or_tau: 2.5, ..Default::default() };
         assert_eq!(c.check().unwrap_err().key, "target_update_interval_or_tau");
+    }
+
+    #[test]
+    fn a_bad_final_bias_or_mixer_is_one_line_naming_the_key() {
+        use crate::config::{Layers, resolve};
+        for (set, key, known) in [
+            ("rmix.final_bias=\"vs\"", "rmix.final_bias", "`scalar`"),
+            ("cihrl.final_bias=\"none\"", "cihrl.final_bias", "`state`"),
+            ("rmix.mixer=\"qplex\"", "rmix.mixer", "`weighted-vdn`"),
+        ] {
+            let layers = Layers { sets: vec![set.to_string()], ..Layers::default() };
+            let e = resolve(&layers).unwrap_err();
+            assert_eq!(e.key(), Some(key), "{e}");
+            let s = e.to_string();
+            assert!(!s.contains('\n') && s.contains(&format!("`{key}`")) && s.contains(known), "{s}");
+        }
+        // The spellings that are meant to work do.
+        let sets = ["rmix.final_bias=\"scalar\"", "rmix.mixer=\"weighted-vdn\""].map(String::from).to_vec();
+        let c = resolve(&Layers { sets, ..Layers::default() }).unwrap();
+        assert_eq!((c.rmix.final_bias, c.rmix.mixer), (FinalBias::Scalar, MixerKind::WeightedVdn));
     }
 }

@@ -1,6 +1,7 @@
 //! The learner on hand-built problems: a TD update moves Q_tot towards its target, uniformly
 //! random data teaches a context-dependent joint action, the target network follows by the
-//! soft-update formula, and a checkpoint round-trips bit for bit.
+//! soft-update formula, a checkpoint round-trips bit for bit, the `double_q = false` target is the
+//! max over joint actions, and the paper preset (`configs/presets/rmix-paper.toml`) trains.
 
 use rand::RngExt;
 
@@ -40,7 +41,7 @@ fn batch(dim: usize) -> ReplayBatch {
 
 #[test]
 fn a_td_update_moves_q_tot_towards_the_target() {
-    for mixer in [MixerKind::Rmix, MixerKind::Vdn] {
+    for mixer in [MixerKind::Rmix, MixerKind::Vdn, MixerKind::WeightedVdn] {
         let mut l = QLearner::new(&cfg(mixer), spec(), 2, 3, 4).unwrap();
         let b = batch(spec().dim());
         let y = crate::nn::scalar(&l.targets(&b).unwrap().mean_all().unwrap()).unwrap();
@@ -72,7 +73,7 @@ fn uniformly_random_data_teaches_the_context_dependent_joint_action() {
     // -> 0. Under uniformly random partners playing c is worth 0.5 and 1 - c 0.25, so both the
     // monotonic mixer and the sum must learn "play c" in both contexts.
     let dim = spec().dim();
-    for mixer in [MixerKind::Rmix, MixerKind::Vdn] {
+    for mixer in [MixerKind::Rmix, MixerKind::Vdn, MixerKind::WeightedVdn] {
         let c = RmixConfig { mixer, lr: 5e-3, ..RmixConfig::default() };
         let mut l = QLearner::new(&c, spec(), 2, 3, 7).unwrap();
         let mut buf = ReplayBuffer::new(512, 3, 2, dim);
@@ -168,4 +169,90 @@ fn a_checkpoint_round_trips_and_resumes_the_same_updates() {
     let mut v = QLearner::new(&cfg(MixerKind::Vdn), spec(), 2, 3, 4).unwrap();
     let err = v.load(&path).unwrap_err().to_string();
     assert!(err.contains("mixer."), "{err}");
+}
+
+/// The paper preset as the CLI resolves it (`--config configs/presets/rmix-paper.toml`).
+fn paper() -> RmixConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/presets/rmix-paper.toml");
+    let layers = crate::config::Layers { files: vec![path], ..Default::default() };
+    crate::config::resolve(&layers).unwrap().rmix
+}
+
+/// One non-terminal transition of two agents with reward 0.5.
+fn step(dim: usize) -> ReplayBatch {
+    let f = |k: usize| ((k * 7) % 11) as f32 * 0.15 - 0.7;
+    ReplayBatch {
+        size: 1,
+        state: vec![0.3, -0.2, 0.5],
+        features: (0..2 * dim).map(f).collect(),
+        actions: vec![1, 0],
+        reward: vec![0.5],
+        next_state: vec![-0.4, 0.6, 0.1],
+        next_features: (0..2 * dim).map(|k| f(k + 3)).collect(),
+        done: vec![0.0],
+    }
+}
+
+#[test]
+fn the_paper_preset_is_the_papers_rmix_and_trains_with_finite_loss() {
+    let c = paper();
+    assert_eq!((c.mixer, c.activation, c.outer_relu), (MixerKind::Rmix, crate::nn::Activation::Relu, true));
+    assert_eq!((c.final_bias, c.mixing_embed_dim, c.lr, c.double_q), (FinalBias::Scalar, 16, 1e-5, false));
+    // The keys the preset leaves alone are the defaults.
+    let d = RmixConfig::default();
+    let rest = RmixConfig {
+        activation: d.activation,
+        outer_relu: d.outer_relu,
+        final_bias: d.final_bias,
+        mixing_embed_dim: d.mixing_embed_dim,
+        lr: d.lr,
+        double_q: d.double_q,
+        ..c.clone()
+    };
+    assert_eq!(rest, d);
+    let mut l = QLearner::new(&c, spec(), 2, 3, 5).unwrap();
+    assert_eq!(l.store().named().filter(|(n, _)| n.starts_with("mixer.b_2")).count(), 1);
+    let w0 = l.store().snapshot()["agent.0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let b = batch(spec().dim());
+    for k in 0..10 {
+        let s = l.update(&b).unwrap();
+        assert!(s.loss.is_finite() && s.grad_norm.is_finite(), "update {k}: {s:?}");
+        assert!(s.q_tot >= 0.0, "update {k}: the outer ReLU keeps Q_tot >= 0, got {}", s.q_tot);
+    }
+    let w1 = l.store().snapshot()["agent.0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_ne!(w0, w1, "ten updates at lr 1e-5 moved no agent weight");
+}
+
+#[test]
+fn without_double_q_the_target_is_the_max_over_joint_actions_of_the_target_network() {
+    // y_tot = R + gamma max_k' Q_tot^-(s', k'): enumerate the 4 joint actions of 2 agents on the
+    // target network (loaded into a probe learner) after updates have moved it off the online one.
+    let dim = spec().dim();
+    let c = RmixConfig { lr: 1e-2, target_update_interval_or_tau: 0.1, ..paper() };
+    let mut l = QLearner::new(&c, spec(), 2, 3, 6).unwrap();
+    let b = step(dim);
+    for _ in 0..5 {
+        l.update(&b).unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("q.safetensors");
+    l.save(&path, true).unwrap();
+    let probe = QLearner::new(&c, spec(), 2, 3, 99).unwrap();
+    probe.store().load(&side_path(&path, "target")).unwrap();
+    let joint: Vec<f32> = [[0, 0], [0, 1], [1, 0], [1, 1]]
+        .iter()
+        .map(|a| {
+            let next = ReplayBatch {
+                state: b.next_state.clone(),
+                features: b.next_features.clone(),
+                actions: a.to_vec(),
+                ..b.clone()
+            };
+            probe.q_tot(&next).unwrap().to_vec1::<f32>().unwrap()[0]
+        })
+        .collect();
+    let best = joint.iter().copied().fold(f32::MIN, f32::max);
+    let y = l.targets(&b).unwrap().to_vec1::<f32>().unwrap()[0];
+    let want = 0.5 + c.gamma as f32 * best;
+    assert!((y - want).abs() < 1e-5, "y = {y}, R + gamma max = {want} (joint {joint:?})");
 }
