@@ -43,8 +43,8 @@ pub struct TrainArgs {
     /// budget (`t_max`), thread counts and `[record]` may differ.
     #[arg(long, requires = "out")]
     pub resume: bool,
-    /// Mixer (rmix.mixer / cihrl.mixer): rmix or vdn.
-    #[arg(long, value_name = "MIXER", value_parser = ["rmix", "vdn"])]
+    /// Mixer (rmix.mixer / cihrl.mixer): rmix, vdn or weighted-vdn.
+    #[arg(long, value_name = "MIXER", value_parser = ["rmix", "vdn", "weighted-vdn"])]
     pub mixer: Option<String>,
     /// Train both mixers with the same config into DIR/rmix and DIR/vdn and write
     /// DIR/curves.csv and DIR/curves.png (the convergence comparison).
