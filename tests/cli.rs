@@ -250,6 +250,7 @@ fn the_readme_describes_every_metric_the_table_prints() {
     let readme = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
     let missing: Vec<&str> = rally::runner::METRICS
         .iter()
+        .chain(rally::runner::RUN_METRICS)
         .map(|(m, _)| *m)
         .filter(|m| !readme.contains(&format!("- `{m}`: ")))
         .collect();

@@ -42,6 +42,16 @@ fn rally_eval_runs_the_llm_policies_offline_and_reports_llm_figures() {
         let llm = json(&tmp.path().join(&out).join("llm.json"));
         assert_eq!(llm["total"]["calls"], 2 * calls);
         assert!(llm["round_mean_ms"].is_number());
+        // The rules backend runs no inference: no call AIT, no model in memory; rounds still take time.
+        assert_eq!(
+            (llm["inference_calls"].as_u64(), llm["rules_answers"].as_u64()),
+            (Some(0), Some(2 * calls))
+        );
+        assert!(llm["ait_call_s"].is_null() && llm.get("memory").is_none(), "{llm}");
+        let round_s = llm["ait_round_s"].as_f64().unwrap();
+        assert!(round_s > 0.0 && (round_s * 1e3 - llm["round_mean_ms"].as_f64().unwrap()).abs() < 1e-9);
+        assert!(stdout.lines().any(|l| l.starts_with("llm_ait_round_s ")), "{stdout}");
+        assert!(!stdout.contains("llm_ait_call_s") && !stdout.contains("llm_model_mb"), "{stdout}");
     }
     // The rules policy writes no llm.json and prints no LLM lines.
     let (stdout, _) = ok(tmp.path(), &["eval", "--out", "run-rules"], &[]);
@@ -82,6 +92,14 @@ fn rally_eval_against_a_server_caches_and_never_shows_the_key() {
     assert!(second.contains("llm calls 32 | cache hits 32"), "{second}");
     let results = |d: &str| fs::read_to_string(tmp.path().join(d).join("results.json")).unwrap();
     assert_eq!(results("a"), results("b"), "a cached re-run changed results.json");
+    // AIT counts the server's answers only: none in the cached re-run.
+    let (a, b) = (json(&tmp.path().join("a/llm.json")), json(&tmp.path().join("b/llm.json")));
+    assert_eq!(a["inference_calls"], 32);
+    assert!(a["ait_call_s"].as_f64().is_some_and(|s| s > 0.0), "{a}");
+    assert!(first.lines().any(|l| l.starts_with("llm_ait_call_s ")), "{first}");
+    assert_eq!((b["inference_calls"].as_u64(), b["cache_hits"].as_u64()), (Some(0), Some(32)));
+    assert!(b["ait_call_s"].is_null() && b.get("memory").is_none(), "{b}");
+    assert!(!second.contains("llm_ait_call_s") && second.contains("llm_ait_round_s"), "{second}");
     assert!(
         server.seen().iter().all(|s| s.headers.contains(&("authorization".into(), format!("Bearer {KEY}"))))
     );

@@ -254,6 +254,16 @@ fn llm_local_rally_eval_runs_with_the_flags() {
     let t = &llm["total"];
     assert_eq!((t["calls"].as_u64(), t["failed"].as_u64()), (Some(6), Some(0)), "{llm}");
     assert_eq!(t["parsed"].as_u64().unwrap() + t["illegal"].as_u64().unwrap(), 6);
+    // Every call was an inference; the model's footprint is counted from its loaded tensors.
+    assert_eq!(llm["inference_calls"], 6);
+    assert!(llm["ait_call_s"].as_f64().is_some_and(|s| s > 0.0), "{llm}");
+    let m = &llm["memory"];
+    let (w, kv) = (m["weights_bytes"].as_u64().unwrap(), m["kv_cache_bytes"].as_u64().unwrap());
+    assert!(w > 0 && kv > 0 && m["context"] == 2048, "{m}");
+    assert!((m["model_mb"].as_f64().unwrap() - (w + kv) as f64 / 1e6).abs() < 1e-6, "{m}");
+    let file = std::fs::metadata(gguf()).unwrap().len();
+    assert!(w > file / 2 && w < 4 * file, "{w} resident bytes for a file of {file}");
+    assert!(m["rss_growth_mb"].as_f64().is_some_and(|g| g > 0.0), "{m}");
     // A missing model file is a one-line error and exit code 2.
     let bad = rally(
         tmp.path(),

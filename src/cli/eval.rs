@@ -14,7 +14,7 @@ use crate::llm::LlmSummary;
 use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
 use crate::runner::{
     EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, Shard, default_run_dir, evaluate_shard,
-    to_json,
+    run_metric_rows, to_json,
 };
 
 use super::{LayerArgs, LlmArgs};
@@ -188,10 +188,18 @@ pub fn render_table(report: &EvalReport, dir: &Path) -> String {
         dir.display(),
     );
     let header = ["metric", "mean", "std", "ci95 low", "ci95 high", "min", "max"];
-    // The llm_* rows are all zero for a policy that asks no LLM (results.json keeps them).
+    // The llm_* rows are all zero for a policy that asks no LLM (results.json keeps them). An
+    // LLM run also gets the run-dependent rows (AIT, the local model's memory), which
+    // results.json leaves out (llm.json has them).
     let asks_llm = report.summary.iter().any(|m| m.metric == "llm_calls" && m.max > 0.0);
-    let rows: Vec<[String; 7]> =
-        report.summary.iter().filter(|m| asks_llm || !m.metric.starts_with("llm_")).map(row).collect();
+    let run_rows = if asks_llm { run_metric_rows(&report.episodes) } else { Vec::new() };
+    let rows: Vec<[String; 7]> = report
+        .summary
+        .iter()
+        .filter(|m| asks_llm || !m.metric.starts_with("llm_"))
+        .chain(&run_rows)
+        .map(row)
+        .collect();
     let mut widths = header.map(str::len);
     for r in &rows {
         for (w, cell) in widths.iter_mut().zip(r) {
@@ -262,6 +270,24 @@ mod tests {
         let width = lines[1].len();
         assert!(lines[1..].iter().all(|l| l.len() == width), "{t}");
         assert!(lines.iter().any(|l| l.starts_with("reward ") && l.contains("-200.000")), "{t}");
+    }
+
+    #[test]
+    fn an_llm_run_prints_its_ait_rows_and_a_non_llm_run_none() {
+        let mut r = report(2);
+        assert!(!render_table(&r, Path::new("r")).contains("llm_"));
+        for e in &mut r.episodes {
+            e.llm.calls = 4;
+            e.llm.rounds_ms = vec![250.0, 750.0];
+        }
+        r.summary = summarize(&r.episodes);
+        let t = render_table(&r, Path::new("r"));
+        let round = t.lines().find(|l| l.starts_with("llm_ait_round_s ")).unwrap_or_else(|| panic!("{t}"));
+        assert!(round.contains(" 0.500 "), "{round}");
+        // No inference call (rules answers) and no local model: no call AIT, no memory rows.
+        assert!(!t.contains("llm_ait_call_s") && !t.contains("llm_model_mb"), "{t}");
+        let width = t.lines().nth(1).unwrap().len();
+        assert!(t.lines().skip(1).all(|l| l.len() == width), "{t}");
     }
 
     #[test]

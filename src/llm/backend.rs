@@ -10,6 +10,7 @@ use crate::decision::Source;
 
 use super::ask::{Ask, ChatMessage, Round};
 use super::config::LlmConfig;
+use super::efficiency::Footprint;
 use super::error::CallError;
 use super::prompt::PromptSet;
 use super::stats::LlmStats;
@@ -72,4 +73,9 @@ pub(crate) trait Backend: Send + Sync {
     /// [`Answer::failed`]); the run-dependent figures (cache hits, requests, retries, latencies,
     /// errors) go into `stats`. The calling policy counts the verdicts and tokens.
     fn answer(&self, shared: &Shared, round: &Round<'_>, asks: &[Ask], stats: &mut LlmStats) -> Vec<Answer>;
+
+    /// The memory the backend's model holds, for a backend that holds one (`local`).
+    fn footprint(&self) -> Option<Footprint> {
+        None
+    }
 }

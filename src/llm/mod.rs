@@ -3,7 +3,8 @@
 //! the backends behind the crate-private `Backend` trait: the built-in `rules` reasoner (with the
 //! rules CoNavGPT planner) that writes the sentences without an LLM, the OpenAI-compatible client
 //! with its response cache and concurrent fan-out, the recorded answers of the `replay` backend,
-//! and the in-process GGUF model (`local`). Also the LLM figures of an episode.
+//! and the in-process GGUF model (`local`). Also the LLM figures of an episode, and the paper's
+//! efficiency figures (AIT, the local model's memory footprint).
 //!
 //! Rank 5: uses `env` (observation types), `decision` (roles, stages, verdicts, sources) and
 //! `check`. `client.rs` is the only file naming the HTTP crate,
@@ -14,6 +15,7 @@ mod backend;
 mod cache;
 mod client;
 mod config;
+mod efficiency;
 mod error;
 mod few_shot;
 pub mod local;
@@ -31,6 +33,7 @@ pub use backend::Answer;
 pub use cache::{ResponseCache, cache_key};
 pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply, preflight};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
+pub use efficiency::{Ait, Answers, Footprint};
 pub use error::{CallError, LlmError};
 pub use few_shot::{FewShot, FewShotSet};
 pub use parse::{Reading, read_assignments, read_intent, read_recommendation, read_role};

@@ -80,9 +80,22 @@ impl LlmService {
     }
 
     /// Answers every ask of one stage (concurrently for `openai`), in ask order, and counts the
-    /// run-dependent figures (cache hits, requests, retries, latencies, errors) into `stats`.
+    /// run-dependent figures (cache hits, requests, retries, latencies, errors, who answered and
+    /// the inference times behind the AIT, the model's footprint) into `stats`.
     pub fn answer_all(&self, round: &Round<'_>, asks: &[Ask], stats: &mut LlmStats) -> Vec<Answer> {
-        self.backend.answer(&self.shared, round, asks, stats)
+        let answers = self.backend.answer(&self.shared, round, asks, stats);
+        for a in &answers {
+            stats.answers.count(a);
+        }
+        if stats.footprint.is_none() {
+            stats.footprint = self.backend.footprint();
+        }
+        answers
+    }
+
+    /// The memory the backend's model holds (`local` only).
+    pub fn footprint(&self) -> Option<super::efficiency::Footprint> {
+        self.backend.footprint()
     }
 
     /// The rules reasoner (the role seam's stand-in for RMIX uses its scores).

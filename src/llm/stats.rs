@@ -1,6 +1,7 @@
 //! LLM figures: per episode ([`LlmStats`]: calls, parsed / illegal / failed answers per stage,
 //! fallbacks per role, tokens, and the run-dependent cache hits, retries, late calls, latencies
-//! and round wall times), and over an evaluation ([`LlmSummary`], with latency p50 / p95).
+//! and round wall times), and over an evaluation ([`LlmSummary`], with latency p50 / p95 and the
+//! paper's AIT and MF, see [`super::efficiency`]).
 //!
 //! What depends on the clock or on the cache's state is `serde(skip)`: `results.json` stays
 //! byte-identical between a first run and its cached re-run.
@@ -12,6 +13,7 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use super::ask::ChatMessage;
+use super::efficiency::{Ait, Answers, Footprint, mean};
 
 /// A count per role.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -134,6 +136,14 @@ pub struct LlmStats {
     /// Wall time of every decision round, in ms (not serialised).
     #[serde(skip)]
     pub rounds_ms: Vec<f64>,
+    /// Who answered: the wall time of every inference call (network or local, with a reply),
+    /// and the rules and replay answers, which ran none (not serialised; cache hits are
+    /// `cache_hits`).
+    #[serde(skip)]
+    pub answers: Answers,
+    /// The `local` backend's model footprint (`None` for the other backends; not serialised).
+    #[serde(skip)]
+    pub footprint: Option<Footprint>,
 }
 
 /// One call of a decision round, for episode logs: what was asked, what came back, how it read.
@@ -209,6 +219,10 @@ impl LlmStats {
         self.cache_errors += o.cache_errors;
         self.latencies_ms.extend_from_slice(&o.latencies_ms);
         self.rounds_ms.extend_from_slice(&o.rounds_ms);
+        self.answers.merge(&o.answers);
+        if self.footprint.is_none() {
+            self.footprint.clone_from(&o.footprint);
+        }
     }
 
     /// All fallbacks: role fallbacks of final goals plus stage-1 fallbacks.
@@ -254,6 +268,16 @@ pub struct LlmSummary {
     pub round_mean_ms: Option<f64>,
     /// 95th percentile decision-round wall time, in ms.
     pub round_p95_ms: Option<f64>,
+    /// Answers written by the `rules` reasoner (no inference).
+    pub rules_answers: u64,
+    /// Answers read from the `replay` book (no inference).
+    pub replay_answers: u64,
+    /// AIT: `inference_calls`, `ait_call_s`, `decision_rounds`, `ait_round_s`.
+    #[serde(flatten)]
+    pub ait: Ait,
+    /// MF: the `local` backend's model in memory; absent for the other backends.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory: Option<Footprint>,
 }
 
 impl LlmSummary {
@@ -263,8 +287,7 @@ impl LlmSummary {
         for e in episodes {
             total.merge(e);
         }
-        let mean = (!total.rounds_ms.is_empty())
-            .then(|| total.rounds_ms.iter().sum::<f64>() / total.rounds_ms.len() as f64);
+        let ait = Ait::of(&total.answers.inference_ms, &total.rounds_ms);
         Self {
             cache_hits: total.cache_hits,
             requests: total.requests,
@@ -274,8 +297,12 @@ impl LlmSummary {
             cache_errors: total.cache_errors,
             latency_p50_ms: percentile(&total.latencies_ms, 0.5),
             latency_p95_ms: percentile(&total.latencies_ms, 0.95),
-            round_mean_ms: mean,
+            round_mean_ms: mean(&total.rounds_ms),
             round_p95_ms: percentile(&total.rounds_ms, 0.95),
+            rules_answers: total.answers.rules,
+            replay_answers: total.answers.replay,
+            ait,
+            memory: total.footprint.clone(),
             total,
         }
     }
@@ -308,6 +335,10 @@ impl LlmSummary {
             ms(self.round_mean_ms),
             ms(self.round_p95_ms)
         );
+        s.push_str(&self.ait.render());
+        if let Some(m) = &self.memory {
+            s.push_str(&m.render());
+        }
         for (stage, c) in &t.stages {
             let _ = writeln!(
                 s,

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use super::episode::EpisodeResult;
+use super::run_metrics::RUN_METRICS;
 
 /// The metrics summarised for every evaluation, in table order, with what each one is.
 pub const METRICS: &[(&str, &str)] = &[
@@ -63,7 +64,8 @@ pub const METRICS: &[(&str, &str)] = &[
 ];
 
 /// The range a metric's values (and so its mean) can take: [0, 1] for probabilities, [0, inf)
-/// for counts, times and distances, the whole line for returns and signed reward parts.
+/// for counts, times, distances and sizes, the whole line for returns, signed reward parts and
+/// the RSS growth. Also for the run-dependent rows ([`RUN_METRICS`]).
 pub fn support(metric: &str) -> (f64, f64) {
     const SIGNED: &[&str] = &[
         "reward",
@@ -74,10 +76,12 @@ pub fn support(metric: &str) -> (f64, f64) {
         "r_completion",
         "r_enemy",
         "r_collision",
+        "llm_rss_growth_mb",
     ];
+    let known = METRICS.iter().chain(RUN_METRICS).any(|(m, _)| *m == metric);
     if metric == "collision_probability" {
         (0.0, 1.0)
-    } else if SIGNED.contains(&metric) || !METRICS.iter().any(|(m, _)| *m == metric) {
+    } else if SIGNED.contains(&metric) || !known {
         (f64::NEG_INFINITY, f64::INFINITY)
     } else {
         (0.0, f64::INFINITY)

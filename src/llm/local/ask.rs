@@ -49,6 +49,10 @@ impl Backend for LocalEngine {
     fn answer(&self, shared: &Shared, round: &Round<'_>, asks: &[Ask], stats: &mut LlmStats) -> Vec<Answer> {
         answer_local(self, &shared.cfg, &shared.prompts, round, asks, stats)
     }
+
+    fn footprint(&self) -> Option<crate::llm::Footprint> {
+        Some(LocalEngine::footprint(self))
+    }
 }
 
 /// Answers every ask of one stage with the local model, in ask order.

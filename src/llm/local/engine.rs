@@ -10,6 +10,8 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use crate::llm::ChatMessage;
+use crate::llm::Footprint;
+use crate::llm::efficiency::{rss_bytes, rss_growth_mb};
 use crate::rng::Rng;
 
 use super::LocalError;
@@ -54,6 +56,8 @@ pub struct Generation {
 pub struct LocalEngine {
     model: LocalModel,
     cfg: LocalConfig,
+    /// The process's RSS growth across the model load, in MB.
+    rss_growth_mb: Option<f64>,
     /// Prefix token ids (and lockstep row count) -> the session after feeding them.
     prefixes: Mutex<HashMap<(Vec<u32>, usize), Session>>,
 }
@@ -76,8 +80,17 @@ pub(super) struct Decode<'a> {
 impl LocalEngine {
     /// Loads the model of `path` with the settings of `cfg`.
     pub fn load(path: &Path, cfg: &LocalConfig) -> Result<Self, LocalError> {
+        let before = rss_bytes();
         let model = LocalModel::load(path, cfg.requantize)?;
-        Ok(Self { model, cfg: cfg.clone(), prefixes: Mutex::new(HashMap::new()) })
+        let rss_growth_mb = rss_growth_mb(before);
+        Ok(Self { model, cfg: cfg.clone(), rss_growth_mb, prefixes: Mutex::new(HashMap::new()) })
+    }
+
+    /// What the model holds in memory: its weights as loaded, the KV cache of one sequence at
+    /// `llm.local.context`, and the RSS growth measured across the load.
+    pub fn footprint(&self) -> Footprint {
+        let kv = self.model.kv_cache_bytes(self.cfg.context);
+        Footprint::new(self.model.weight_bytes(), kv, self.cfg.context, self.rss_growth_mb)
     }
 
     /// The model.

@@ -1,7 +1,8 @@
 //! The embedded LLM backend (`llm.backend = "local"`): a GGUF model run in-process by candle, with
 //! its tokenizer rebuilt from the file's metadata, a KV cache of the static prompt prefix shared
 //! by every call, and constrained decoding that masks the logits so an answer is always a legal
-//! sentence with a point of G. No network access of any kind.
+//! sentence with a point of G; and what the loaded model holds in memory (`footprint.rs`). No
+//! network access of any kind.
 //!
 //! The config ([`LocalConfig`]) is always compiled; the engine needs the `local-llm` feature (on
 //! by default). `model.rs` is the only file naming candle-transformers, `tokenizer.rs` the only one
@@ -17,6 +18,8 @@ mod constrain;
 #[cfg(feature = "local-llm")]
 mod engine;
 #[cfg(feature = "local-llm")]
+mod footprint;
+#[cfg(feature = "local-llm")]
 mod model;
 #[cfg(feature = "local-llm")]
 mod sample;
@@ -30,6 +33,8 @@ pub use config::{LocalConfig, Requantize};
 pub use constrain::{Grammar, State};
 #[cfg(feature = "local-llm")]
 pub use engine::{Generation, LocalEngine, Request};
+#[cfg(feature = "local-llm")]
+pub use footprint::{KvShape, tensor_bytes, weight_bytes};
 #[cfg(feature = "local-llm")]
 pub use model::{LocalModel, Session};
 #[cfg(feature = "local-llm")]

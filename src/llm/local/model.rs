@@ -13,6 +13,7 @@ use candle_transformers::models::quantized_llama::ModelWeights;
 
 use super::LocalError;
 use super::config::Requantize;
+use super::footprint::{KvShape, content_weight_bytes};
 use super::tokenizer::GgufTokenizer;
 
 fn candle(e: candle_core::Error) -> LocalError {
@@ -26,6 +27,10 @@ pub struct LocalModel {
     device: Device,
     /// Tensors re-quantised at load, and the type they had.
     requantized: Vec<(String, GgmlDType)>,
+    /// The loaded tensors' resident bytes.
+    weight_bytes: u64,
+    /// What sets the KV cache's size.
+    kv: KvShape,
 }
 
 impl std::fmt::Debug for LocalModel {
@@ -54,9 +59,10 @@ impl LocalModel {
             )));
         }
         let tokenizer = GgufTokenizer::from_gguf(&ct)?;
+        let kv = KvShape::of(&ct)?;
         let device = Device::Cpu;
         let mut requantized = Vec::new();
-        let weights =
+        let (weights, weight_bytes) =
             if requantize == Requantize::Q8_0 && ct.tensor_infos.values().any(|t| slow(t.ggml_dtype)) {
                 let mut names: Vec<&String> = ct.tensor_infos.keys().collect();
                 names.sort();
@@ -80,11 +86,23 @@ impl LocalModel {
                 drop(tensors);
                 buf.rewind().map_err(io)?;
                 let ct = Content::read(&mut buf).map_err(candle)?;
-                ModelWeights::from_gguf(ct, &mut buf, &device).map_err(candle)?
+                let bytes = content_weight_bytes(&ct);
+                (ModelWeights::from_gguf(ct, &mut buf, &device).map_err(candle)?, bytes)
             } else {
-                ModelWeights::from_gguf(ct, &mut file, &device).map_err(candle)?
+                let bytes = content_weight_bytes(&ct);
+                (ModelWeights::from_gguf(ct, &mut file, &device).map_err(candle)?, bytes)
             };
-        Ok(Self { weights, tokenizer, device, requantized })
+        Ok(Self { weights, tokenizer, device, requantized, weight_bytes, kv })
+    }
+
+    /// The weights' resident bytes, as loaded (after re-quantisation; see `footprint.rs`).
+    pub fn weight_bytes(&self) -> u64 {
+        self.weight_bytes
+    }
+
+    /// The f32 K and V caches of one sequence of `context` tokens, in bytes.
+    pub fn kv_cache_bytes(&self, context: usize) -> u64 {
+        self.kv.cache_bytes(context)
     }
 
     /// The tokenizer.
