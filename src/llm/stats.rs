@@ -105,7 +105,9 @@ pub struct LlmStats {
     pub fallbacks: RoleCounts,
     /// Unusable RALLY stage-1 answers: the agent's initial intent became the goal it flew to.
     pub intent_fallbacks: u64,
-    /// DITTO answers without a legal role: the agent became an Executor.
+    /// Answers without a legal role where the role was the model's to name: DITTO's (the agent
+    /// became an Executor) and, with `policy.roles_from = "llm"`, RALLY's stage-1 proposals (the
+    /// agent took the rank rule's role).
     pub role_fallbacks: u64,
     /// Prompt tokens of the answers used (cached ones included).
     pub prompt_tokens: u64,
