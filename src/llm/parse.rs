@@ -176,7 +176,8 @@ pub fn read_recommendation(text: &str) -> Option<Vec2> {
     point_after_last(&fold(text), RECOMMEND_KEYS).map(|(_, p)| p)
 }
 
-/// DITTO's self-chosen role: the last "role is R" / "role: R" naming one of `allowed`.
+/// A self-chosen role (DITTO's, and RALLY's stage-1 proposal): the last "role is R" / "role: R"
+/// naming one of `allowed`.
 pub fn read_role(text: &str, allowed: &[Role]) -> Option<Role> {
     let folded = fold(text);
     let mut best: Option<(usize, Role)> = None;
