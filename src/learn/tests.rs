@@ -206,8 +206,9 @@ fn the_paper_preset_is_the_papers_rmix_and_trains_with_finite_loss() {
     let c = paper();
     assert_eq!((c.mixer, c.activation, c.outer_relu), (MixerKind::Rmix, crate::nn::Activation::Relu, true));
     assert_eq!((c.final_bias, c.mixing_embed_dim, c.lr, c.double_q), (FinalBias::Scalar, 16, 1e-5, false));
-    // The keys the preset leaves alone are the defaults.
-    let d = RmixConfig::default();
+    // The keys the preset leaves alone are the defaults (of `[rmix]`, whose agent reads no
+    // messages).
+    let d = crate::config::Config::default().rmix;
     let rest = RmixConfig {
         activation: d.activation,
         outer_relu: d.outer_relu,
