@@ -168,6 +168,11 @@ fn bad_input_is_one_line_and_exit_2() {
         &["eval", "--jobs", "-1"],
         &["eval", "--episodes", "99999999999999999999"],
         &["experiment", "x.toml", "--episodes", "0"],
+        &["train-mappo", "--episodes", "3"],
+        &["train-mappo", "--method", "qmix"],
+        &["train-mappo", "--set", "mappo.lr=-1"],
+        &["train-mappo", "--updates", "0"],
+        &["eval", "--set", "targets.sites=[[1.0, 2.0]]"],
         &["replay"],
         &["launch"],
     ];
@@ -194,6 +199,10 @@ fn errors_name_what_is_wrong() {
     assert!(stderr(&["eval", "--scenario", "nowhere"]).contains("nowhere"));
     assert!(stderr(&["eval", "--set", "uav.cout=3"]).contains("uav.cout"));
     assert!(stderr(&["eval", "--config", "missing.toml"]).contains("missing.toml"));
+    let set = "policy.mappo_checkpoint=\"missing.safetensors\"";
+    assert!(
+        stderr(&["eval", "--policy", "mappo", "--set", set]).contains("missing.safetensors: cannot read")
+    );
     // Counts name their real range, negative or huge alike, and errors point to the subcommand's help.
     let agents = stderr(&["eval", "--agents", "-3"]);
     assert!(agents.contains("--agents <N>': must be in [1, 4096]; see `rally eval --help`"), "{agents}");

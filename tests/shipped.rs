@@ -5,13 +5,17 @@
 //! - the PPO pursuer against the greedy one, on the swarm's time in danger (more is better for
 //!   the pursuer);
 //! - the CIHRL goal network against uniformly random goals, on the episode return;
-//! - the RMIX role network against uniformly random roles, on the episode return of `rally`.
+//! - the RMIX role network against uniformly random roles, on the episode return of `rally`;
+//! - the MAPPO goal networks (`mappo`, `cihrl-consensus`) against uniformly random goals, on the
+//!   episode return of CIHRL's own scenario (`--scenario cihrl`), which they were trained for.
 
-use rally::config::Config;
+use std::sync::Arc;
+
+use rally::config::{Config, Layers, resolve};
 use rally::env::PursuerPolicy;
 use rally::policy::{
-    CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyKind, RmixRoles, RoleSource, RuleRoles, run_scale,
-    task_facts,
+    CihrlPolicy, HighLevelPolicy, LlmPolicy, MappoMethod, MappoPolicy, PolicyKind, RmixRoles, RoleSource,
+    RuleRoles, load_mappo, run_scale, task_facts,
 };
 use rally::rng::{Stream, substream};
 use rally::runner::{EpisodeResult, MetricSummary, RunSetup, run_episode};
@@ -94,4 +98,38 @@ fn the_rmix_role_network_beats_random_roles() {
         (Box::new(p.with_roles(Box::new(roles))), setup.pursuers().make())
     });
     assert_beats("RMIX roles - random roles, return", &paired(&trained, &random, |r| r.reward));
+}
+
+#[test]
+fn the_mappo_goal_networks_beat_random_goals_on_the_task_they_were_trained_for() {
+    let cihrl = || resolve(&Layers { scenario: Some("cihrl".into()), ..Layers::default() }).unwrap();
+    let cases = [
+        (cihrl(), PolicyKind::Mappo, MappoMethod::Mappo, "", "mappo"),
+        (cihrl(), PolicyKind::CihrlConsensus, MappoMethod::CihrlConsensus, "", "cihrl-consensus"),
+        (
+            Config::default(),
+            PolicyKind::CihrlConsensus,
+            MappoMethod::CihrlConsensus,
+            "builtin:cihrl-consensus-rally",
+            "cihrl-consensus-rally",
+        ),
+    ];
+    for (mut cfg, kind, method, builtin, file) in cases {
+        cfg.policy.kind = kind;
+        cfg.policy.consensus_checkpoint = builtin.to_string();
+        let trained = run(&cfg, shipped);
+        // The same network, asked for nothing: uniformly random goals per agent and round.
+        let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+        let net =
+            Arc::new(load_mappo(method, &models.join(format!("{file}.safetensors")), &cfg.env()).unwrap());
+        let random = run(&cfg, |setup, seed| {
+            let p = MappoPolicy::new(net.clone(), run_scale(setup.env())).random(substream(
+                seed,
+                Stream::Learn,
+                79,
+            ));
+            (Box::new(p), setup.pursuers().make())
+        });
+        assert_beats(&format!("{file} - random goals, return"), &paired(&trained, &random, |r| r.reward));
+    }
 }

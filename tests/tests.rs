@@ -11,6 +11,7 @@ mod llm;
 mod llm_cli;
 mod llm_local;
 mod llm_real;
+mod mappo;
 mod mock_server;
 mod perf;
 mod safety;

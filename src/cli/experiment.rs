@@ -129,6 +129,12 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             ))?;
         }
     }
+    for r in &run.report.references {
+        say(format!(
+            "  {:<16} {} = {:.2} against the published {:.2} (ratio {:.2})",
+            r.arm, r.metric, r.measured.mean, r.published, r.ratio
+        ))?;
+    }
     if training {
         say(format!("training wall time, summed over the runs: {:.0} s", run.wall_seconds))?;
     }

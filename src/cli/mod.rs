@@ -1,7 +1,7 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
 //! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `train_pursuer.rs`,
-//! `train_rmix.rs`); `resume.rs` holds the one `--resume` rule for config flags.
+//! `train_rmix.rs`, `train_mappo.rs`); `resume.rs` holds the one `--resume` rule for config flags.
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -15,6 +15,7 @@ mod llm_args;
 mod merge;
 mod replay;
 mod resume;
+mod train_mappo;
 mod train_pursuer;
 mod train_rmix;
 
@@ -26,6 +27,7 @@ pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
 pub use merge::{MergeArgs, run as run_merge};
 pub use replay::{ReplayArgs, Size, run as run_replay};
+pub use train_mappo::{TrainMappoArgs, run as run_train_mappo};
 pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
 pub use train_rmix::{TrainArgs, run as run_train};
 
@@ -95,6 +97,13 @@ pub enum Command {
         mut_arg("out", |a| a.help("Run directory [default: runs/train-cihrl-<UTC time>]"))
     )]
     TrainCihrl(TrainArgs),
+    /// Train a MAPPO goal policy of CIHRL's kind (mappo, or cihrl-consensus with messages).
+    #[command(
+        mut_arg("episodes", |a| a.hide(true)),
+        mut_arg("jobs", |a| a.hide(true)),
+        mut_arg("policy", |a| a.hide(true))
+    )]
+    TrainMappo(TrainMappoArgs),
 }
 
 /// Runs the parsed command line.
@@ -110,6 +119,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::TrainPursuer(args) => train_pursuer::run(args),
         Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
         Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),
+        Command::TrainMappo(args) => train_mappo::run(args),
     }
 }
 
@@ -149,7 +159,7 @@ pub struct LayerArgs {
     /// Worker threads (eval.jobs), 0 = one per core, in [0, 1024] [config default: 0].
     #[arg(long, value_name = "J", allow_negative_numbers = true, value_parser = ranged(0, MAX_JOBS))]
     pub jobs: Option<u64>,
-    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt, cihrl [config default: rules].
+    /// High-level policy (policy.kind): rules, rally, one-stage, ditto, conavgpt, cihrl, mappo, cihrl-consensus [config default: rules].
     #[arg(long, value_name = "NAME")]
     pub policy: Option<String>,
 }

@@ -16,6 +16,7 @@ use super::error::{ConfigError, from_toml, line_of, one_line};
 
 /// The built-in scenarios, sorted by name, embedded from `configs/scenarios/NAME.toml`.
 const SCENARIOS: &[(&str, &str)] = &[
+    ("cihrl", include_str!("../../configs/scenarios/cihrl.toml")),
     ("dense", include_str!("../../configs/scenarios/dense.toml")),
     ("grid2x4", include_str!("../../configs/scenarios/grid2x4.toml")),
     ("grid3x3", include_str!("../../configs/scenarios/grid3x3.toml")),

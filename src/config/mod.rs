@@ -31,6 +31,7 @@ use toml::{Table, Value};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::env::{EnvConfig, EpisodeConfig, RewardConfig};
+use crate::learn::MappoConfig;
 use crate::learn::PpoConfig;
 use crate::learn::RmixConfig;
 use crate::llm::LlmConfig;
@@ -90,6 +91,8 @@ pub struct Config {
     pub rmix: RmixConfig,
     /// The CIHRL baseline's trainer (`rally train-cihrl`): the same keys, goals as actions.
     pub cihrl: RmixConfig,
+    /// The MAPPO goal-policy trainer (`rally train-mappo`: `mappo`, `cihrl-consensus`).
+    pub mappo: MappoConfig,
 }
 
 impl Default for Config {
@@ -119,6 +122,7 @@ impl Default for Config {
             ppo: PpoConfig::default(),
             rmix: RmixConfig { agent: QNetConfig::roles_default(), ..RmixConfig::default() },
             cihrl: RmixConfig::default(),
+            mappo: MappoConfig::default(),
         }
     }
 }

@@ -105,6 +105,7 @@ impl Config {
             self.cihrl.offline_episodes,
             "0 (LLM role proposals seed [rmix] only)",
         )?;
+        within("mappo", self.mappo.check())?;
         within("policy", self.policy.check())?;
         within("llm", self.llm.check())?;
         within("eval", self.eval.check())?;

@@ -1,4 +1,5 @@
-//! Learning: the PPO trainer of the pursuer ([`PpoTrainer`], [`ppo_loss`]), generalised advantage
+//! Learning: the PPO trainer of the pursuer ([`PpoTrainer`], [`ppo_loss`]), MAPPO for the goal
+//! policies of CIHRL's kind ([`MappoTrainer`], [`mappo_loss`], `[mappo]`), generalised advantage
 //! estimation ([`gae`]), the rollout buffer and the sampling pursuer ([`Rollout`], [`Sampler`]),
 //! the `[ppo]` section ([`PpoConfig`]); and the value-decomposition side: the replay buffer, the
 //! RMIX / VDN / weighted-VDN mixers and the learner shared by RMIX (roles as actions) and the CIHRL baseline
@@ -11,6 +12,8 @@ mod buffer;
 mod config;
 mod gae;
 mod learner;
+mod mappo;
+mod mappo_config;
 mod mixer;
 mod ppo;
 mod rmix_config;
@@ -22,6 +25,8 @@ pub use buffer::{ReplayBatch, ReplayBuffer, Transition};
 pub use config::PpoConfig;
 pub use gae::{explained_variance, gae};
 pub use learner::{QLearner, QStats, side_path};
+pub use mappo::{MappoBatch, MappoEpisode, MappoLoss, MappoStats, MappoTrainer, mappo_loss};
+pub use mappo_config::MappoConfig;
 pub use mixer::{FinalBias, Mixer, MixerKind, MixerShape};
 pub use ppo::{Batch, PpoLoss, PpoTrainer, UpdateStats, ppo_loss};
 pub use rmix_config::RmixConfig;

@@ -5,7 +5,6 @@
 
 use rand::RngExt;
 
-use crate::decision::Role;
 use crate::rng::Rng;
 use crate::world::GoalId;
 
@@ -63,15 +62,7 @@ impl HighLevelPolicy for CihrlPolicy {
                     // A network that does not fit (the factory refuses those) keeps the goal.
                     (None, None) => obs[i].goal,
                 };
-                Decision {
-                    goal,
-                    role: Role::Executor,
-                    proposed_role: None,
-                    intent: goal,
-                    initial_text: String::new(),
-                    consensus_text: String::new(),
-                    fallback: None,
-                }
+                Decision::goal_only(goal)
             })
             .collect()
     }

@@ -22,6 +22,10 @@ pub enum PolicyKind {
     Conavgpt,
     /// CIHRL-style homogeneous MARL: a learned shared goal network, no LLM, no roles.
     Cihrl,
+    /// MAPPO goal policy (shared actor over o_i; trained with a centralised critic).
+    Mappo,
+    /// CIHRL's method: MAPPO with learned consensus messages pooled from the neighbours.
+    CihrlConsensus,
 }
 
 /// Where the role seam of `rally` and `one-stage` takes its roles from.
@@ -62,12 +66,17 @@ impl PolicyKind {
             PolicyKind::Ditto => "ditto",
             PolicyKind::Conavgpt => "conavgpt",
             PolicyKind::Cihrl => "cihrl",
+            PolicyKind::Mappo => "mappo",
+            PolicyKind::CihrlConsensus => "cihrl-consensus",
         }
     }
 
     /// Whether the policy asks the `[llm]` backend.
     pub fn uses_llm(self) -> bool {
-        !matches!(self, PolicyKind::Rules | PolicyKind::Cihrl)
+        !matches!(
+            self,
+            PolicyKind::Rules | PolicyKind::Cihrl | PolicyKind::Mappo | PolicyKind::CihrlConsensus
+        )
     }
 
     /// Whether the policy asks the role seam (and so uses `policy.roles_from`).
@@ -92,6 +101,14 @@ pub struct PolicyConfig {
     pub rmix_checkpoint: String,
     /// CIHRL checkpoint for `kind = "cihrl"`; "" = the shipped `models/cihrl.safetensors`. Default "".
     pub cihrl_checkpoint: String,
+    /// MAPPO checkpoint for `kind = "mappo"`: a file, "builtin:NAME" for the shipped
+    /// `models/NAME.safetensors`, "" = the shipped `models/mappo.safetensors` (CIHRL's setting).
+    /// Default "".
+    pub mappo_checkpoint: String,
+    /// Checkpoint for `kind = "cihrl-consensus"`, as `mappo_checkpoint`; "" = the shipped
+    /// `models/cihrl-consensus.safetensors` (CIHRL's setting; "builtin:cihrl-consensus-rally" is
+    /// the one trained on RALLY's). Default "".
+    pub consensus_checkpoint: String,
     /// The rules reasoner's scoring weights.
     pub rules: RulesConfig,
 }
@@ -104,6 +121,8 @@ impl Default for PolicyConfig {
             roles_from: RoleSource::Rules,
             rmix_checkpoint: String::new(),
             cihrl_checkpoint: String::new(),
+            mappo_checkpoint: String::new(),
+            consensus_checkpoint: String::new(),
             rules: RulesConfig::default(),
         }
     }

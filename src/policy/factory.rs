@@ -15,6 +15,8 @@ use crate::world::{PursuerConfig, PursuerKind};
 use super::checkpoint::{PolicyError, load_agent_net, run_scale};
 use super::cihrl::CihrlPolicy;
 use super::llm_policy::LlmPolicy;
+use super::mappo::MappoPolicy;
+use super::mappo_net::{MappoMethod, MappoNet, load_mappo, mappo_from_parts};
 use super::pursuer::PursuerCheckpoint;
 use super::qnet::{ActionKind, QNet};
 use super::rmix_roles::RmixRoles;
@@ -39,6 +41,7 @@ pub struct PolicyFactory {
     facts: TaskFacts,
     env: EnvConfig,
     net: Option<QNet>,
+    mappo: Option<Arc<MappoNet>>,
 }
 
 impl std::fmt::Debug for PolicyFactory {
@@ -81,7 +84,16 @@ impl PolicyFactory {
         } else {
             None
         };
-        Ok(Self { cfg: policy.clone(), service, facts: task_facts(env), env: env.clone(), net })
+        let mappo = match policy.kind {
+            PolicyKind::Mappo => {
+                Some(Arc::new(mappo_net(MappoMethod::Mappo, &policy.mappo_checkpoint, env)?))
+            }
+            PolicyKind::CihrlConsensus => {
+                Some(Arc::new(mappo_net(MappoMethod::CihrlConsensus, &policy.consensus_checkpoint, env)?))
+            }
+            _ => None,
+        };
+        Ok(Self { cfg: policy.clone(), service, facts: task_facts(env), env: env.clone(), net, mappo })
     }
 
     /// The shared service, for LLM policies.
@@ -97,6 +109,9 @@ impl PolicyFactory {
     /// A fresh policy for one episode.
     pub fn make(&self) -> Box<dyn HighLevelPolicy> {
         let scale = run_scale(&self.env);
+        if let Some(net) = &self.mappo {
+            return Box::new(MappoPolicy::new(net.clone(), scale));
+        }
         match (&self.service, &self.net) {
             (_, Some(net)) if self.cfg.kind == PolicyKind::Cihrl => {
                 Box::new(CihrlPolicy::new(net.clone(), scale))
@@ -114,6 +129,39 @@ impl PolicyFactory {
             _ => Box::new(RulesPolicy::new(self.cfg.clone())),
         }
     }
+}
+
+/// The shipped MAPPO networks (trained by the commands in models/README.md), built in: the two of
+/// CIHRL's setting under their policies' names, and CIHRL's method trained on RALLY's setting.
+const SHIPPED_MAPPO: [(&str, &[u8], &str); 3] = [
+    ("mappo", include_bytes!("../../models/mappo.safetensors"), include_str!("../../models/mappo.toml")),
+    (
+        "cihrl-consensus",
+        include_bytes!("../../models/cihrl-consensus.safetensors"),
+        include_str!("../../models/cihrl-consensus.toml"),
+    ),
+    (
+        "cihrl-consensus-rally",
+        include_bytes!("../../models/cihrl-consensus-rally.safetensors"),
+        include_str!("../../models/cihrl-consensus-rally.toml"),
+    ),
+];
+
+/// The `method` network of `path` for a run with `env`: "" = the shipped one of the method's
+/// name, "builtin:NAME" = the shipped `models/NAME.safetensors`, else a file.
+fn mappo_net(method: MappoMethod, path: &str, env: &EnvConfig) -> Result<MappoNet, PolicyError> {
+    let name = match path.strip_prefix("builtin:") {
+        Some(name) => name,
+        None if path.is_empty() => method.name(),
+        None => return load_mappo(method, std::path::Path::new(path), env),
+    };
+    let file = std::path::PathBuf::from(format!("models/{name}.safetensors (built in)"));
+    let Some((_, bytes, toml)) = SHIPPED_MAPPO.iter().find(|(n, _, _)| *n == name) else {
+        let known: Vec<&str> = SHIPPED_MAPPO.iter().map(|(n, _, _)| *n).collect();
+        let reason = format!("no such built-in network (built in: {})", known.join(", "));
+        return Err(PolicyError::Checkpoint { path: file, reason });
+    };
+    mappo_from_parts(method, &file, bytes, toml, env)
 }
 
 /// Makes the pursuers of a run from the `[pursuer]` section: `ppo` plays `pursuer.checkpoint`

@@ -331,7 +331,11 @@ impl HighLevelPolicy for LlmPolicy {
             PolicyKind::OneStage => self.single(ctx, Stage::OneStage),
             PolicyKind::Ditto => self.single(ctx, Stage::Ditto),
             PolicyKind::Conavgpt => self.central(ctx),
-            PolicyKind::Rally | PolicyKind::Rules | PolicyKind::Cihrl => self.rally(ctx),
+            PolicyKind::Rally
+            | PolicyKind::Rules
+            | PolicyKind::Cihrl
+            | PolicyKind::Mappo
+            | PolicyKind::CihrlConsensus => self.rally(ctx),
         };
         self.stats.rounds_ms.push(start.elapsed().as_secs_f64() * 1e3);
         decisions

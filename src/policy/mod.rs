@@ -10,6 +10,8 @@ mod cihrl;
 mod config;
 mod factory;
 mod llm_policy;
+mod mappo;
+mod mappo_net;
 mod pursuer;
 mod qnet;
 mod rmix_roles;
@@ -24,6 +26,8 @@ pub use cihrl::CihrlPolicy;
 pub use config::{PolicyConfig, PolicyKind, RoleSource};
 pub use factory::{PolicyFactory, PursuerFactory, task_facts};
 pub use llm_policy::LlmPolicy;
+pub use mappo::{MappoPolicy, MappoStep, log_prob_of, reach_matrix, sample};
+pub use mappo_net::{MappoHeader, MappoMethod, MappoNet, load_mappo, mappo_from_parts};
 pub use pursuer::{
     ACTION_DIM, BUILTIN_CONFIG, BUILTIN_WEIGHTS, DenseMlp, DensePolicy, Features, PpoPursuer,
     PursuerCheckpoint, PursuerCheckpointHeader, PursuerNet, PursuerNetConfig, PursuerRewardConfig,
@@ -83,6 +87,21 @@ pub struct Decision {
     pub consensus_text: String,
     /// Set when the final goal came from a fallback rule rather than the consensus answer.
     pub fallback: Option<Fallback>,
+}
+
+impl Decision {
+    /// The decision of a learned goal policy (no LLM, no role): goal = intent = `goal`, Executor.
+    pub fn goal_only(goal: GoalId) -> Self {
+        Decision {
+            goal,
+            role: Role::Executor,
+            proposed_role: None,
+            intent: goal,
+            initial_text: String::new(),
+            consensus_text: String::new(),
+            fallback: None,
+        }
+    }
 }
 
 /// A high-level policy.

@@ -1,7 +1,7 @@
 //! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
 //! fine-tuning export, episode recording, statistics, run directories, sharding a run over batch
 //! jobs (`--shard K/N`, `rally merge`), the PPO pursuer's training loop, and the training loops
-//! of the value-decomposition learners (RMIX, CIHRL).
+//! of the value-decomposition learners (RMIX, CIHRL) and of the MAPPO goal policies.
 //!
 //! Rank 8: uses everything above it, and the resolved [`crate::config::Config`].
 
@@ -19,6 +19,7 @@ mod setup;
 mod shard;
 mod stats;
 mod train_pursuer;
+mod train_mappo;
 mod train_plot;
 mod train_q;
 mod transitions;
@@ -39,6 +40,9 @@ pub use run_metrics::{RUN_METRICS, run_metric_rows};
 pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};
 pub use stats::{METRICS, MetricSummary, metric_values, summarize, support};
+pub use train_mappo::{
+    MappoOptions, MappoRow, MappoSummary, mappo_checkpoint, mappo_metrics_csv, train_mappo,
+};
 pub use train_plot::{compare_mixers, plot_run};
 pub use train_pursuer::{
     METRICS_HEADER, MetricsRow, PURSUER_CHECKPOINT, TrainOptions, TrainReport, train_pursuer,

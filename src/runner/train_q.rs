@@ -96,7 +96,7 @@ fn nan() -> f64 {
 }
 
 /// JSON has no NaN: a metric that does not exist yet is written as `null` and read back as NaN.
-mod nan_as_null {
+pub(super) mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {

@@ -153,6 +153,10 @@ pub struct TargetConfig {
     pub ys: Vec<Real>,
     /// Number K of simultaneously active target regions. Default 2.
     pub active: usize,
+    /// The grid points [x, y] (in m) where targets appear, each one of G; empty (the default) =
+    /// every grid point. CIHRL's setting draws its targets from the four corners of {-8, 0, 8}^2
+    /// while its agents choose among all nine anchors.
+    pub sites: Vec<[Real; 2]>,
     /// Urgency decrease per step per unit of coverage (CIHRL's w_d, Eq. 19). Default 0.003.
     pub urgency_decay: Real,
     /// What one covering formation counts towards the decay (and the completion term): its
@@ -175,6 +179,7 @@ impl Default for TargetConfig {
             xs: vec![-8.0, 0.0, 8.0],
             ys: vec![-8.0, 0.0, 8.0],
             active: 2,
+            sites: Vec::new(),
             urgency_decay: 0.003,
             decay_per: DecayPer::Member,
             cover_radius: 3.0,
@@ -313,12 +318,41 @@ impl ObstacleConfig {
 }
 
 impl TargetConfig {
+    /// The grid index (row-major: y outer, x inner) of the grid point at (x, y), if it is one.
+    pub fn site_index(&self, x: Real, y: Real) -> Option<usize> {
+        let close = |a: Real, b: Real| (a - b).abs() <= 1e-9;
+        let ix = self.xs.iter().position(|&g| close(g, x))?;
+        let iy = self.ys.iter().position(|&g| close(g, y))?;
+        Some(iy * self.xs.len() + ix)
+    }
+
+    /// The grid indices where targets may appear, ascending and distinct (every grid point when
+    /// `sites` is empty; sites off the grid are left out, the check refuses them).
+    pub fn site_ids(&self) -> Vec<usize> {
+        if self.sites.is_empty() {
+            return (0..self.xs.len() * self.ys.len()).collect();
+        }
+        let mut ids: Vec<usize> = self.sites.iter().filter_map(|&[x, y]| self.site_index(x, y)).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+
     /// The first value outside its range (keys inside `[targets]`; the grid against the arena
     /// and the formation sizes against `[control]` are checked by the whole config).
     pub fn check(&self) -> Check {
         let points = self.xs.len().saturating_mul(self.ys.len());
         if !(1..=points).contains(&self.active) {
             fail("active", self.active, format!("in [1, {points}] (the number of grid points)"))?;
+        }
+        for (k, &[x, y]) in self.sites.iter().enumerate() {
+            if self.site_index(x, y).is_none() {
+                fail(&format!("sites[{k}]"), format!("[{x}, {y}]"), "a point of the grid xs x ys")?;
+            }
+        }
+        let sites = if self.sites.is_empty() { points } else { self.site_ids().len() };
+        if self.active > sites {
+            fail("active", self.active, format!("at most the {sites} distinct target sites"))?;
         }
         float_in("urgency_decay", self.urgency_decay, 0.0, 1.0, false)?;
         positive("cover_radius", self.cover_radius)?;

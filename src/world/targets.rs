@@ -29,6 +29,7 @@ pub struct Target {
 #[derive(Clone, Debug)]
 pub struct TargetSet {
     grid: Vec<Vec2>,
+    sites: Vec<GoalId>,
     active: Vec<Target>,
     decay: Real,
     rng: Rng,
@@ -37,16 +38,21 @@ pub struct TargetSet {
 
 impl TargetSet {
     /// The grid `xs x ys` (row-major: y outer, x inner) with `cfg.active` distinct targets drawn
-    /// uniformly from it by `rng` (the `targets` stream).
+    /// uniformly from its target sites (`cfg.sites`, by default the whole grid) by `rng` (the
+    /// `targets` stream).
     pub fn new(cfg: &TargetConfig, mut rng: Rng) -> Self {
         let grid: Vec<Vec2> = cfg.ys.iter().flat_map(|&y| cfg.xs.iter().map(move |&x| vec2(x, y))).collect();
-        let k = cfg.active.min(grid.len());
+        let mut sites = cfg.site_ids();
+        if sites.is_empty() {
+            sites = (0..grid.len()).collect();
+        }
+        let k = cfg.active.min(sites.len());
         let mut active = Vec::with_capacity(k);
         for _ in 0..k {
-            let goal = draw_inactive(&grid, &active, &mut rng);
+            let goal = draw_inactive(&sites, &active, &mut rng);
             active.push(Target { goal, position: grid[goal], urgency: 1.0 });
         }
-        Self { grid, active, decay: cfg.urgency_decay, rng, completed: 0 }
+        Self { grid, sites, active, decay: cfg.urgency_decay, rng, completed: 0 }
     }
 
     /// The goal grid G.
@@ -88,7 +94,7 @@ impl TargetSet {
             // through rounding.
             if t.urgency <= 1e-9 {
                 done += 1;
-                let goal = draw_inactive(&self.grid, &self.active, &mut self.rng);
+                let goal = draw_inactive(&self.sites, &self.active, &mut self.rng);
                 self.active[k] = Target { goal, position: self.grid[goal], urgency: 1.0 };
             }
         }
@@ -97,23 +103,16 @@ impl TargetSet {
     }
 }
 
-/// A uniformly drawn grid point that is not an active target (any point if all are active).
-fn draw_inactive(grid: &[Vec2], active: &[Target], rng: &mut Rng) -> GoalId {
-    let free = grid.len() - active.len().min(grid.len());
+/// A uniformly drawn site (ascending grid indices) that is not an active target (any site if all
+/// are active). With every grid point a site this is the draw of the whole grid, unchanged.
+fn draw_inactive(sites: &[GoalId], active: &[Target], rng: &mut Rng) -> GoalId {
+    let is_active = |g: GoalId| active.iter().any(|t| t.goal == g);
+    let free = sites.iter().filter(|&&g| !is_active(g)).count();
     if free == 0 {
-        return rng.random_range(0..grid.len());
+        return sites[rng.random_range(0..sites.len())];
     }
-    let mut pick = rng.random_range(0..free);
-    for g in 0..grid.len() {
-        if active.iter().any(|t| t.goal == g) {
-            continue;
-        }
-        if pick == 0 {
-            return g;
-        }
-        pick -= 1;
-    }
-    unreachable!("free count matches the inactive grid points")
+    let pick = rng.random_range(0..free);
+    sites.iter().copied().filter(|&g| !is_active(g)).nth(pick).unwrap_or(sites[0])
 }
 
 #[cfg(test)]
@@ -177,5 +176,44 @@ mod tests {
             let want = [112, 84, 67, 56, 48, 42][m - 3];
             assert_eq!(k, want, "m = {m}");
         }
+    }
+
+    #[test]
+    fn targets_appear_only_at_the_sites_and_alternate_between_the_two_free_corners() {
+        // CIHRL's setting: 9 anchors, targets only at the four corners (grid ids 0, 2, 6, 8).
+        let corners = [[-8.0, -8.0], [8.0, -8.0], [-8.0, 8.0], [8.0, 8.0]];
+        let cfg = TargetConfig { sites: corners.to_vec(), ..TargetConfig::default() };
+        assert_eq!(cfg.site_ids(), vec![0, 2, 6, 8]);
+        let mut seen = std::collections::BTreeSet::new();
+        for seed in 0..40 {
+            let mut ts = TargetSet::new(&cfg, stream(seed, Stream::Targets));
+            for _ in 0..5 {
+                let goals: Vec<GoalId> = ts.active().iter().map(|t| t.goal).collect();
+                assert!(goals.iter().all(|g| [0, 2, 6, 8].contains(g)), "{goals:?}");
+                assert_ne!(goals[0], goals[1]);
+                seen.extend(goals.iter().copied());
+                // Finish slot 0 at once: its replacement is one of the two corners not active.
+                while ts.apply_coverage(&[400, 0]) == 0 {}
+                let after = ts.active()[0].goal;
+                assert!(!goals.contains(&after) && [0, 2, 6, 8].contains(&after));
+            }
+        }
+        assert_eq!(seen.len(), 4, "every corner is drawn");
+        // Every grid point a site: the same draws as the default (no sites).
+        let all: Vec<[Real; 2]> = TargetSet::new(&TargetConfig::default(), stream(0, Stream::Targets))
+            .grid()
+            .iter()
+            .map(|p| [p.x, p.y])
+            .collect();
+        let cfg = TargetConfig { sites: all, ..TargetConfig::default() };
+        for seed in 0..10 {
+            let a = TargetSet::new(&cfg, stream(seed, Stream::Targets));
+            let b = TargetSet::new(&TargetConfig::default(), stream(seed, Stream::Targets));
+            assert_eq!(a.active(), b.active());
+        }
+        let off = TargetConfig { sites: vec![[1.0, 8.0]], ..TargetConfig::default() };
+        assert!(off.check().unwrap_err().to_string().contains("sites[0]"));
+        let few = TargetConfig { sites: vec![[8.0, 8.0]], ..TargetConfig::default() };
+        assert!(few.check().unwrap_err().to_string().contains("active"));
     }
 }

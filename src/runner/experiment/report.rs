@@ -111,6 +111,25 @@ pub struct ExperimentReport {
     /// Training sweeps: per arm, the mean learning curves over its runs with 95% CIs.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub curves: Vec<LearningCurve>,
+    /// Arms' metrics against published values (`[arms.reference]`), in declaration order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub references: Vec<Reference>,
+}
+
+/// One arm's metric against a published value.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Reference {
+    /// The arm.
+    pub arm: String,
+    /// The metric.
+    pub metric: String,
+    /// The published value.
+    pub published: f64,
+    /// The arm's mean, with its 95% CI.
+    #[serde(flatten)]
+    pub measured: MetricSummary,
+    /// measured mean / published value.
+    pub ratio: f64,
 }
 
 impl ExperimentReport {
@@ -154,7 +173,51 @@ impl ExperimentReport {
             paired,
             runs: Vec::new(),
             curves: Vec::new(),
+            references: Vec::new(),
         }
+    }
+
+    /// Sets each arm's published values (arm name, metric -> value) beside its results; a metric
+    /// the report does not hold is an error naming the arm and the metric.
+    pub fn with_references(mut self, refs: &[(String, BTreeMap<String, f64>)]) -> anyhow::Result<Self> {
+        for (arm, values) in refs {
+            let Some(a) = self.arms.iter().find(|a| &a.name == arm) else { continue };
+            for (metric, &published) in values {
+                let Some(m) = a.metrics.iter().find(|m| &m.summary.metric == metric) else {
+                    anyhow::bail!("arm {arm}: reference {metric} is not one of the experiment's metrics");
+                };
+                let ratio = m.summary.mean / published;
+                let measured = m.summary.clone();
+                self.references.push(Reference {
+                    arm: arm.clone(),
+                    metric: metric.clone(),
+                    published,
+                    measured,
+                    ratio,
+                });
+            }
+        }
+        Ok(self)
+    }
+
+    fn references_markdown(&self) -> String {
+        let mut md = String::from(
+            "## Against the published values\n\n| arm | metric | published | measured mean | 95% CI | ratio |\n|---|---|---:|---:|---:|---:|\n",
+        );
+        for r in &self.references {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {:.2} |",
+                r.arm,
+                r.metric,
+                num(r.published),
+                num(r.measured.mean),
+                ci(&r.measured),
+                r.ratio
+            );
+        }
+        md.push('\n');
+        md
     }
 
     /// The markdown report: one table per metric (arms as rows), then the paired differences.
@@ -175,6 +238,9 @@ impl ExperimentReport {
             "Arms ({unit}): {}. Every arm ran the same {seeds} (common random numbers).\n",
             episodes.join(", ")
         );
+        if !self.references.is_empty() {
+            md.push_str(&self.references_markdown());
+        }
         let metrics: Vec<&str> = self
             .arms
             .first()
@@ -313,5 +379,25 @@ mod tests {
         let md = r.markdown();
         assert!(md.contains("| a | 3 | 20.0000 |") && md.contains("| b | 4 | 16.5000 |"), "{md}");
         assert!(md.contains("| b | 3 | 2.0000 | [-0.4841, 4.4841] | no |"), "{md}");
+    }
+
+    #[test]
+    fn published_values_sit_beside_the_measured_mean_with_their_ratio() {
+        let row = |v: f64| BTreeMap::from([("reward".to_string(), v)]);
+        let metrics = vec!["reward".to_string()];
+        let a = vec![(1, row(-100.0)), (2, row(-200.0)), (3, row(-300.0))];
+        let refs = vec![("a".to_string(), BTreeMap::from([("reward".to_string(), -400.0)]))];
+        let r = ExperimentReport::build("t", "", "a", &metrics, vec![("a".into(), "h".into(), a)])
+            .with_references(&refs)
+            .unwrap();
+        assert_eq!(r.references.len(), 1);
+        let x = &r.references[0];
+        // Mean -200, published -400: ratio 0.5; s = 100, half = 4.3027 * 100 / sqrt(3) = 248.41.
+        assert_eq!((x.measured.mean, x.published, x.ratio), (-200.0, -400.0, 0.5));
+        let md = r.markdown();
+        assert!(md.contains("| a | reward | -400.0 | -200.0 | [-448.4, 48.4138] | 0.50 |"), "{md}");
+        let bad = vec![("a".to_string(), BTreeMap::from([("speed".to_string(), 1.0)]))];
+        let e = r.with_references(&bad).unwrap_err().to_string();
+        assert!(e.contains("arm a: reference speed"), "{e}");
     }
 }

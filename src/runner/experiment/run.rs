@@ -194,7 +194,9 @@ pub fn run_experiment(
             (arm.name.clone(), arm_hash(&arm.config), rows)
         })
         .collect();
-    let report = ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows);
+    let refs: Vec<_> = spec.arms.iter().map(|a| (a.name.clone(), a.reference.clone())).collect();
+    let report = ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows)
+        .with_references(&refs)?;
     write_atomic(&out.join("results.json"), to_json(&report)?.as_bytes())
         .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
     write_atomic(&out.join("report.md"), report.markdown().as_bytes())

@@ -78,6 +78,10 @@ pub struct ArmSpec {
     /// `key=value` overrides, as `--set` takes them.
     #[serde(default)]
     pub set: Vec<String>,
+    /// Published values of this arm's metrics (`[arms.reference]`, metric = number, e.g. a
+    /// paper's table): the report sets each beside the arm's mean, CI and their ratio.
+    #[serde(default)]
+    pub reference: std::collections::BTreeMap<String, f64>,
 }
 
 /// What a figure shows.
@@ -261,6 +265,16 @@ impl ExperimentSpec {
                 bail!("unknown {what} `{m}` (known: {})", names.join(", "));
             }
         }
+        for a in &spec.arms {
+            for (m, v) in &a.reference {
+                if !spec.metrics.contains(m) {
+                    bail!("arm {}: reference `{m}` is not one of the experiment's metrics", a.name);
+                }
+                if !v.is_finite() || *v == 0.0 {
+                    bail!("arm {}: reference {m} = {v} (a finite, non-zero published value)", a.name);
+                }
+            }
+        }
         for f in &spec.figures {
             if f.kind == FigureKind::Curve && f.x.is_none() {
                 bail!("a curve figure needs `x`, the config key on its x axis (e.g. \"uav.count\")");
@@ -434,6 +448,10 @@ set = ["safety.enabled=false"]
             ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[arms]]\nname = \"a\"", "declared twice"),
             ("name = \"x\"\nbaseline = \"z\"\n[[arms]]\nname = \"a\"", "baseline `z`"),
             ("name = \"x\"\nmetrics = [\"speed\"]\n[[arms]]\nname = \"a\"", "unknown metric `speed`"),
+            (
+                "name = \"x\"\nmetrics = [\"reward\"]\n[[arms]]\nname = \"a\"\nreference = { danger_time = 4.46 }",
+                "arm a: reference `danger_time` is not one of the experiment's metrics",
+            ),
             ("name = \"x\"\n[[arms]]\nname = \"a\"\nagnets = 3", "unknown field `agnets`"),
             ("name = \"x\"\n[[arms]]\nname = \"a\"\n[[figures]]\nkind = \"curve\"", "needs `x`"),
         ];
