@@ -1,7 +1,8 @@
 //! [`PolicyFactory`]: builds one policy per episode from the `[policy]` and `[llm]` sections,
 //! sharing a single [`LlmService`] (client, limits, cache) between all of a run's episodes, and
 //! the trained networks the policy needs (the RMIX role network for `rally` / `one-stage` with
-//! `roles_from = "rmix"`, the CIHRL goal network for `cihrl`), loaded once and checked against
+//! `roles_from = "rmix"`, the CIHRL goal network for `cihrl`, the MAPPO networks for `mappo` and
+//! `cihrl-consensus`, shipped ones by name), loaded once and checked against
 //! the run's observation layout; and [`PursuerFactory`], the same for the `[pursuer]` section
 //! (its PPO checkpoint read once). Neither ever stands in a default for something that fails to
 //! load: a bad checkpoint is an error before any episode runs.

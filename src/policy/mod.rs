@@ -3,7 +3,9 @@
 //!
 //! Rank 6: uses `env`, `llm` and `nn`. Built in: `rules` (no LLM, the offline default); the LLM
 //! policies `rally`, `one-stage`, `ditto` and `conavgpt` ([`LlmPolicy`]) ask the `[llm]` backend,
-//! which is the rules reasoner by default, so they too run offline unless told otherwise.
+//! which is the rules reasoner by default, so they too run offline unless told otherwise; the
+//! learned goal policies without an LLM are `cihrl` ([`CihrlPolicy`], a Q-network) and `mappo` /
+//! `cihrl-consensus` ([`MappoPolicy`], MAPPO actors, the latter with consensus messages).
 
 mod checkpoint;
 mod cihrl;
