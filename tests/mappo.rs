@@ -114,8 +114,8 @@ fn consensus_messages_reach_exactly_the_agents_that_hear_them() {
 
 #[test]
 fn a_short_training_beats_random_goals_and_its_checkpoint_drives_eval() {
-    // 25 updates of 8 CIHRL episodes (200 episodes): measured -3423 on the test seeds against
-    // -6341 for uniformly random goals and -7989 untrained (greedy, all agents on one anchor).
+    // 25 updates of 8 CIHRL episodes (200 episodes): measured -3494 on the 8 test seeds against
+    // -6003 for uniformly random goals and -7825 untrained (greedy, all agents on one anchor).
     let mut cfg = cihrl();
     cfg.mappo.test_interval = 25;
     cfg.mappo.test_episodes = 8;

@@ -17,6 +17,7 @@ use crate::rng::Rng;
 
 use super::gae::{explained_variance, gae};
 use super::mappo_config::MappoConfig;
+use super::ppo::{Surrogate, clipped_surrogate, clipped_value_loss};
 
 /// One episode as the trainer needs it.
 #[derive(Clone, Debug, Default)]
@@ -73,20 +74,8 @@ pub fn mappo_loss(
 ) -> NnResult<MappoLoss> {
     let logp_all = log_softmax(logits, D::Minus1)?;
     let logp = logp_all.gather(&b.actions.unsqueeze(1)?, 1)?.squeeze(1)?;
-    let log_ratio = (&logp - &b.old_log_prob)?;
-    let ratio = log_ratio.exp()?;
-    let eps = cfg.clip;
-    let s1 = (&ratio * &b.advantages)?;
-    let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &b.advantages)?;
-    let policy = (s1.minimum(&s2)?.mean_all()? * -1.0)?;
-    let err = (values - &b.returns)?.sqr()?;
-    let value = if cfg.value_clip > 0.0 {
-        let c = cfg.value_clip;
-        let clipped = (&b.old_values + (values - &b.old_values)?.clamp(-c, c)?)?;
-        (err.maximum(&(clipped - &b.returns)?.sqr()?)?.mean_all()? * 0.5)?
-    } else {
-        (err.mean_all()? * 0.5)?
-    };
+    let sur = clipped_surrogate(&logp, &b.old_log_prob, &b.advantages, cfg.clip)?;
+    let value = clipped_value_loss(values, &b.old_values, &b.returns, cfg.value_clip)?;
     let entropy = ((logp_all.exp()? * &logp_all)?.sum(1)?.mean_all()? * -1.0)?;
     let consensus = match consensus {
         Some(c) => {
@@ -96,10 +85,9 @@ pub fn mappo_loss(
         }
         None => Tensor::zeros((), DType::F32, &device())?,
     };
-    let total = (((&policy + (&value * cfg.vf_coef)?)? - (&entropy * cfg.ent_coef)?)?
+    let total = (((&sur.policy + (&value * cfg.vf_coef)?)? - (&entropy * cfg.ent_coef)?)?
         + (&consensus * cfg.consensus_coef)?)?;
-    let approx_kl = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.detach();
-    let clip_frac = (&ratio - 1.0)?.abs()?.gt(eps)?.to_dtype(DType::F32)?.mean_all()?.detach();
+    let Surrogate { policy, approx_kl, clip_frac } = sur;
     Ok(MappoLoss { total, policy, value, entropy, consensus, approx_kl, clip_frac })
 }
 

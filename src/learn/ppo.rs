@@ -47,6 +47,51 @@ pub struct PpoLoss {
     pub clip_frac: Tensor,
 }
 
+/// The clipped surrogate of PPO and its diagnostics, shared by the pursuer's and MAPPO's losses.
+pub(super) struct Surrogate {
+    /// -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)).
+    pub policy: Tensor,
+    /// mean((rho - 1) - log rho), detached.
+    pub approx_kl: Tensor,
+    /// Fraction of ratios outside [1 - eps, 1 + eps], detached.
+    pub clip_frac: Tensor,
+}
+
+/// The clipped surrogate of `log_prob` against `old_log_prob` with `advantages` and clip `eps`.
+pub(super) fn clipped_surrogate(
+    log_prob: &Tensor,
+    old_log_prob: &Tensor,
+    advantages: &Tensor,
+    eps: f64,
+) -> NnResult<Surrogate> {
+    let log_ratio = (log_prob - old_log_prob)?;
+    let ratio = log_ratio.exp()?;
+    let s1 = (&ratio * advantages)?;
+    let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * advantages)?;
+    let policy = (s1.minimum(&s2)?.mean_all()? * -1.0)?;
+    let approx_kl = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.detach();
+    let clip_frac = ((&ratio - 1.0)?.abs()?.gt(eps)?.to_dtype(crate::nn::DType::F32)?.mean_all()?).detach();
+    Ok(Surrogate { policy, approx_kl, clip_frac })
+}
+
+/// 0.5 mean((V - R)^2), or with `clip` > 0 0.5 mean(max((V - R)^2, (V_old + clip(V - V_old, -c, c)
+/// - R)^2)).
+pub(super) fn clipped_value_loss(
+    values: &Tensor,
+    old_values: &Tensor,
+    returns: &Tensor,
+    clip: f64,
+) -> NnResult<Tensor> {
+    let err = (values - returns)?.sqr()?;
+    if clip > 0.0 {
+        let clipped = (old_values + (values - old_values)?.clamp(-clip, clip)?)?;
+        let err_c = (clipped - returns)?.sqr()?;
+        Ok((err.maximum(&err_c)?.mean_all()? * 0.5)?)
+    } else {
+        Ok((err.mean_all()? * 0.5)?)
+    }
+}
+
 /// The PPO loss for action means `[n, 2]`, log std `[2]` and values `[n]`.
 pub fn ppo_loss(
     mean: &Tensor,
@@ -58,26 +103,11 @@ pub fn ppo_loss(
     let half_ln_2pi = 0.5 * std::f64::consts::TAU.ln();
     let z = b.actions.broadcast_sub(mean)?.broadcast_div(&log_std.exp()?)?;
     let log_prob = ((z.sqr()? * -0.5)?.broadcast_sub(log_std)? - half_ln_2pi)?.sum(1)?;
-    let log_ratio = (&log_prob - &b.old_log_prob)?;
-    let ratio = log_ratio.exp()?;
-    let eps = cfg.clip;
-    let s1 = (&ratio * &b.advantages)?;
-    let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &b.advantages)?;
-    let policy = (s1.minimum(&s2)?.mean_all()? * -1.0)?;
-
-    let err = (values - &b.returns)?.sqr()?;
-    let value = if cfg.value_clip > 0.0 {
-        let c = cfg.value_clip;
-        let clipped = (&b.old_values + (values - &b.old_values)?.clamp(-c, c)?)?;
-        let err_c = (clipped - &b.returns)?.sqr()?;
-        (err.maximum(&err_c)?.mean_all()? * 0.5)?
-    } else {
-        (err.mean_all()? * 0.5)?
-    };
+    let sur = clipped_surrogate(&log_prob, &b.old_log_prob, &b.advantages, cfg.clip)?;
+    let value = clipped_value_loss(values, &b.old_values, &b.returns, cfg.value_clip)?;
     let entropy = (log_std + (0.5 + half_ln_2pi))?.sum_all()?;
-    let total = ((&policy + (&value * cfg.vf_coef)?)? - (&entropy * cfg.ent_coef)?)?;
-    let approx_kl = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.detach();
-    let clip_frac = ((&ratio - 1.0)?.abs()?.gt(eps)?.to_dtype(crate::nn::DType::F32)?.mean_all()?).detach();
+    let total = ((&sur.policy + (&value * cfg.vf_coef)?)? - (&entropy * cfg.ent_coef)?)?;
+    let Surrogate { policy, approx_kl, clip_frac } = sur;
     Ok(PpoLoss { total, policy, value, entropy, approx_kl, clip_frac })
 }
 

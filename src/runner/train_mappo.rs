@@ -104,7 +104,6 @@ struct Windows {
     sums: Vec<f64>,
     steps: Vec<usize>,
     final_state: Vec<f32>,
-    window_mean: bool,
 }
 
 impl EpisodeObserver for Windows {
@@ -113,8 +112,7 @@ impl EpisodeObserver for Windows {
         self.steps.push(0);
     }
 
-    fn on_step(&mut self, env: &SwarmEnv, outcome: &StepOutcome) {
-        self.window_mean = env.config().reward.episode_return == EpisodeReturn::WindowMean;
+    fn on_step(&mut self, _env: &SwarmEnv, outcome: &StepOutcome) {
         if let (Some(s), Some(k)) = (self.sums.last_mut(), self.steps.last_mut()) {
             *s += outcome.reward;
             *k += 1;
@@ -141,11 +139,12 @@ impl Run<'_> {
         let seed = self.cfg.seed.wrapping_add(TRAIN_SEEDS + j);
         let r = run_episode(self.setup.env(), &mut policy, pursuer.as_mut(), seed, &mut w);
         let scale = self.cfg.mappo.reward_scale;
+        let window_mean = self.cfg.reward.episode_return == EpisodeReturn::WindowMean;
         let rewards = w
             .sums
             .iter()
             .zip(&w.steps)
-            .map(|(&s, &k)| (if w.window_mean { s / k.max(1) as f64 } else { s } * scale) as f32)
+            .map(|(&s, &k)| (if window_mean { s / k.max(1) as f64 } else { s } * scale) as f32)
             .collect();
         (r.reward, MappoEpisode { steps: policy.steps, rewards, final_state: w.final_state })
     }
@@ -193,7 +192,7 @@ pub fn train_mappo(cfg: &Config, opts: &MappoOptions) -> anyhow::Result<MappoSum
     let ckpt = mappo_checkpoint(&opts.out, m.method);
     let state_path = opts.out.join("train_state.json");
     let start = Instant::now();
-    let mut summary = if opts.resume {
+    let resumed = if opts.resume {
         let text = std::fs::read_to_string(&state_path).with_context(|| {
             format!("cannot resume: no {} (was the run started with this --out?)", state_path.display())
         })?;
@@ -205,16 +204,21 @@ pub fn train_mappo(cfg: &Config, opts: &MappoOptions) -> anyhow::Result<MappoSum
             .load_bytes(&ckpt, &bytes)
             .with_context(|| format!("cannot resume from {}", ckpt.display()))?;
         trainer.adam.load(&opts.out.join("adam.safetensors"))?;
-        s
+        Some(s)
     } else {
-        let net = std::sync::Arc::new(trainer_snapshot(&trainer)?);
-        MappoSummary {
+        None
+    };
+    // The weights the rollouts and tests act with: a copy, refreshed after every update.
+    let mut net = std::sync::Arc::new(trainer_snapshot(&trainer)?);
+    let mut summary = match resumed {
+        Some(s) => s,
+        None => MappoSummary {
             method: m.method.name().to_string(),
             random_return: run.test(&net, true),
             initial_return: run.test(&net, false),
             final_return: f64::NAN,
             ..MappoSummary::default()
-        }
+        },
     };
     let done = summary.rows.len();
     let wall0 = summary.wall_seconds;
@@ -228,20 +232,16 @@ pub fn train_mappo(cfg: &Config, opts: &MappoOptions) -> anyhow::Result<MappoSum
     }
     let per = m.episodes_per_update as u64;
     for u in done..total {
-        let net = std::sync::Arc::new(trainer_snapshot(&trainer)?);
         let (returns, episodes): (Vec<f64>, Vec<MappoEpisode>) = run.setup.pool().install(|| {
             (0..per).into_par_iter().map(|k| run.train_episode(&net, u as u64 * per + k)).unzip()
         });
         let mut rng = substream(cfg.seed, Stream::Learn, (1u64 << 40) | u as u64);
         let stats = trainer.update(&episodes, &mut rng).context("a training update failed")?;
+        net = std::sync::Arc::new(trainer_snapshot(&trainer)?);
         let last = summary.rows.last();
         let steps: u64 = episodes.iter().map(|e| e.steps.len() as u64).sum();
         let tested = (u + 1) % m.test_interval == 0 || u + 1 == total;
-        let test_return = if tested {
-            run.test(&std::sync::Arc::new(trainer_snapshot(&trainer)?), false)
-        } else {
-            f64::NAN
-        };
+        let test_return = if tested { run.test(&net, false) } else { f64::NAN };
         let row = row_of(
             u as u64 + 1,
             last.map_or(0, |r| r.episodes) + per,
