@@ -327,7 +327,11 @@ fn collect_gpt_sigterm_finishes_the_calls_in_flight_and_says_how_to_resume() {
 /// '#', the others answer well.
 fn per_agent_answer(body: &str) -> String {
     let user = user_message(body);
-    let agent = user.strip_prefix("You are UAV ").and_then(|r| r.split([',', '.']).next()).unwrap_or("0");
+    let agent = user
+        .lines()
+        .find_map(|l| l.strip_prefix("You are UAV "))
+        .and_then(|r| r.split([',', '.']).next())
+        .unwrap_or("0");
     let good = smart_answer(body);
     match agent {
         "1" => format!("Note #1: {good}"),

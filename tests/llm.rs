@@ -293,7 +293,8 @@ fn agents_are_routed_to_endpoint_i_mod_k() {
     assert_eq!((a.hits(), b.hits()), (3, 2));
     let ids = |s: &MockServer| {
         let first = |q: &super::mock_server::Seen| {
-            super::mock_server::user_message(&q.body).lines().next().unwrap_or("").to_string()
+            let user = super::mock_server::user_message(&q.body);
+            user.lines().find(|l| l.starts_with("You are UAV")).unwrap_or("").to_string()
         };
         s.seen().iter().map(first).collect::<Vec<_>>()
     };

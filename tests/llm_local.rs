@@ -4,10 +4,10 @@
 //! `--include-ignored`, and run so without `RALLY_GGUF` they FAIL, saying how to run them: they
 //! are the only check of the backend.
 //!
-//! Checked against independent facts: llama.cpp's token ids for a fixed text (recorded in
-//! tests/data, see llm_local_tokens.md), the grammar of the answers (every constrained answer
-//! parses to a goal of G), and self-consistency (same seed, same tokens; prefix cache or not,
-//! lockstep batch or not, same greedy tokens).
+//! Checked against independent facts: llama.cpp's token ids for a fixed text, recorded by
+//! llama-cpp-python (tests/data, see llm_local_tokens.md), the grammar of the answers (every
+//! constrained answer parses to a goal of G), and self-consistency (same seed, same tokens; prefix
+//! cache or not, one batch per stage or one call after another, same greedy answers).
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -15,7 +15,7 @@ use std::sync::OnceLock;
 use rally::config::Config;
 use rally::decision::{Role, Stage};
 use rally::env::SwarmEnv;
-use rally::llm::local::{GgufTokenizer, Grammar, LocalConfig, LocalEngine, Request, Sampling};
+use rally::llm::local::{Grammar, LocalConfig, LocalEngine, Request, Sampling};
 use rally::llm::{
     Ask, BackendKind, ChatMessage, LlmConfig, NeighbourView, PromptSet, Reading, Round, Shape, TaskFacts,
     read_intent, read_recommendation, render_messages,
@@ -49,7 +49,8 @@ fn engine(prefix_cache: bool) -> &'static LocalEngine {
     static WITHOUT: OnceLock<LocalEngine> = OnceLock::new();
     let cell = if prefix_cache { &WITH } else { &WITHOUT };
     cell.get_or_init(|| {
-        let cfg = LocalConfig { prefix_cache, ..LocalConfig::default() };
+        // One thread: the llama.cpp server of the real-LLM tests may share the cores.
+        let cfg = LocalConfig { prefix_cache, threads: 1, ..LocalConfig::default() };
         LocalEngine::load(&gguf(), &cfg).unwrap_or_else(|e| panic!("loading {}: {e}", gguf().display()))
     })
 }
@@ -107,13 +108,14 @@ fn llm_local_tokenizer_matches_llama_cpp_token_ids() {
         serde_json::from_str(&std::fs::read_to_string(data.join("llm_local_tokens.json")).unwrap()).unwrap();
     let want: Vec<u32> =
         reference["ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u32).collect();
-    let tok = GgufTokenizer::from_file(&gguf()).unwrap();
-    let got = tok.encode(&text).unwrap();
+    let e = engine(true);
+    let got = e.encode(&text).unwrap();
     assert_eq!(got.len(), want.len(), "token counts differ:\n got {got:?}\nwant {want:?}");
     assert_eq!(got, want);
     // Decoding gives the text back, less the control tokens.
     let plain = text.replace("<|im_start|>", "").replace("<|im_end|>", "");
-    assert_eq!(tok.decode(&got), plain);
+    assert_eq!(e.decode(&got).unwrap(), plain);
+    assert_eq!(e.vocab_size(), 49_152, "SmolLM2's vocabulary");
 }
 
 #[test]
@@ -148,21 +150,32 @@ fn llm_local_prefix_cache_gives_the_same_tokens_as_no_cache() {
         let m = messages(agent, stage);
         let g = Grammar::new(&shape, &grid);
         let mut rng = substream(1, Stream::Policy, 0);
-        for grammar in [Some(&g), None] {
+        for grammar in [None, Some(&g)] {
             let req = Request { messages: &m, grammar, max_tokens: 20, sampling: GREEDY };
             let cached = engine(true).generate(&req, &mut rng).unwrap();
             let plain = engine(false).generate(&req, &mut rng).unwrap();
+            eprintln!("cached {:?}\nplain  {:?}", cached.text, plain.text);
             // The prefix is the chat header, X_task and M_CoT: more than half of a stage-1 prompt.
             assert!(cached.cached_tokens > 200 && cached.cached_tokens < cached.prompt_tokens, "{cached:?}");
+            // The question's instructions are cached too: only the observation is left.
+            assert!(cached.prompt_tokens - cached.cached_tokens < 250, "{cached:?}");
             assert_eq!(plain.cached_tokens, 0);
             assert_eq!(cached.prompt_tokens, plain.prompt_tokens);
             if grammar.is_some() {
-                assert_eq!(cached.tokens, plain.tokens, "{:?} vs {:?}", cached.text, plain.text);
+                // The decision is the same; the free priority text may not be (below).
+                assert_eq!(
+                    decision(&cached.text),
+                    decision(&plain.text),
+                    "{:?} vs {:?}",
+                    cached.text,
+                    plain.text
+                );
+                assert!(decision(&cached.text).1.is_some(), "{:?}", cached.text);
             } else {
-                // Free text: once seen here, the end-of-turn token and a newline tied within
-                // float rounding after 8 equal tokens (the prefix and the rest are multiplied
-                // in other block shapes), so free answers agree on their first 8 tokens.
-                let n = cached.tokens.len().min(plain.tokens.len()).min(8);
+                // llama.cpp's CPU kernels are not bit-exact across shapes (the prefix and the
+                // rest are multiplied in other blocks than the whole prompt), so greedy text
+                // can part at a near-tie of logits; seen here after 7 equal tokens (candle: 8).
+                let n = cached.tokens.len().min(plain.tokens.len()).min(6);
                 assert!(n >= 4, "{:?} vs {:?}", cached.text, plain.text);
                 assert_eq!(cached.tokens[..n], plain.tokens[..n], "{:?} vs {:?}", cached.text, plain.text);
             }
@@ -197,23 +210,54 @@ fn llm_local_constrained_answers_always_parse_to_a_goal_of_g() {
 
 #[test]
 #[ignore = "needs RALLY_GGUF (a GGUF model; tests/run.sh sets it)"]
-fn llm_local_lockstep_batch_gives_the_sequential_greedy_tokens() {
-    let (env, _) = scene();
+fn llm_local_batched_stage_gives_the_answers_of_the_calls_one_by_one() {
+    let (env, obs) = scene();
     let grid = env.goal_points().to_vec();
-    let g = Grammar::new(&Shape::Recommend, &grid);
-    let ms: Vec<Vec<ChatMessage>> = (0..3).map(|a| messages(a, Stage::Cons)).collect();
-    let reqs: Vec<Request<'_>> = ms
-        .iter()
-        .map(|m| Request { messages: m, grammar: Some(&g), max_tokens: 40, sampling: GREEDY })
-        .collect();
+    let r = round(&env, &obs);
     let e = engine(true);
-    let mut rngs: Vec<_> = (0..3).map(|k| substream(2, Stream::Policy, k)).collect();
-    let batched = e.generate_batch(&reqs, &mut rngs).unwrap();
-    for (req, b) in reqs.iter().zip(&batched) {
-        let one = e.generate(req, &mut substream(2, Stream::Policy, 0)).unwrap();
-        assert_eq!(b.tokens, one.tokens, "batched {:?} vs sequential {:?}", b.text, one.text);
-        assert!(read_recommendation(&b.text).is_some(), "{:?}", b.text);
+    for stage in [Stage::Init, Stage::Cons] {
+        let ms: Vec<Vec<ChatMessage>> = (0..4).map(|a| messages(a, stage)).collect();
+        let shape = Shape::of(&Ask::new(stage, 0), &r);
+        let g = Grammar::new(&shape, &grid);
+        let reqs: Vec<Request<'_>> = ms
+            .iter()
+            .map(|m| Request { messages: m, grammar: Some(&g), max_tokens: 60, sampling: GREEDY })
+            .collect();
+        let mut rngs: Vec<_> = (0..4).map(|k| substream(2, Stream::Policy, k)).collect();
+        let batched = e.generate_batch(&reqs, &mut rngs).unwrap();
+        assert_eq!(batched.len(), 4);
+        for (k, (req, b)) in reqs.iter().zip(&batched).enumerate() {
+            let one = e.generate(req, &mut substream(2, Stream::Policy, k as u64)).unwrap();
+            eprintln!("{stage:?} agent {k}: batched {:?} | alone {:?}", b.text, one.text);
+            // Same role and goal. The free priority text may part at a near-tie: llama.cpp's
+            // kernels round differently for a batch than for one sequence (seen here once).
+            assert_eq!(
+                decision(&b.text),
+                decision(&one.text),
+                "batched {:?} vs alone {:?}",
+                b.text,
+                one.text
+            );
+            assert!(decision(&b.text).1.is_some(), "{:?}", b.text);
+            assert_eq!(b.finish, "grammar");
+            // The answer's literal parts are fed, not decoded: the sentence has more tokens
+            // than the model was asked for.
+            assert!(b.tokens.len() > 6, "{b:?}");
+        }
+        // The same call four times in one batch: four streams of the same shapes, so the same
+        // tokens exactly, whatever sits beside them.
+        let same = vec![reqs[1].clone(); 4];
+        let mut rngs: Vec<_> = (0..4).map(|_| substream(2, Stream::Policy, 1)).collect();
+        let copies = e.generate_batch(&same, &mut rngs).unwrap();
+        assert!(copies.iter().all(|c| c.tokens == copies[0].tokens), "{copies:?}");
     }
+}
+
+/// The role and the goal point an answer names (stage 1: both; stage 2: the point).
+fn decision(text: &str) -> (Option<String>, Option<rally::math::Vec2>) {
+    let role = text.strip_prefix("My role is ").and_then(|r| r.split('.').next()).map(str::to_string);
+    let point = read_intent(text).map(|x| x.1).or_else(|| read_recommendation(text));
+    (role, point)
 }
 
 #[test]
@@ -245,7 +289,7 @@ fn llm_local_rally_eval_runs_with_the_flags() {
     let model = gguf().display().to_string();
     let out = command(tmp.path(), ["eval", "--policy", "rally", "--llm", "local", "--model", &model])
         .args(["--agents", "3", "--episodes", "1", "--out", "run", "--quiet", "--unconstrained"])
-        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=48"])
+        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=48", "--set", "llm.local.threads=1"])
         .output()
         .unwrap();
     eprintln!("rally eval --llm local --unconstrained:\n{}", streams(&out));
@@ -259,7 +303,8 @@ fn llm_local_rally_eval_runs_with_the_flags() {
     assert!(llm["ait_call_s"].as_f64().is_some_and(|s| s > 0.0), "{llm}");
     let m = &llm["memory"];
     let (w, kv) = (m["weights_bytes"].as_u64().unwrap(), m["kv_cache_bytes"].as_u64().unwrap());
-    assert!(w > 0 && kv > 0 && m["context"] == 2048, "{m}");
+    // F16 K and V for (8 + 4) x 1024 cells of SmolLM2 (30 layers x 3 heads x 64): 23,040 bytes a cell.
+    assert!(w > 0 && kv == 23_040 * 12_288 && m["context"] == 12_288, "{m}");
     assert!((m["model_mb"].as_f64().unwrap() - (w + kv) as f64 / 1e6).abs() < 1e-6, "{m}");
     let file = std::fs::metadata(gguf()).unwrap().len();
     assert!(w > file / 2 && w < 4 * file, "{w} resident bytes for a file of {file}");
@@ -272,4 +317,19 @@ fn llm_local_rally_eval_runs_with_the_flags() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(bad.status.code(), Some(2), "{err}");
     assert!(err.contains("nowhere.gguf") && err.lines().count() == 1, "{err}");
+}
+
+#[test]
+fn llm_local_a_file_that_is_not_a_gguf_model_is_a_one_line_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("notes.gguf"), "these are notes, not weights\n").unwrap();
+    // GGUF magic, then nothing llama.cpp can read.
+    std::fs::write(tmp.path().join("cut.gguf"), b"GGUF\x03\x00\x00\x00\x00").unwrap();
+    for (file, says) in [("notes.gguf", "not a GGUF file"), ("cut.gguf", "llama.cpp could not load it")] {
+        let bad =
+            rally(tmp.path(), &["eval", "--policy", "rally", "--llm", "local", "--model", file, "--quiet"]);
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert_eq!(bad.status.code(), Some(2), "{err}");
+        assert!(err.contains(file) && err.contains(says) && err.lines().count() == 1, "{err}");
+    }
 }

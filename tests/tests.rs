@@ -9,6 +9,7 @@ mod experiment;
 mod first_hour;
 mod llm;
 mod llm_cli;
+#[cfg(feature = "local-llm")]
 mod llm_local;
 mod llm_real;
 mod mappo;

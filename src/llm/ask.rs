@@ -11,7 +11,7 @@ use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
 
 use super::error::LlmError;
-use super::prompt::{PromptSet, Vars};
+use super::prompt::{PromptSet, STATIC_VARS, Vars};
 use super::sentence::format_point;
 
 /// The user-part template of `stage` (`prompts/NAME.md`).
@@ -113,7 +113,24 @@ pub struct ChatMessage {
     pub role: &'static str,
     /// The text.
     pub content: String,
+    /// Bytes at the start of `content`, ending at a line break, that are the same for every
+    /// agent of a run (of a role, in stage 2): the text before the template's first per-agent
+    /// placeholder. The local backend computes the KV cache of a prompt up to there once.
+    /// Never sent.
+    #[serde(skip)]
+    pub fixed: usize,
 }
+
+impl ChatMessage {
+    /// A message with no fixed part.
+    pub fn new(role: &'static str, content: impl Into<String>) -> Self {
+        Self { role, content: content.into(), fixed: 0 }
+    }
+}
+
+/// Placeholders whose values are the same for every agent of a run, or of a role: the part of
+/// a question before any other placeholder is cached by the local backend.
+const FIXED_VARS: &[&str] = &["role_list", "role", "role_strategy"];
 
 /// A few-shot example is shown only when its answer names a grid point this closely, in m.
 const FEW_SHOT_TOLERANCE: Real = 1e-3;
@@ -254,18 +271,22 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
             .collect();
         vars.insert("role_list", lines.join("\n"));
     }
-    let user = prompts.render(template(ask.stage), &vars)?;
-    let mut messages = vec![ChatMessage { role: "system", content: system }];
+    let fixed_vars: Vec<&str> = STATIC_VARS.iter().chain(FIXED_VARS).copied().collect();
+    let (user, fixed) = prompts.render_fixed(template(ask.stage), &vars, &fixed_vars)?;
+    let user = user.trim_end().to_string();
+    // The fixed part ends at a line break, where the tokenizer splits whatever follows.
+    let fixed = user[..fixed.min(user.len())].rfind('\n').map_or(0, |k| k + 1);
+    let mut messages = vec![ChatMessage { fixed: system.len(), ..ChatMessage::new("system", system) }];
     // Few-shot examples (llm.few_shot) go between the static part and the question, so the
     // system message stays a prefix shared by every request.
     let step = if ask.stage == Stage::Central { 0 } else { r.step };
     for e in
         prompts.few_shot().pick(ask.stage, ask.agent, step, r.grid, FEW_SHOT_TOLERANCE, Role::set(r.roles))
     {
-        messages.push(ChatMessage { role: "user", content: e.user.clone() });
-        messages.push(ChatMessage { role: "assistant", content: e.assistant.clone() });
+        messages.push(ChatMessage::new("user", e.user.clone()));
+        messages.push(ChatMessage::new("assistant", e.assistant.clone()));
     }
-    messages.push(ChatMessage { role: "user", content: user.trim_end().to_string() });
+    messages.push(ChatMessage { fixed, ..ChatMessage::new("user", user) });
     Ok(messages)
 }
 

@@ -17,7 +17,7 @@ pub enum BackendKind {
     Openai,
     /// Answers from decisions recorded in episode logs (exact re-runs without a server).
     Replay,
-    /// A GGUF model run in-process by candle (`llm.model` is the file; see `[llm.local]`).
+    /// A GGUF model run in-process by llama.cpp (`llm.model` is the file; see `[llm.local]`).
     Local,
 }
 

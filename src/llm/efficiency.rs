@@ -108,21 +108,21 @@ impl Ait {
 /// the other backends, which hold no model).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Footprint {
-    /// The weights as loaded: the storage of every tensor in the type it is kept in (quantised
-    /// blocks after `llm.local.requantize`; the token embedding and the norms as f32, which is
-    /// how candle's quantised llama keeps them), in bytes.
+    /// The weights as llama.cpp holds them (every tensor in the file's type,
+    /// `llama_model_size`), in bytes.
     pub weights_bytes: u64,
-    /// The f32 K and V caches of one sequence at `llm.local.context` tokens, every layer, in
-    /// bytes (a lockstep batch of R rows and the cached prompt prefixes hold more).
+    /// The F16 K and V caches the context allocates, every layer: `llm.local.context` cells for
+    /// each of the `llm.local.sequences` batch slots and the 4 cached prompt prefixes, in bytes.
     pub kv_cache_bytes: u64,
-    /// The context the KV cache is counted at, in tokens.
+    /// The KV cells the cache is counted at.
     pub context: usize,
     /// `(weights_bytes + kv_cache_bytes) / 10^6`: the model's resident size computed from the
     /// loaded tensors, in MB (the paper's MF, in MB).
     pub model_mb: f64,
     /// Growth of the process's resident set (Linux `VmRSS`) across the model load, in MB:
-    /// measured, so it also holds the load's buffers the allocator kept and RoPE tables, and
-    /// lacks the KV cache (allocated as calls run); `None` where `/proc` cannot be read.
+    /// measured, so it also holds llama.cpp's compute buffers and the KV cache (allocated and
+    /// cleared at load), and counts the memory-mapped weights as their pages are read; `None`
+    /// where `/proc` cannot be read.
     pub rss_growth_mb: Option<f64>,
 }
 

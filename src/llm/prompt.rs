@@ -152,6 +152,22 @@ impl Template {
         }
         Ok(out)
     }
+
+    /// Bytes of the rendering before the first placeholder not in `fixed` (all of it when
+    /// there is none).
+    pub fn fixed_len(&self, vars: &Vars, fixed: &[&str]) -> usize {
+        let mut n = 0;
+        for p in &self.parts {
+            match p {
+                Part::Text(t) => n += t.len(),
+                Part::Var(v) if fixed.contains(&v.as_str()) => {
+                    n += vars.get(v.as_str()).map_or(0, String::len)
+                }
+                Part::Var(_) => break,
+            }
+        }
+        n
+    }
 }
 
 /// Every template of the LLM policies, checked at load time.
@@ -212,6 +228,13 @@ impl PromptSet {
     /// Renders template `name` with `vars`.
     pub fn render(&self, name: &str, vars: &Vars) -> Result<String, LlmError> {
         self.get(name).ok_or_else(|| bad(name, "no such template".into()))?.render(vars)
+    }
+
+    /// Renders template `name` and gives the byte length of its part before the first
+    /// placeholder not in `fixed` ([`Template::fixed_len`]).
+    pub fn render_fixed(&self, name: &str, vars: &Vars, fixed: &[&str]) -> Result<(String, usize), LlmError> {
+        let t = self.get(name).ok_or_else(|| bad(name, "no such template".into()))?;
+        Ok((t.render(vars)?, t.fixed_len(vars, fixed)))
     }
 
     /// The strategy text of `role` (from `roles.md`).

@@ -242,7 +242,7 @@ mod tests {
         let url = format!("http://{}/v1", listener.local_addr().unwrap());
         let cfg = LlmConfig { endpoints: vec![url], api_key_env: String::new(), ..LlmConfig::default() };
         let client = Arc::new(ChatClient::new(&cfg).unwrap());
-        let msg = vec![ChatMessage { role: "user", content: "hello".into() }];
+        let msg = vec![ChatMessage::new("user", "hello")];
         let jobs: Vec<Job> =
             (0..3).map(|agent| Job { agent, messages: msg.clone(), constraint: None }).collect();
         let start = Instant::now();
@@ -261,7 +261,7 @@ mod tests {
         let url = format!("http://{}/v1", listener.local_addr().unwrap());
         let cfg = LlmConfig { endpoints: vec![url], api_key_env: String::new(), ..LlmConfig::default() };
         let client = ChatClient::new(&cfg).unwrap();
-        let msg = vec![ChatMessage { role: "user", content: "hello".into() }];
+        let msg = vec![ChatMessage::new("user", "hello")];
         let o = client.call_until(0, &client.body(&msg, None), Some(Instant::now()));
         assert_eq!((o.result, o.attempts), (Err(CallError::Late), 0));
         assert!(listener.accept().is_err(), "a late call connected");

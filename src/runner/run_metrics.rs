@@ -19,7 +19,7 @@ pub const RUN_METRICS: &[(&str, &str)] = &[
     ),
     (
         "llm_model_mb",
-        "the local model in memory: its weights as loaded plus the KV cache of one sequence at llm.local.context, in MB (one value per run; --llm local only)",
+        "the local model in memory: its weights as llama.cpp holds them plus its KV cache of (llm.local.sequences + 4) x llm.local.context cells, in MB (one value per run; --llm local only)",
     ),
     (
         "llm_rss_growth_mb",

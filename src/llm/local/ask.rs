@@ -1,8 +1,8 @@
 //! The `local` backend's side of [`crate::llm::LlmService`]: the calls of one stage rendered to chat
 //! messages, each given the grammar of its answer shape (when constrained) and its own seeded
-//! sampling stream, answered one after another or in one lockstep batch.
+//! sampling stream, answered as one batch (`llm.local.batch`) or one after another.
 //!
-//! `llm.round_timeout` does not apply here: a candle forward pass cannot be cut short, and
+//! `llm.round_timeout` does not apply here: a llama.cpp forward pass is not cut short, and
 //! stopping between calls would make the seeded answers depend on the machine's speed.
 
 use crate::decision::Source;
@@ -92,7 +92,7 @@ pub fn answer_local(
     let results: Vec<Result<Generation, super::LocalError>> = if cfg.local.batch && reqs.len() > 1 {
         match engine.generate_batch(&reqs, &mut rngs) {
             Ok(v) => v.into_iter().map(Ok).collect(),
-            Err(e) => reqs.iter().map(|_| Err(super::LocalError::Candle(e.to_string()))).collect(),
+            Err(e) => reqs.iter().map(|_| Err(super::LocalError::Engine(e.to_string()))).collect(),
         }
     } else {
         reqs.iter().zip(rngs.iter_mut()).map(|(r, g)| engine.generate(r, g)).collect()

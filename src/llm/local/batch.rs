@@ -1,78 +1,185 @@
-//! Lockstep batching: the calls of one stage share the prefix, so their sequences can sit in the
-//! rows of one batch at the same positions. Candle's quantised llama keeps one KV cache with one
-//! position for the whole batch (no per-row lengths, no padding mask), so every row feeds exactly
-//! one token per forward pass: its next prompt token while it has some, then its sampled tokens.
-//! A row that finishes early keeps feeding padding until the longest row is done.
+//! [`Runner`]: the calls of a stage decoded as batches of llama.cpp sequences, each in a KV stream
+//! of its own. The static prefix of a prompt (chat header, X_task, M_CoT) is computed once into a
+//! sequence of its own and copied into every call that starts with it; the calls' own parts (and
+//! the answers' forced openings) are prefilled in one batch; then each step feeds every live
+//! call's next tokens in one forward pass. A stage with more calls than `llm.local.sequences` runs
+//! as several batches.
 
-use std::collections::VecDeque;
 use std::time::Instant;
 
 use crate::rng::Rng;
 
 use super::LocalError;
-use super::engine::{Generation, LocalEngine, Request};
+use super::config::LocalConfig;
+use super::decode::{Call, Decode, Vocab};
+use super::engine::Generation;
+use super::model::Llama;
+use super::tokenizer::{TokenTable, chat_prompt};
 
-impl LocalEngine {
-    /// Answers `reqs` in one lockstep batch (falls back to one after another when their prompts do
-    /// not share a cached prefix). `rngs[i]` samples call i.
-    pub fn generate_batch(
-        &self,
-        reqs: &[Request<'_>],
+/// Sequences that hold cached prefixes (after the call slots): stage 1 and stage 2 of each role.
+pub(super) const PREFIX_SLOTS: usize = 4;
+
+/// A cached prefix: its tokens, its sequence, when it was last used.
+struct Cached {
+    ids: Vec<u32>,
+    seq: usize,
+    used: u64,
+}
+
+/// The engine's state on its own thread.
+pub(super) struct Runner<'m> {
+    llama: Llama<'m>,
+    cfg: LocalConfig,
+    prefixes: Vec<Cached>,
+    clock: u64,
+}
+
+impl Vocab for Llama<'_> {
+    fn table(&self) -> &TokenTable {
+        Llama::table(self)
+    }
+
+    fn encode(&self, text: &str) -> Vec<u32> {
+        Llama::encode(self, text)
+    }
+}
+
+impl<'m> Runner<'m> {
+    /// A runner on a loaded model.
+    pub(super) fn new(llama: Llama<'m>, cfg: &LocalConfig) -> Self {
+        Self { llama, cfg: cfg.clone(), prefixes: Vec::new(), clock: 0 }
+    }
+
+    /// The model.
+    pub(super) fn llama(&self) -> &Llama<'m> {
+        &self.llama
+    }
+
+    /// Prompt token ids of `call` and the length of their static prefix (0 without the cache).
+    fn prompt(&self, call: &Call) -> Result<(Vec<u32>, usize), LocalError> {
+        let (text, prefix_bytes) = chat_prompt(self.llama.format(), &call.messages);
+        let bos: Vec<u32> = self.llama.bos().into_iter().collect();
+        let ids = [bos.clone(), self.llama.encode(&text)].concat();
+        if ids.len() >= self.cfg.context {
+            return Err(LocalError::Context { tokens: ids.len(), limit: self.cfg.context });
+        }
+        let prefix = if self.cfg.prefix_cache {
+            let p = [bos, self.llama.encode(&text[..prefix_bytes])].concat();
+            // Only a prefix that tokenises the same alone as within the prompt can be reused.
+            if p.len() < ids.len() && ids.starts_with(&p) { p.len() } else { 0 }
+        } else {
+            0
+        };
+        Ok((ids, prefix))
+    }
+
+    /// The sequence holding `prefix`: cached, else computed (in place of the least recently
+    /// used prefix not in `keep`).
+    fn prefix_seq(&mut self, prefix: &[u32], keep: &[&[u32]]) -> Result<usize, LocalError> {
+        self.clock += 1;
+        if let Some(c) = self.prefixes.iter_mut().find(|c| c.ids == prefix) {
+            c.used = self.clock;
+            return Ok(c.seq);
+        }
+        let first = self.cfg.sequences;
+        let seq = match (first..first + PREFIX_SLOTS).find(|s| self.prefixes.iter().all(|c| c.seq != *s)) {
+            Some(s) => s,
+            None => {
+                let k = (0..self.prefixes.len())
+                    .filter(|&k| !keep.contains(&self.prefixes[k].ids.as_slice()))
+                    .min_by_key(|&k| self.prefixes[k].used)
+                    .ok_or_else(|| {
+                        LocalError::Engine("more distinct prompt prefixes in one batch than slots".into())
+                    })?;
+                self.prefixes.swap_remove(k).seq
+            }
+        };
+        self.llama.clear(seq)?;
+        self.llama.feed(&[(seq, 0, prefix)], false)?;
+        self.prefixes.push(Cached { ids: prefix.to_vec(), seq, used: self.clock });
+        Ok(seq)
+    }
+
+    /// Answers `calls` (`rngs[i]` samples call i) in batches of `llm.local.sequences`.
+    pub(super) fn generate(
+        &mut self,
+        calls: &[Call],
         rngs: &mut [Rng],
     ) -> Result<Vec<Generation>, LocalError> {
-        debug_assert_eq!(reqs.len(), rngs.len());
-        let t0 = Instant::now();
-        let prompts = reqs.iter().map(|r| self.prompt(r.messages)).collect::<Result<Vec<_>, _>>()?;
-        let p = prompts.first().map_or(0, |x| x.1);
-        let shared = p > 0 && prompts.iter().all(|(ids, k)| *k == p && ids[..p] == prompts[0].0[..p]);
-        if reqs.len() < 2 || !shared {
-            return reqs.iter().zip(rngs.iter_mut()).map(|(r, g)| self.generate(r, g)).collect();
+        let prompts = calls.iter().map(|c| self.prompt(c)).collect::<Result<Vec<_>, _>>()?;
+        let mut out = Vec::with_capacity(calls.len());
+        let n = self.cfg.sequences;
+        for ((c, p), r) in calls.chunks(n).zip(prompts.chunks(n)).zip(rngs.chunks_mut(n)) {
+            let group = self.group(c, p, r);
+            for s in 0..c.len() {
+                self.llama.clear(s)?;
+            }
+            out.extend(group?);
         }
-        let device = self.model().device();
-        let pad = prompts[0].0[0];
-        let mut s = self.prefixed(&prompts[0].0[..p], reqs.len())?;
-        let mut pending: Vec<VecDeque<u32>> =
-            prompts.iter().map(|(ids, _)| ids[p..].iter().copied().collect()).collect();
-        let mut decodes: Vec<_> = reqs.iter().map(|r| self.decode(r)).collect();
-        let mut done = vec![false; reqs.len()];
-        let mut prompt_s = vec![0.0; reqs.len()];
-        while done.iter().any(|d| !d) {
-            if s.len() + 1 >= self.config().context {
-                for d in decodes.iter_mut().filter(|d| d.finish.is_none()) {
-                    d.finish = Some("length");
+        Ok(out)
+    }
+
+    /// One batch: the calls sit in sequences 0..n.
+    fn group(
+        &mut self,
+        calls: &[Call],
+        prompts: &[(Vec<u32>, usize)],
+        rngs: &mut [Rng],
+    ) -> Result<Vec<Generation>, LocalError> {
+        let t0 = Instant::now();
+        let keep: Vec<&[u32]> = prompts.iter().map(|(ids, p)| &ids[..*p]).filter(|p| !p.is_empty()).collect();
+        let mut decodes: Vec<Decode<'_>> =
+            calls.iter().map(|c| Decode::new(c, self.cfg.reasoning_tokens)).collect();
+        let mut suffixes = Vec::with_capacity(calls.len());
+        for (s, (ids, p)) in prompts.iter().enumerate() {
+            self.llama.clear(s)?;
+            if *p > 0 {
+                let seq = self.prefix_seq(&ids[..*p], &keep)?;
+                self.llama.share(seq, s)?;
+            }
+            suffixes.push([&ids[*p..], &decodes[s].opening(&self.llama)[..]].concat());
+        }
+        let items: Vec<(usize, usize, &[u32])> =
+            suffixes.iter().enumerate().map(|(s, t)| (s, prompts[s].1, t.as_slice())).collect();
+        let mut logits = self.llama.feed(&items, true)?;
+        let mut pos: Vec<usize> = prompts.iter().zip(&suffixes).map(|((_, p), t)| p + t.len()).collect();
+        let prompt_s = t0.elapsed().as_secs_f64();
+        loop {
+            let mut feeds: Vec<(usize, Vec<u32>)> = Vec::new();
+            for (s, d) in decodes.iter_mut().enumerate() {
+                let Some(l) = logits[s].take() else { continue };
+                if let Some(feed) = d.step(&self.llama, &l, &mut rngs[s])? {
+                    if pos[s] + feed.len() >= self.cfg.context {
+                        d.finish = Some("length");
+                    } else {
+                        feeds.push((s, feed));
+                    }
                 }
+            }
+            if feeds.is_empty() {
                 break;
             }
-            let rows: Vec<Vec<u32>> =
-                pending.iter_mut().map(|q| vec![q.pop_front().unwrap_or(pad)]).collect();
-            let logits = s.feed_rows(&rows, device)?;
-            for i in 0..reqs.len() {
-                if done[i] || !pending[i].is_empty() {
-                    continue;
-                }
-                if decodes[i].tokens.is_empty() && prompt_s[i] == 0.0 {
-                    prompt_s[i] = t0.elapsed().as_secs_f64();
-                }
-                match self.step(&mut decodes[i], &logits[i], &mut rngs[i])? {
-                    Some(feed) => pending[i].extend(feed),
-                    None => done[i] = true,
-                }
+            let items: Vec<(usize, usize, &[u32])> =
+                feeds.iter().map(|(s, f)| (*s, pos[*s], f.as_slice())).collect();
+            let fed = self.llama.feed(&items, true)?;
+            for ((s, f), l) in feeds.iter().zip(fed) {
+                pos[*s] += f.len();
+                logits[*s] = l;
             }
         }
         let total = t0.elapsed().as_secs_f64();
-        let tok = self.model().tokenizer();
+        let table = self.llama.table();
         Ok(decodes
             .into_iter()
             .zip(prompts)
-            .zip(prompt_s)
-            .map(|((d, (ids, _)), ps)| Generation {
-                text: tok.decode(&d.tokens),
+            .map(|(d, (ids, p))| Generation {
+                text: table.decode(&d.tokens),
                 finish: d.finish.unwrap_or("length"),
                 tokens: d.tokens,
                 prompt_tokens: ids.len(),
-                cached_tokens: p,
-                prompt_s: ps,
-                gen_s: total - ps,
+                cached_tokens: *p,
+                prompt_s,
+                gen_s: total - prompt_s,
             })
             .collect())
     }

@@ -1,56 +1,53 @@
 //! The `[llm.local]` section: how the embedded GGUF backend (`llm.backend = "local"`, the model
-//! file in `llm.model`) loads the weights and decodes. Compiled with or without the `local-llm`
-//! feature, so a config stays valid on a build without the backend.
+//! file in `llm.model`, run by llama.cpp) sizes its KV cache and decodes. Compiled with or without
+//! the `local-llm` feature, so a config stays valid on a build without the backend.
 
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Check, fail};
 
-/// What the loader does with weights stored in a quantisation without a SIMD kernel in candle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Requantize {
-    /// Keep the file's types (Q4_1 runs at ~15-20 prompt tokens/s here).
-    Off,
-    /// Re-quantise Q4_1, Q5_0 and Q5_1 weights to Q8_0 once at load (~7-10x faster, twice the
-    /// memory of Q4_1; Q8_0 loses less than the file's type already lost).
-    #[serde(rename = "q8_0")]
-    Q8_0,
-}
-
 /// The `[llm.local]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LocalConfig {
-    /// Re-quantisation at load. Default `q8_0`.
-    pub requantize: Requantize,
+    /// llama.cpp's threads, for the prompt and for generation; 0 = one per core the process may
+    /// use. The answers depend on it (llama.cpp's sums are split by thread), so the default is a
+    /// number, not the machine's core count. Default 2.
+    pub threads: usize,
     /// Compute the KV cache of the static prompt prefix (chat header, X_task, M_CoT) once per
-    /// model and start every call from it. Default `true`.
+    /// model and start every call from a copy of it. Default `true`.
     pub prefix_cache: bool,
     /// Mask the logits so the answer is always one of the legal sentences with a point of G.
     /// `false` samples free text, to study the paper's illegal outputs. Default `true`.
     pub constrain: bool,
     /// With `constrain`: most tokens of free reasoning before the constrained answer sentence;
-    /// 0 = the answer sentence at once. Default 0 (a 135M model reasons little; each token costs
-    /// ~20 ms on one core).
+    /// 0 = the answer sentence at once. Default 0 (a 135M model reasons little).
     pub reasoning_tokens: u32,
-    /// Decode the agents of one stage in lockstep, one batched forward pass per token, instead of
-    /// one call after another. Default `false` (measured slower on CPU; see the README).
+    /// Decode the calls of one stage as one batch (their prompts prefilled together, one
+    /// forward pass per step for all of them, each in a KV stream of its own) instead of one
+    /// call after another. Default `true`.
     pub batch: bool,
-    /// Longest prompt plus answer, in tokens; longer calls fail (and go to the role fallbacks).
-    /// In [64, 4096] (candle's quantised llama precomputes RoPE for 4096). Default 2048.
+    /// Longest prompt plus answer of one call, in tokens: the KV cells of each sequence. Longer
+    /// prompts fail (and go to the role fallbacks); an answer that reaches it ends (`length`).
+    /// In [64, 32768]. Default 1024 (the stage prompts of 8-11 UAVs take ~700).
     pub context: usize,
+    /// Calls decoded together at most; a stage with more calls runs as several batches. Each
+    /// batch slot, and each of the four cached prefixes (stage 1, and stage 2 per role), is a KV
+    /// stream of `context` cells, so the cache holds `(sequences + 4) x context` cells (~283 MB
+    /// of F16 for SmolLM2-135M at the defaults). In [1, 64]. Default 8.
+    pub sequences: usize,
 }
 
 impl Default for LocalConfig {
     fn default() -> Self {
         Self {
-            requantize: Requantize::Q8_0,
+            threads: 2,
             prefix_cache: true,
             constrain: true,
             reasoning_tokens: 0,
-            batch: false,
-            context: 2048,
+            batch: true,
+            context: 1024,
+            sequences: 8,
         }
     }
 }
@@ -59,13 +56,27 @@ impl LocalConfig {
     /// Checks what serde cannot: the first value outside its range (keys inside `[llm.local]`).
     pub fn check(&self) -> Check {
         let bad = |key: &str, value: String, rule: &str| fail(key, value, rule);
-        if !(64..=4096).contains(&self.context) {
-            return bad("context", self.context.to_string(), "in [64, 4096]");
+        if !(64..=32768).contains(&self.context) {
+            return bad("context", self.context.to_string(), "in [64, 32768]");
+        }
+        if !(1..=64).contains(&self.sequences) {
+            return bad("sequences", self.sequences.to_string(), "in [1, 64]");
         }
         if self.reasoning_tokens as usize >= self.context {
             return bad("reasoning_tokens", self.reasoning_tokens.to_string(), "below llm.local.context");
         }
+        if self.threads > 256 {
+            return bad("threads", self.threads.to_string(), "in [0, 256]");
+        }
         Ok(())
+    }
+
+    /// The threads to run: `threads`, or one per core the process may use when 0.
+    pub fn threads(&self) -> usize {
+        match self.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
     }
 }
 
@@ -80,14 +91,20 @@ mod tests {
         assert_eq!(c.check().unwrap_err().key, "context");
         let c = LocalConfig { reasoning_tokens: 5000, ..LocalConfig::default() };
         assert_eq!(c.check().unwrap_err().key, "reasoning_tokens");
+        let c = LocalConfig { sequences: 0, ..LocalConfig::default() };
+        assert_eq!(c.check().unwrap_err().key, "sequences");
+        let c = LocalConfig { threads: 1000, ..LocalConfig::default() };
+        assert_eq!(c.check().unwrap_err().key, "threads");
     }
 
     #[test]
-    fn requantize_reads_its_toml_names() {
-        let c: LocalConfig = toml::from_str("requantize = \"off\"").unwrap();
-        assert_eq!(c.requantize, Requantize::Off);
-        let c: LocalConfig = toml::from_str("requantize = \"q8_0\"").unwrap();
-        assert_eq!(c.requantize, Requantize::Q8_0);
-        assert!(toml::from_str::<LocalConfig>("requantize = \"q4\"").is_err());
+    fn threads_zero_means_the_cores_and_old_keys_are_refused() {
+        assert_eq!(LocalConfig::default().threads(), 2);
+        assert!(LocalConfig { threads: 0, ..LocalConfig::default() }.threads() >= 1);
+        assert_eq!(LocalConfig { threads: 3, ..LocalConfig::default() }.threads(), 3);
+        let c: LocalConfig = toml::from_str("threads = 2\nbatch = false").unwrap();
+        assert_eq!((c.threads, c.batch), (2, false));
+        // candle's re-quantisation went with candle: the key is now unknown.
+        assert!(toml::from_str::<LocalConfig>("requantize = \"q8_0\"").is_err());
     }
 }

@@ -156,6 +156,24 @@ impl Grammar {
         set
     }
 
+    /// The bytes every legal continuation of `state` starts with: read while exactly one byte
+    /// may come next and the answer is not complete (the literal parts of the sentence, and what
+    /// the remaining points or role names have in common). The engine feeds them without asking
+    /// the model.
+    pub fn forced(&self, state: &State) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut s = state.clone();
+        while !self.is_done(&s) {
+            let first = self.first_bytes(&s);
+            let mut next = (0..=255u8).filter(|&b| first[b as usize]);
+            let (Some(b), None) = (next.next(), next.next()) else { break };
+            let Some(after) = self.advance(&s, &[b]) else { break };
+            out.push(b);
+            s = after;
+        }
+        out
+    }
+
     /// Token ids allowed in `state`: those whose bytes can all be read. `tokens[i]` is token i's
     /// bytes, `None` for control tokens (never allowed).
     pub fn allowed(&self, state: &State, tokens: &[Option<Vec<u8>>]) -> Vec<u32> {
@@ -222,6 +240,25 @@ mod tests {
         let l = Grammar::new(&Shape::Lines(2), &grid());
         assert!(l.is_done(&reads(&l, "UAV 0: [8, 8]\nUAV 1: [0, -8]\n").unwrap()));
         assert!(!l.is_done(&reads(&l, "UAV 0: [8, 8]\n").unwrap()));
+    }
+
+    #[test]
+    fn forced_bytes_run_to_the_next_choice() {
+        let g = Grammar::new(&Shape::Intent { roles: vec![Role::Commander, Role::Coordinator] }, &grid());
+        assert_eq!(g.forced(&g.start()), b"My role is Co");
+        let s = reads(&g, "My role is Coordinator").unwrap();
+        assert_eq!(g.forced(&s), b". My priority is ");
+        // Inside the free priority nothing is forced; after its comma the literal is.
+        let s = reads(&g, "My role is Commander. My priority is safety").unwrap();
+        assert_eq!(g.forced(&s), b"");
+        let s = g.advance(&s, b",").unwrap();
+        assert_eq!(g.forced(&s), b" next target point is [");
+        // "[8" leaves "[8, -8]", "[8, 0]" and "[8, 8]": their common ", " is forced.
+        let s = g.advance(&s, b" next target point is [8").unwrap();
+        assert_eq!(g.forced(&s), b", ");
+        let s = g.advance(&s, b", -8").unwrap();
+        assert_eq!(g.forced(&s), b"]");
+        assert!(g.forced(&g.advance(&s, b"]").unwrap()).is_empty(), "nothing after a complete answer");
     }
 
     #[test]

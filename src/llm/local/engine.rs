@@ -1,24 +1,25 @@
-//! [`LocalEngine`]: answers chat calls with an in-process [`LocalModel`]. The static prefix of a
-//! prompt (chat header, X_task, M_CoT: everything before the user's text) is computed once and its
-//! KV cache reused by every later call that starts with it; answers are decoded free or under the
-//! constraint's mask, after an optional bounded reasoning span. [`LocalEngine::generate_batch`]
-//! decodes several calls in lockstep, one batched forward pass per token.
+//! [`LocalEngine`]: answers chat calls with a GGUF model run by llama.cpp in this process. The
+//! model and its context live on one thread of their own (a llama.cpp context borrows its model
+//! and may not be shared); the engine hands that thread owned calls over a channel and waits for
+//! the answers, so it can be shared by every policy of a run. Dropping the engine stops the
+//! thread and frees the model.
 
-use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Mutex;
-use std::time::Instant;
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::thread::JoinHandle;
 
-use crate::llm::ChatMessage;
-use crate::llm::Footprint;
 use crate::llm::efficiency::{rss_bytes, rss_growth_mb};
+use crate::llm::{ChatMessage, Footprint};
 use crate::rng::Rng;
 
 use super::LocalError;
+use super::batch::{PREFIX_SLOTS, Runner};
 use super::config::LocalConfig;
 use super::constrain::Grammar;
-use super::model::{LocalModel, Session};
-use super::sample::{Sampling, pick};
+use super::decode::Call;
+use super::model::{Llama, load_model};
+use super::sample::Sampling;
+use super::tokenizer::{ChatFormat, chat_prompt};
 
 /// What one call asks of the engine.
 #[derive(Clone, Debug)]
@@ -33,69 +34,153 @@ pub struct Request<'a> {
     pub sampling: Sampling,
 }
 
+impl Request<'_> {
+    fn call(&self) -> Call {
+        Call {
+            messages: self.messages.to_vec(),
+            grammar: self.grammar.cloned(),
+            max_tokens: self.max_tokens,
+            sampling: self.sampling,
+        }
+    }
+}
+
 /// One call's result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Generation {
     /// The answer text (reasoning, then the answer sentence).
     pub text: String,
-    /// The generated token ids.
+    /// The generated token ids (forced ones included).
     pub tokens: Vec<u32>,
     /// Prompt tokens.
     pub prompt_tokens: usize,
-    /// Prompt tokens taken from the prefix cache (not computed).
+    /// Prompt tokens taken from the prefix cache (not computed for this call).
     pub cached_tokens: usize,
     /// `stop` (end of answer), `length` (token budget) or `grammar` (answer complete).
     pub finish: &'static str,
-    /// Time spent on the prompt, in s.
+    /// Time spent on the prompt (the batch's prefill), in s.
     pub prompt_s: f64,
-    /// Time spent generating, in s.
+    /// Time spent generating (the batch's decoding), in s.
     pub gen_s: f64,
 }
 
-/// The local backend: model, settings and the prefix cache.
+/// The answers of a batch and the sampling streams, advanced.
+type Answers = (Result<Vec<Generation>, LocalError>, Vec<Rng>);
+
+/// Work for the engine's thread.
+enum Work {
+    Generate(Vec<Call>, Vec<Rng>, Sender<Answers>),
+    Encode(String, Sender<Vec<u32>>),
+    Decode(Vec<u32>, Sender<String>),
+}
+
+/// What the thread reports once the model is loaded.
+#[derive(Clone, Debug)]
+struct Loaded {
+    format: ChatFormat,
+    weight_bytes: u64,
+    kv_bytes: u64,
+    vocab: usize,
+}
+
+/// The local backend: a handle on the thread that runs the model.
 pub struct LocalEngine {
-    model: LocalModel,
     cfg: LocalConfig,
+    loaded: Loaded,
     /// The process's RSS growth across the model load, in MB.
     rss_growth_mb: Option<f64>,
-    /// Prefix token ids (and lockstep row count) -> the session after feeding them.
-    prefixes: Mutex<HashMap<(Vec<u32>, usize), Session>>,
+    work: Option<Sender<Work>>,
+    thread: Option<JoinHandle<()>>,
 }
 
 impl std::fmt::Debug for LocalEngine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LocalEngine").field("model", &self.model).field("cfg", &self.cfg).finish()
+        f.debug_struct("LocalEngine").field("loaded", &self.loaded).field("cfg", &self.cfg).finish()
     }
 }
 
-/// A sequence being decoded: phase, grammar state, generated tokens.
-pub(super) struct Decode<'a> {
-    req: &'a Request<'a>,
-    state: Option<super::constrain::State>,
-    reasoning: bool,
-    pub(super) tokens: Vec<u32>,
-    pub(super) finish: Option<&'static str>,
+/// The thread: loads, reports, then serves work until the engine is dropped.
+fn serve(path: &Path, cfg: &LocalConfig, ready: Sender<Result<Loaded, LocalError>>, work: Receiver<Work>) {
+    let model = match load_model(path) {
+        Ok(m) => m,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let llama = match Llama::new(&model, cfg, cfg.sequences + PREFIX_SLOTS) {
+        Ok(l) => l,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let loaded = Loaded {
+        format: llama.format(),
+        weight_bytes: llama.weight_bytes(),
+        kv_bytes: llama.kv_shape().cache_bytes(cells(cfg)),
+        vocab: llama.table().len(),
+    };
+    let mut runner = Runner::new(llama, cfg);
+    if ready.send(Ok(loaded)).is_err() {
+        return;
+    }
+    for w in work {
+        match w {
+            Work::Generate(calls, mut rngs, reply) => {
+                let r = runner.generate(&calls, &mut rngs);
+                let _ = reply.send((r, rngs));
+            }
+            Work::Encode(text, reply) => {
+                let _ = reply.send(runner.llama().encode(&text));
+            }
+            Work::Decode(ids, reply) => {
+                let _ = reply.send(runner.llama().table().decode(&ids));
+            }
+        }
+    }
+}
+
+/// The KV cells of the context: one stream of `context` cells per sequence.
+fn cells(cfg: &LocalConfig) -> usize {
+    cfg.context * (cfg.sequences + PREFIX_SLOTS)
+}
+
+fn stopped() -> LocalError {
+    LocalError::Engine("the engine's thread has stopped".into())
 }
 
 impl LocalEngine {
-    /// Loads the model of `path` with the settings of `cfg`.
+    /// Loads the model of `path` with the settings of `cfg` (on the engine's own thread).
     pub fn load(path: &Path, cfg: &LocalConfig) -> Result<Self, LocalError> {
         let before = rss_bytes();
-        let model = LocalModel::load(path, cfg.requantize)?;
+        let (ready_tx, ready_rx) = channel();
+        let (work_tx, work_rx) = channel();
+        let (p, c) = (path.to_path_buf(), cfg.clone());
+        let thread = std::thread::Builder::new()
+            .name("rally-llm".into())
+            .spawn(move || serve(&p, &c, ready_tx, work_rx))
+            .map_err(|e| LocalError::Engine(format!("cannot start the engine's thread: {e}")))?;
+        let loaded = match ready_rx.recv() {
+            Ok(Ok(l)) => l,
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                return Err(e);
+            }
+            Err(_) => {
+                let _ = thread.join();
+                return Err(stopped());
+            }
+        };
         let rss_growth_mb = rss_growth_mb(before);
-        Ok(Self { model, cfg: cfg.clone(), rss_growth_mb, prefixes: Mutex::new(HashMap::new()) })
+        Ok(Self { cfg: cfg.clone(), loaded, rss_growth_mb, work: Some(work_tx), thread: Some(thread) })
     }
 
-    /// What the model holds in memory: its weights as loaded, the KV cache of one sequence at
-    /// `llm.local.context`, and the RSS growth measured across the load.
+    /// What the model holds in memory: its tensors as llama.cpp holds them, the KV cache of
+    /// `(llm.local.sequences + 4) x llm.local.context` cells, and the RSS growth measured across
+    /// the load.
     pub fn footprint(&self) -> Footprint {
-        let kv = self.model.kv_cache_bytes(self.cfg.context);
-        Footprint::new(self.model.weight_bytes(), kv, self.cfg.context, self.rss_growth_mb)
-    }
-
-    /// The model.
-    pub fn model(&self) -> &LocalModel {
-        &self.model
+        Footprint::new(self.loaded.weight_bytes, self.loaded.kv_bytes, cells(&self.cfg), self.rss_growth_mb)
     }
 
     /// The settings.
@@ -103,142 +188,63 @@ impl LocalEngine {
         &self.cfg
     }
 
-    /// Prompt token ids of `messages` and the length of their static prefix.
-    pub(super) fn prompt(&self, messages: &[ChatMessage]) -> Result<(Vec<u32>, usize), LocalError> {
-        let tok = self.model.tokenizer();
-        let (text, prefix_bytes) = tok.chat_prompt(messages);
-        let ids = tok.encode(&text)?;
-        if ids.len() >= self.cfg.context {
-            return Err(LocalError::Context { tokens: ids.len(), limit: self.cfg.context });
-        }
-        let prefix = if self.cfg.prefix_cache {
-            let p = tok.encode(&text[..prefix_bytes])?;
-            // Only a prefix that tokenises the same alone as within the prompt can be reused.
-            if p.len() < ids.len() && ids.starts_with(&p) { p.len() } else { 0 }
-        } else {
-            0
-        };
-        Ok((ids, prefix))
+    /// Vocabulary size.
+    pub fn vocab_size(&self) -> usize {
+        self.loaded.vocab
     }
 
-    /// A session holding `prefix` in `rows` lockstep rows: from the cache, else computed and cached.
-    pub(super) fn prefixed(&self, prefix: &[u32], rows: usize) -> Result<Session, LocalError> {
-        let key = (prefix.to_vec(), rows);
-        if let Some(s) = self.prefixes.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
-            return Ok(s.clone());
-        }
-        let mut s = self.model.session();
-        if rows == 1 {
-            s.feed(prefix, self.model.device())?;
-        } else {
-            // Candle 0.11's quantised llama cannot take a batched chunk (b > 1 rows of more than one
-            // token: the last-position slice it feeds the output matmul is not contiguous), so the
-            // rows' prefix goes in one position at a time; it is computed once and cached.
-            for &t in prefix {
-                s.feed_rows(&vec![vec![t]; rows], self.model.device())?;
-            }
-        }
-        self.prefixes.lock().unwrap_or_else(|e| e.into_inner()).insert(key, s.clone());
-        Ok(s)
+    /// The prompt text of `messages` in the model's chat layout (before tokenisation, no BOS).
+    pub fn chat_prompt(&self, messages: &[ChatMessage]) -> String {
+        chat_prompt(self.loaded.format, messages).0
     }
 
-    fn newline(&self) -> Result<Vec<u32>, LocalError> {
-        self.model.tokenizer().encode("\n")
+    fn send(&self, w: Work) -> Result<(), LocalError> {
+        self.work.as_ref().ok_or_else(stopped)?.send(w).map_err(|_| stopped())
     }
 
-    /// The token to feed next for `d` given the logits after its last token; `None` when done.
-    pub(super) fn step(
-        &self,
-        d: &mut Decode<'_>,
-        logits: &[f32],
-        rng: &mut Rng,
-    ) -> Result<Option<Vec<u32>>, LocalError> {
-        let tok = self.model.tokenizer();
-        if d.tokens.len() >= d.req.max_tokens {
-            d.finish = Some("length");
-            return Ok(None);
-        }
-        let Some(grammar) = d.req.grammar else {
-            let t = pick(logits, None, d.req.sampling, rng)
-                .ok_or_else(|| LocalError::Candle("no logits".into()))?;
-            if tok.is_eos(t) {
-                d.finish = Some("stop");
-                return Ok(None);
-            }
-            d.tokens.push(t);
-            return Ok(Some(vec![t]));
-        };
-        if d.reasoning {
-            let t = pick(logits, None, d.req.sampling, rng)
-                .ok_or_else(|| LocalError::Candle("no logits".into()))?;
-            let text_token = !tok.is_eos(t) && tok.token_bytes().get(t as usize).is_some_and(Option::is_some);
-            let budget = d.tokens.len() + 1 >= self.cfg.reasoning_tokens as usize;
-            if text_token {
-                d.tokens.push(t);
-            }
-            let ends_line = tok.decode(&d.tokens).ends_with('\n');
-            if !text_token || budget || ends_line {
-                d.reasoning = false;
-                let mut feed = if text_token { vec![t] } else { Vec::new() };
-                if !d.tokens.is_empty() && !ends_line {
-                    let nl = self.newline()?;
-                    d.tokens.extend(&nl);
-                    feed.extend(nl);
-                }
-                if feed.is_empty() {
-                    // Nothing to feed: decide the answer's first token from these logits.
-                    return self.step(d, logits, rng);
-                }
-                return Ok(Some(feed));
-            }
-            return Ok(Some(vec![t]));
-        }
-        let state = d.state.get_or_insert_with(|| grammar.start());
-        let allowed = grammar.allowed(state, tok.token_bytes());
-        let Some(t) = pick(logits, Some(&allowed), d.req.sampling, rng) else {
-            return Err(LocalError::Candle("the constraint allows no token".into()));
-        };
-        let bytes = tok.token_bytes()[t as usize].as_deref().unwrap_or_default();
-        *state = grammar
-            .advance(state, bytes)
-            .ok_or_else(|| LocalError::Candle("mask let an illegal token through".into()))?;
-        d.tokens.push(t);
-        if grammar.is_done(state) {
-            d.finish = Some("grammar");
-            return Ok(None);
-        }
-        Ok(Some(vec![t]))
+    /// Token ids of `text` by llama.cpp's tokenizer (control tokens written in it read as one).
+    pub fn encode(&self, text: &str) -> Result<Vec<u32>, LocalError> {
+        let (tx, rx) = channel();
+        self.send(Work::Encode(text.to_string(), tx))?;
+        rx.recv().map_err(|_| stopped())
     }
 
-    pub(super) fn decode<'a>(&self, req: &'a Request<'a>) -> Decode<'a> {
-        let reasoning = req.grammar.is_some() && self.cfg.reasoning_tokens > 0;
-        Decode { req, state: None, reasoning, tokens: Vec::new(), finish: None }
+    /// The text of `ids` (control tokens dropped).
+    pub fn decode(&self, ids: &[u32]) -> Result<String, LocalError> {
+        let (tx, rx) = channel();
+        self.send(Work::Decode(ids.to_vec(), tx))?;
+        rx.recv().map_err(|_| stopped())
     }
 
     /// Answers one call.
     pub fn generate(&self, req: &Request<'_>, rng: &mut Rng) -> Result<Generation, LocalError> {
-        let device = self.model.device();
-        let t0 = Instant::now();
-        let (ids, prefix) = self.prompt(req.messages)?;
-        let mut s = if prefix > 0 { self.prefixed(&ids[..prefix], 1)? } else { self.model.session() };
-        let mut logits = s.feed(&ids[prefix..], device)?;
-        let prompt_s = t0.elapsed().as_secs_f64();
-        let mut d = self.decode(req);
-        while let Some(feed) = self.step(&mut d, &logits, rng)? {
-            if s.len() + feed.len() >= self.cfg.context {
-                d.finish = Some("length");
-                break;
-            }
-            logits = s.feed(&feed, device)?;
+        let mut g = self.generate_batch(std::slice::from_ref(req), std::slice::from_mut(rng))?;
+        g.pop().ok_or_else(stopped)
+    }
+
+    /// Answers `reqs` as one batch (several of `llm.local.sequences` when there are more); `rngs[i]`
+    /// samples call i and is advanced as if it had been used alone.
+    pub fn generate_batch(
+        &self,
+        reqs: &[Request<'_>],
+        rngs: &mut [Rng],
+    ) -> Result<Vec<Generation>, LocalError> {
+        debug_assert_eq!(reqs.len(), rngs.len());
+        let (tx, rx) = channel();
+        self.send(Work::Generate(reqs.iter().map(Request::call).collect(), rngs.to_vec(), tx))?;
+        let (r, back) = rx.recv().map_err(|_| stopped())?;
+        for (rng, b) in rngs.iter_mut().zip(back) {
+            *rng = b;
         }
-        Ok(Generation {
-            text: self.model.tokenizer().decode(&d.tokens),
-            finish: d.finish.unwrap_or("length"),
-            tokens: d.tokens,
-            prompt_tokens: ids.len(),
-            cached_tokens: prefix,
-            prompt_s,
-            gen_s: t0.elapsed().as_secs_f64() - prompt_s,
-        })
+        r
+    }
+}
+
+impl Drop for LocalEngine {
+    fn drop(&mut self) {
+        self.work.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }

@@ -1,12 +1,12 @@
-//! The embedded LLM backend (`llm.backend = "local"`): a GGUF model run in-process by candle, with
-//! its tokenizer rebuilt from the file's metadata, a KV cache of the static prompt prefix shared
-//! by every call, and constrained decoding that masks the logits so an answer is always a legal
-//! sentence with a point of G; and what the loaded model holds in memory (`footprint.rs`). No
-//! network access of any kind.
+//! The embedded LLM backend (`llm.backend = "local"`): a GGUF model run in-process by llama.cpp
+//! (built from source by `llama-cpp-2`), on a thread of its own. The calls of a stage are decoded
+//! as one batch of sequences over a shared, once-computed prompt prefix; constrained decoding
+//! masks the logits so an answer is always a legal sentence with a point of G, and feeds the bytes
+//! the grammar forces without decoding them one by one. What the loaded model holds in memory is
+//! in `footprint.rs`. No network access of any kind.
 //!
 //! The config ([`LocalConfig`]) is always compiled; the engine needs the `local-llm` feature (on
-//! by default). `model.rs` is the only file naming candle-transformers, `tokenizer.rs` the only one
-//! naming `tokenizers`.
+//! by default). `model.rs` is the only file naming `llama_cpp_2`.
 
 #[cfg(feature = "local-llm")]
 mod ask;
@@ -15,6 +15,8 @@ mod batch;
 mod config;
 #[cfg(feature = "local-llm")]
 mod constrain;
+#[cfg(feature = "local-llm")]
+mod decode;
 #[cfg(feature = "local-llm")]
 mod engine;
 #[cfg(feature = "local-llm")]
@@ -28,19 +30,17 @@ mod tokenizer;
 
 #[cfg(feature = "local-llm")]
 pub use ask::answer_local;
-pub use config::{LocalConfig, Requantize};
+pub use config::LocalConfig;
 #[cfg(feature = "local-llm")]
 pub use constrain::{Grammar, State};
 #[cfg(feature = "local-llm")]
 pub use engine::{Generation, LocalEngine, Request};
 #[cfg(feature = "local-llm")]
-pub use footprint::{KvShape, tensor_bytes, weight_bytes};
-#[cfg(feature = "local-llm")]
-pub use model::{LocalModel, Session};
+pub use footprint::KvShape;
 #[cfg(feature = "local-llm")]
 pub use sample::{Sampling, pick};
 #[cfg(feature = "local-llm")]
-pub use tokenizer::{ChatFormat, GgufTokenizer};
+pub use tokenizer::{ChatFormat, TokenTable, chat_prompt};
 
 /// Loading or running the local model failed.
 #[derive(Debug, thiserror::Error)]
@@ -59,12 +59,9 @@ pub enum LocalError {
     /// The file is GGUF, of a kind this backend does not run.
     #[error("unsupported {0}")]
     Unsupported(String),
-    /// The tokenizer failed on a text.
-    #[error("tokenizer: {0}")]
-    Tokenizer(String),
-    /// A tensor operation failed.
-    #[error("candle: {0}")]
-    Candle(String),
+    /// llama.cpp failed (context, KV cache, decode) or the engine's thread stopped.
+    #[error("llama.cpp: {0}")]
+    Engine(String),
     /// The prompt does not fit the context.
     #[error("prompt of {tokens} tokens does not fit llm.local.context = {limit}")]
     Context {

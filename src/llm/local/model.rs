@@ -1,176 +1,217 @@
-//! [`LocalModel`]: a llama-architecture GGUF file loaded into candle's quantised llama (with the
-//! optional re-quantisation of slow block types to Q8_0), and [`Session`]: one sequence's KV cache
-//! and position. A session is cheap to clone (tensors are shared), which is how the prefix cache
-//! hands every call its own copy of the cached prefix. The only file naming candle-transformers.
+//! [`Llama`]: a GGUF model run by llama.cpp (through `llama-cpp-2`, which builds llama.cpp from
+//! source): the model, one context whose KV cache holds a stream of `llm.local.context` cells per
+//! sequence (so a sequence attends to its own cells only, whatever else the batch holds), one token
+//! batch, and the vocabulary as [`TokenTable`] bytes. Everything here is used from the engine's own
+//! thread (`worker.rs`): a llama.cpp context borrows its model and may not be shared. The only
+//! file naming `llama_cpp_2`.
 
-use std::io::{Cursor, Seek};
+use std::io::Read;
+use std::num::NonZeroU32;
 use std::path::Path;
+use std::sync::OnceLock;
 
-use candle_core::quantized::gguf_file::{self, Content};
-use candle_core::quantized::{GgmlDType, QTensor};
-use candle_core::{Device, Tensor};
-use candle_transformers::models::quantized_llama::ModelWeights;
+use llama_cpp_2::context::LlamaContext;
+use llama_cpp_2::context::params::LlamaContextParams;
+use llama_cpp_2::llama_backend::LlamaBackend;
+use llama_cpp_2::llama_batch::LlamaBatch;
+use llama_cpp_2::model::LlamaModel;
+use llama_cpp_2::model::params::LlamaModelParams;
+use llama_cpp_2::token::LlamaToken;
 
 use super::LocalError;
-use super::config::Requantize;
-use super::footprint::{KvShape, content_weight_bytes};
-use super::tokenizer::GgufTokenizer;
+use super::config::LocalConfig;
+use super::footprint::KvShape;
+use super::tokenizer::{ChatFormat, TokenTable};
 
-fn candle(e: candle_core::Error) -> LocalError {
-    LocalError::Candle(e.to_string())
+/// llama.cpp's process-wide state: initialised once, its log silenced (errors reach the caller
+/// as [`LocalError`]s).
+fn backend() -> Result<&'static LlamaBackend, LocalError> {
+    static BACKEND: OnceLock<Result<LlamaBackend, String>> = OnceLock::new();
+    BACKEND
+        .get_or_init(|| {
+            let mut b = LlamaBackend::init().map_err(|e| e.to_string())?;
+            b.void_logs();
+            Ok(b)
+        })
+        .as_ref()
+        .map_err(|e| LocalError::Engine(format!("llama.cpp backend: {e}")))
 }
 
-/// A loaded model: its weights (with an empty cache) and its tokenizer.
-pub struct LocalModel {
-    weights: ModelWeights,
-    tokenizer: GgufTokenizer,
-    device: Device,
-    /// Tensors re-quantised at load, and the type they had.
-    requantized: Vec<(String, GgmlDType)>,
-    /// The loaded tensors' resident bytes.
-    weight_bytes: u64,
-    /// What sets the KV cache's size.
+/// Loads the model file `path` (after checking that it is a GGUF file at all, so that a wrong
+/// file is named as such rather than as a llama.cpp failure).
+pub fn load_model(path: &Path) -> Result<LlamaModel, LocalError> {
+    let io = |e: std::io::Error| LocalError::Io { path: path.display().to_string(), error: e.to_string() };
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut magic)).map_err(io)?;
+    if &magic != b"GGUF" {
+        return Err(LocalError::Format("not a GGUF file (it does not start with the GGUF magic)".into()));
+    }
+    LlamaModel::load_from_file(backend()?, path, &LlamaModelParams::default()).map_err(|_| {
+        LocalError::Unsupported(
+            "model: llama.cpp could not load it (an architecture or tensor type it does not know, or a damaged file)"
+                .into(),
+        )
+    })
+}
+
+/// A loaded model and its context. Sequence ids are `0..slots`.
+pub struct Llama<'m> {
+    model: &'m LlamaModel,
+    ctx: LlamaContext<'m>,
+    batch: LlamaBatch<'static>,
+    n_batch: usize,
+    table: TokenTable,
+    format: ChatFormat,
+    bos: Option<u32>,
     kv: KvShape,
 }
 
-impl std::fmt::Debug for LocalModel {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LocalModel").field("requantized", &self.requantized.len()).finish()
-    }
+/// llama.cpp's `LLAMA_FLASH_ATTN_TYPE_ENABLED`.
+const FLASH_ATTENTION_ENABLED: i32 = 1;
+
+fn token(t: u32) -> LlamaToken {
+    LlamaToken(t as i32)
 }
 
-/// Block types without a SIMD dot product in candle 0.11 on x86-64 (scalar code, ~10x slower).
-fn slow(t: GgmlDType) -> bool {
-    matches!(t, GgmlDType::Q4_1 | GgmlDType::Q5_0 | GgmlDType::Q5_1)
-}
-
-impl LocalModel {
-    /// Loads `path`: llama architecture, byte-level BPE tokenizer, on the CPU.
-    pub fn load(path: &Path, requantize: Requantize) -> Result<Self, LocalError> {
-        let io =
-            |e: std::io::Error| LocalError::Io { path: path.display().to_string(), error: e.to_string() };
-        let mut file = std::fs::File::open(path).map_err(io)?;
-        let ct = Content::read(&mut file).map_err(|e| LocalError::Format(format!("not a GGUF file: {e}")))?;
-        let arch = ct.metadata.get("general.architecture").and_then(|v| v.to_string().ok()).cloned();
-        if arch.as_deref() != Some("llama") {
-            return Err(LocalError::Unsupported(format!(
-                "architecture {:?} (only \"llama\": SmolLM2, Llama, Mistral-style files)",
-                arch.unwrap_or_default()
-            )));
-        }
-        let tokenizer = GgufTokenizer::from_gguf(&ct)?;
-        let kv = KvShape::of(&ct)?;
-        let device = Device::Cpu;
-        let mut requantized = Vec::new();
-        let (weights, weight_bytes) =
-            if requantize == Requantize::Q8_0 && ct.tensor_infos.values().any(|t| slow(t.ggml_dtype)) {
-                let mut names: Vec<&String> = ct.tensor_infos.keys().collect();
-                names.sort();
-                let mut tensors: Vec<(String, QTensor)> = Vec::with_capacity(names.len());
-                for name in names {
-                    let q = ct.tensor(&mut file, name, &device).map_err(candle)?;
-                    let q = if slow(q.dtype()) && q.shape().dims().last().is_some_and(|d| d % 32 == 0) {
-                        requantized.push((name.clone(), q.dtype()));
-                        QTensor::quantize(&q.dequantize(&device).map_err(candle)?, GgmlDType::Q8_0)
-                            .map_err(candle)?
-                    } else {
-                        q
-                    };
-                    tensors.push((name.clone(), q));
-                }
-                let metadata: Vec<(&str, &gguf_file::Value)> =
-                    ct.metadata.iter().map(|(k, v)| (k.as_str(), v)).collect();
-                let refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
-                let mut buf = Cursor::new(Vec::new());
-                gguf_file::write(&mut buf, &metadata, &refs).map_err(candle)?;
-                drop(tensors);
-                buf.rewind().map_err(io)?;
-                let ct = Content::read(&mut buf).map_err(candle)?;
-                let bytes = content_weight_bytes(&ct);
-                (ModelWeights::from_gguf(ct, &mut buf, &device).map_err(candle)?, bytes)
-            } else {
-                let bytes = content_weight_bytes(&ct);
-                (ModelWeights::from_gguf(ct, &mut file, &device).map_err(candle)?, bytes)
-            };
-        Ok(Self { weights, tokenizer, device, requantized, weight_bytes, kv })
+impl<'m> Llama<'m> {
+    /// A context on `model` with `slots` sequences of `cfg.context` KV cells each.
+    pub fn new(model: &'m LlamaModel, cfg: &LocalConfig, slots: usize) -> Result<Self, LocalError> {
+        let format = match model.meta_val_str("tokenizer.chat_template") {
+            Ok(t) if t.contains("<|im_start|>") => ChatFormat::ChatMl,
+            Ok(t) if t.contains("<|start_header_id|>") => ChatFormat::Llama3,
+            Ok(_) => {
+                return Err(LocalError::Unsupported("chat template (supported: ChatML, Llama 3)".into()));
+            }
+            Err(_) => return Err(LocalError::Format("no `tokenizer.chat_template` in the metadata".into())),
+        };
+        let threads = cfg.threads();
+        let n_batch = 2048;
+        let params = LlamaContextParams::default()
+            .with_n_ctx(NonZeroU32::new((cfg.context * slots) as u32))
+            .with_n_batch(n_batch as u32)
+            .with_n_ubatch(512.min(n_batch) as u32)
+            .with_n_seq_max(slots as u32)
+            .with_n_threads(threads as i32)
+            .with_n_threads_batch(threads as i32)
+            // One KV stream per sequence: a sequence attends to its own cells only.
+            .with_kv_unified(false)
+            // Flash attention on (llama.cpp's "auto" left it off here): a 391-token prefix in
+            // 2.86 s instead of 3.54 s on one thread.
+            .with_flash_attention_policy(FLASH_ATTENTION_ENABLED);
+        let ctx = model
+            .new_context(backend()?, params)
+            .map_err(|e| LocalError::Engine(format!("llama.cpp context: {e}")))?;
+        let vocab = model.vocab();
+        let n = vocab.n_tokens().max(0) as u32;
+        let bytes = (0..n)
+            .map(|t| (!vocab.is_control(token(t))).then(|| vocab.token_to_piece(token(t), false, None)))
+            .collect();
+        let ends = (0..n).filter(|&t| vocab.is_eog(token(t))).collect();
+        let bos = vocab.should_add_bos().then(|| vocab.bos().0 as u32);
+        let heads = model.n_head().max(1) as usize;
+        let kv = KvShape {
+            layers: model.n_layer() as usize,
+            kv_heads: model.n_head_kv() as usize,
+            head_dim: model.n_embd().max(0) as usize / heads,
+        };
+        Ok(Self {
+            model,
+            ctx,
+            batch: LlamaBatch::new(n_batch, 1),
+            n_batch,
+            table: TokenTable::new(bytes, ends),
+            format,
+            bos,
+            kv,
+        })
     }
 
-    /// The weights' resident bytes, as loaded (after re-quantisation; see `footprint.rs`).
+    /// The vocabulary's bytes and end tokens.
+    pub fn table(&self) -> &TokenTable {
+        &self.table
+    }
+
+    /// The chat layout of the model's template.
+    pub fn format(&self) -> ChatFormat {
+        self.format
+    }
+
+    /// The token a prompt starts with, when the model wants one.
+    pub fn bos(&self) -> Option<u32> {
+        self.bos
+    }
+
+    /// What sets the KV cache's size.
+    pub fn kv_shape(&self) -> KvShape {
+        self.kv
+    }
+
+    /// The bytes of the model's tensors as llama.cpp holds them.
     pub fn weight_bytes(&self) -> u64 {
-        self.weight_bytes
+        self.model.size()
     }
 
-    /// The f32 K and V caches of one sequence of `context` tokens, in bytes.
-    pub fn kv_cache_bytes(&self, context: usize) -> u64 {
-        self.kv.cache_bytes(context)
+    /// Token ids of `text`, with llama.cpp's tokenizer; control tokens written in it
+    /// (`<|im_start|>`) are read as one token, and no BOS is added.
+    pub fn encode(&self, text: &str) -> Vec<u32> {
+        self.model.vocab().tokenize(text.as_bytes(), false, true).into_iter().map(|t| t.0 as u32).collect()
     }
 
-    /// The tokenizer.
-    pub fn tokenizer(&self) -> &GgufTokenizer {
-        &self.tokenizer
+    /// Drops every cell of sequence `seq`.
+    pub fn clear(&mut self, seq: usize) -> Result<(), LocalError> {
+        self.ctx
+            .clear_kv_cache_seq(Some(seq as u32), None, None)
+            .map(|_| ())
+            .map_err(|e| LocalError::Engine(format!("KV cache: {e}")))
     }
 
-    /// How many tensors were re-quantised to Q8_0 at load.
-    pub fn requantized(&self) -> usize {
-        self.requantized.len()
+    /// Gives sequence `dst` a copy of every cell of `src` (done at the next decode).
+    pub fn share(&mut self, src: usize, dst: usize) -> Result<(), LocalError> {
+        self.ctx
+            .copy_kv_cache_seq(src as i32, dst as i32, None, None)
+            .map_err(|e| LocalError::Engine(format!("KV cache: {e}")))
     }
 
-    /// A session with an empty cache.
-    pub fn session(&self) -> Session {
-        Session { weights: self.weights.clone(), pos: 0, rows: 1 }
-    }
-}
-
-/// One sequence (or `rows` sequences in lockstep): the model's KV cache and the next position.
-#[derive(Clone)]
-pub struct Session {
-    weights: ModelWeights,
-    pos: usize,
-    rows: usize,
-}
-
-impl Session {
-    /// Tokens in the cache.
-    pub fn len(&self) -> usize {
-        self.pos
-    }
-
-    /// Whether the cache is empty.
-    pub fn is_empty(&self) -> bool {
-        self.pos == 0
-    }
-
-    /// Feeds `ids` (one sequence) and returns the logits after the last one.
-    pub fn feed(&mut self, ids: &[u32], device: &Device) -> Result<Vec<f32>, LocalError> {
-        debug_assert_eq!(self.rows, 1);
-        if ids.is_empty() {
-            return Err(LocalError::Candle("nothing to feed".into()));
+    /// Feeds every item `(seq, first position, tokens)` and returns, per item with tokens, the
+    /// logits after its last token (`None` for an empty item, or when `logits` is false). Items
+    /// longer than a batch are split across llama.cpp calls; positions must continue each
+    /// sequence.
+    pub fn feed(
+        &mut self,
+        items: &[(usize, usize, &[u32])],
+        logits: bool,
+    ) -> Result<Vec<Option<Vec<f32>>>, LocalError> {
+        let mut out: Vec<Option<Vec<f32>>> = vec![None; items.len()];
+        // (item, batch index) of the outputs asked for in the current batch.
+        let mut want: Vec<(usize, i32)> = Vec::new();
+        for (k, &(seq, pos, toks)) in items.iter().enumerate() {
+            for (j, &t) in toks.iter().enumerate() {
+                if self.batch.n_tokens() as usize == self.n_batch {
+                    self.run(&mut want, &mut out)?;
+                }
+                let last = logits && j + 1 == toks.len();
+                if last {
+                    want.push((k, self.batch.n_tokens()));
+                }
+                self.batch
+                    .add(token(t), (pos + j) as i32, &[seq as i32], last)
+                    .map_err(|e| LocalError::Engine(format!("batch: {e}")))?;
+            }
         }
-        let x = Tensor::new(ids, device).and_then(|t| t.unsqueeze(0)).map_err(candle)?;
-        let logits = self.weights.forward(&x, self.pos).map_err(candle)?;
-        self.pos += ids.len();
-        logits.squeeze(0).and_then(|l| l.to_vec1::<f32>()).map_err(candle)
-    }
-
-    /// Feeds `ids[r]` to row `r` of a lockstep batch (every row has the same length) and returns
-    /// each row's logits after its last token.
-    pub fn feed_rows(&mut self, ids: &[Vec<u32>], device: &Device) -> Result<Vec<Vec<f32>>, LocalError> {
-        let len = ids.first().map_or(0, Vec::len);
-        if len == 0 || ids.iter().any(|r| r.len() != len) {
-            return Err(LocalError::Candle("lockstep rows of unequal length".into()));
+        if self.batch.n_tokens() > 0 {
+            self.run(&mut want, &mut out)?;
         }
-        let flat: Vec<u32> = ids.iter().flatten().copied().collect();
-        let x = Tensor::from_vec(flat, (ids.len(), len), device).map_err(candle)?;
-        let logits = self.weights.forward(&x, self.pos).map_err(candle)?;
-        self.pos += len;
-        self.rows = ids.len();
-        logits.to_vec2::<f32>().map_err(candle)
+        Ok(out)
     }
-}
 
-impl LocalModel {
-    /// The device tensors live on (the CPU).
-    pub fn device(&self) -> &Device {
-        &self.device
+    /// Decodes the batch, copies out the logits of `want` and empties both.
+    fn run(&mut self, want: &mut Vec<(usize, i32)>, out: &mut [Option<Vec<f32>>]) -> Result<(), LocalError> {
+        let r = self.ctx.decode(&mut self.batch);
+        self.batch.clear();
+        r.map_err(|e| LocalError::Engine(format!("llama.cpp decode: {e}")))?;
+        for (k, i) in want.drain(..) {
+            out[k] = Some(self.ctx.get_logits_ith(i).to_vec());
+        }
+        Ok(())
     }
 }
