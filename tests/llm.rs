@@ -147,7 +147,11 @@ fn prompts_put_the_static_part_first_and_carry_z_i() {
     let cons: Vec<&&str> =
         users.iter().filter(|u| u.contains("I recommend going to target [x, y]")).collect();
     assert_eq!(cons.len(), 4);
-    assert!(cons.iter().all(|u| u.starts_with("Your role is") && u.contains("At most 6 UAVs")), "{}", cons[0]);
+    assert!(
+        cons.iter().all(|u| u.starts_with("Your role is") && u.contains("At most 6 UAVs")),
+        "{}",
+        cons[0]
+    );
     assert!(
         cons.iter().any(|u| u.contains("- UAV ") && u.contains("intends [") && u.contains(", role ")),
         "{}",
