@@ -21,7 +21,7 @@ MODEL="$("$VENV/bin/python" -c 'import glob, importlib.util, os; d = list(import
 mkdir -p target/bench
 
 export RAYON_NUM_THREADS=1
-RALLY_GGUF="$MODEL" cargo bench --bench llm_local
+RALLY_GGUF="$MODEL" cargo bench --features local-llm --bench llm_local
 
 for threads in 1 2; do
     "$VENV/bin/python" - "$MODEL" "$threads" target/bench/llm_prompt.txt target/bench/llm_round.json <<'PY'

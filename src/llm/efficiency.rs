@@ -157,12 +157,16 @@ impl Footprint {
 
 /// The process's resident set size, in bytes (the `VmRSS` line of `/proc/self/status`, which
 /// gives kB and so needs no page size); `None` off Linux or when it cannot be read.
+// Used by the `local` backend only.
+#[cfg_attr(not(feature = "local-llm"), allow(dead_code))]
 pub fn rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     vm_rss(&status)
 }
 
 /// The `VmRSS:  N kB` line of a `/proc/PID/status` text, in bytes.
+// Used by the `local` backend only.
+#[cfg_attr(not(feature = "local-llm"), allow(dead_code))]
 fn vm_rss(status: &str) -> Option<u64> {
     let line = status.lines().find_map(|l| l.strip_prefix("VmRSS:"))?;
     let mut words = line.split_whitespace();
@@ -171,6 +175,8 @@ fn vm_rss(status: &str) -> Option<u64> {
 }
 
 /// The RSS growth from `before` to now, in MB (negative when the process shrank).
+// Used by the `local` backend only.
+#[cfg_attr(not(feature = "local-llm"), allow(dead_code))]
 pub fn rss_growth_mb(before: Option<u64>) -> Option<f64> {
     Some((rss_bytes()? as f64 - before? as f64) / MB)
 }
