@@ -333,3 +333,30 @@ fn llm_local_a_file_that_is_not_a_gguf_model_is_a_one_line_error() {
         assert!(err.contains(file) && err.contains(says) && err.lines().count() == 1, "{err}");
     }
 }
+
+#[test]
+#[ignore = "needs RALLY_GGUF (a GGUF model; tests/run.sh sets it)"]
+fn llm_local_a_batch_with_more_distinct_prefixes_than_slots_still_answers_every_call() {
+    let (env, _) = scene();
+    let g = Grammar::new(&Shape::Recommend, env.goal_points());
+    // Six calls whose system parts differ (as few-shot examples per agent make them): four get
+    // a cached prefix, the other two are prefilled whole.
+    let ms: Vec<Vec<ChatMessage>> = (0..6)
+        .map(|a| {
+            let mut m = messages(a % 4, Stage::Cons);
+            m[0].content.push_str(&format!("\nVariant {a}."));
+            m[0].fixed = m[0].content.len();
+            m
+        })
+        .collect();
+    let reqs: Vec<Request<'_>> = ms
+        .iter()
+        .map(|m| Request { messages: m, grammar: Some(&g), max_tokens: 40, sampling: GREEDY })
+        .collect();
+    let mut rngs: Vec<_> = (0..6).map(|k| substream(4, Stream::Policy, k)).collect();
+    let out = engine(true).generate_batch(&reqs, &mut rngs).unwrap();
+    assert_eq!(out.len(), 6);
+    assert!(out.iter().all(|o| o.finish == "grammar" && read_recommendation(&o.text).is_some()), "{out:?}");
+    let cached = out.iter().filter(|o| o.cached_tokens > 0).count();
+    assert_eq!(cached, 4, "{:?}", out.iter().map(|o| o.cached_tokens).collect::<Vec<_>>());
+}

@@ -74,30 +74,31 @@ impl<'m> Runner<'m> {
     }
 
     /// The sequence holding `prefix`: cached, else computed (in place of the least recently
-    /// used prefix not in `keep`).
-    fn prefix_seq(&mut self, prefix: &[u32], keep: &[&[u32]]) -> Result<usize, LocalError> {
+    /// used prefix not in `keep`); `None` when every slot holds a prefix of `keep` (a batch with
+    /// more distinct prefixes than slots, as with few-shot examples per agent).
+    fn prefix_seq(&mut self, prefix: &[u32], keep: &[&[u32]]) -> Result<Option<usize>, LocalError> {
         self.clock += 1;
         if let Some(c) = self.prefixes.iter_mut().find(|c| c.ids == prefix) {
             c.used = self.clock;
-            return Ok(c.seq);
+            return Ok(Some(c.seq));
         }
         let first = self.cfg.sequences;
         let seq = match (first..first + PREFIX_SLOTS).find(|s| self.prefixes.iter().all(|c| c.seq != *s)) {
             Some(s) => s,
             None => {
-                let k = (0..self.prefixes.len())
+                let Some(k) = (0..self.prefixes.len())
                     .filter(|&k| !keep.contains(&self.prefixes[k].ids.as_slice()))
                     .min_by_key(|&k| self.prefixes[k].used)
-                    .ok_or_else(|| {
-                        LocalError::Engine("more distinct prompt prefixes in one batch than slots".into())
-                    })?;
+                else {
+                    return Ok(None);
+                };
                 self.prefixes.swap_remove(k).seq
             }
         };
         self.llama.clear(seq)?;
         self.llama.feed(&[(seq, 0, prefix)], false)?;
         self.prefixes.push(Cached { ids: prefix.to_vec(), seq, used: self.clock });
-        Ok(seq)
+        Ok(Some(seq))
     }
 
     /// Answers `calls` (`rngs[i]` samples call i) in batches of `llm.local.sequences`.
@@ -131,18 +132,24 @@ impl<'m> Runner<'m> {
         let mut decodes: Vec<Decode<'_>> =
             calls.iter().map(|c| Decode::new(c, self.cfg.reasoning_tokens)).collect();
         let mut suffixes = Vec::with_capacity(calls.len());
+        // Where each call's own tokens start: after its cached prefix, or at 0 without one.
+        let mut starts = Vec::with_capacity(calls.len());
         for (s, (ids, p)) in prompts.iter().enumerate() {
             self.llama.clear(s)?;
-            if *p > 0 {
-                let seq = self.prefix_seq(&ids[..*p], &keep)?;
+            let mut start = 0;
+            if *p > 0
+                && let Some(seq) = self.prefix_seq(&ids[..*p], &keep)?
+            {
                 self.llama.share(seq, s)?;
+                start = *p;
             }
-            suffixes.push([&ids[*p..], &decodes[s].opening(&self.llama)[..]].concat());
+            suffixes.push([&ids[start..], &decodes[s].opening(&self.llama)[..]].concat());
+            starts.push(start);
         }
         let items: Vec<(usize, usize, &[u32])> =
-            suffixes.iter().enumerate().map(|(s, t)| (s, prompts[s].1, t.as_slice())).collect();
+            suffixes.iter().enumerate().map(|(s, t)| (s, starts[s], t.as_slice())).collect();
         let mut logits = self.llama.feed(&items, true)?;
-        let mut pos: Vec<usize> = prompts.iter().zip(&suffixes).map(|((_, p), t)| p + t.len()).collect();
+        let mut pos: Vec<usize> = starts.iter().zip(&suffixes).map(|(p, t)| p + t.len()).collect();
         let prompt_s = t0.elapsed().as_secs_f64();
         loop {
             let mut feeds: Vec<(usize, Vec<u32>)> = Vec::new();
@@ -172,12 +179,13 @@ impl<'m> Runner<'m> {
         Ok(decodes
             .into_iter()
             .zip(prompts)
-            .map(|(d, (ids, p))| Generation {
+            .zip(starts)
+            .map(|((d, (ids, _)), p)| Generation {
                 text: table.decode(&d.tokens),
                 finish: d.finish.unwrap_or("length"),
                 tokens: d.tokens,
                 prompt_tokens: ids.len(),
-                cached_tokens: *p,
+                cached_tokens: p,
                 prompt_s,
                 gen_s: total - prompt_s,
             })
