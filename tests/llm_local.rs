@@ -163,14 +163,7 @@ fn llm_local_prefix_cache_gives_the_same_tokens_as_no_cache() {
             assert_eq!(cached.prompt_tokens, plain.prompt_tokens);
             if grammar.is_some() {
                 // The decision is the same; the free priority text may not be (below).
-                assert_eq!(
-                    decision(&cached.text),
-                    decision(&plain.text),
-                    "{:?} vs {:?}",
-                    cached.text,
-                    plain.text
-                );
-                assert!(decision(&cached.text).1.is_some(), "{:?}", cached.text);
+                assert_same_decision(&cached.text, &plain.text);
             } else {
                 // llama.cpp's CPU kernels are not bit-exact across shapes (the prefix and the
                 // rest are multiplied in other blocks than the whole prompt), so greedy text
@@ -231,14 +224,7 @@ fn llm_local_batched_stage_gives_the_answers_of_the_calls_one_by_one() {
             eprintln!("{stage:?} agent {k}: batched {:?} | alone {:?}", b.text, one.text);
             // Same role and goal. The free priority text may part at a near-tie: llama.cpp's
             // kernels round differently for a batch than for one sequence (seen here once).
-            assert_eq!(
-                decision(&b.text),
-                decision(&one.text),
-                "batched {:?} vs alone {:?}",
-                b.text,
-                one.text
-            );
-            assert!(decision(&b.text).1.is_some(), "{:?}", b.text);
+            assert_same_decision(&b.text, &one.text);
             assert_eq!(b.finish, "grammar");
             // The answer's literal parts are fed, not decoded: the sentence has more tokens
             // than the model was asked for.
@@ -251,6 +237,12 @@ fn llm_local_batched_stage_gives_the_answers_of_the_calls_one_by_one() {
         let copies = e.generate_batch(&same, &mut rngs).unwrap();
         assert!(copies.iter().all(|c| c.tokens == copies[0].tokens), "{copies:?}");
     }
+}
+
+/// `a` and `b` name the same role and the same goal point, and the point is there.
+fn assert_same_decision(a: &str, b: &str) {
+    assert_eq!(decision(a), decision(b), "{a:?} vs {b:?}");
+    assert!(decision(a).1.is_some(), "{a:?}");
 }
 
 /// The role and the goal point an answer names (stage 1: both; stage 2: the point).

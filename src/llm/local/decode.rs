@@ -242,16 +242,21 @@ mod tests {
         l
     }
 
+    /// A greedy stage-2 call with the points of `grid`.
+    fn recommend(grid: &[crate::math::Vec2]) -> Call {
+        Call {
+            messages: Vec::new(),
+            grammar: Some(Grammar::new(&Shape::Recommend, grid)),
+            max_tokens: 40,
+            sampling: Sampling { temperature: 0.0, top_p: 1.0 },
+        }
+    }
+
     #[test]
     fn forced_bytes_go_in_one_piece_and_the_model_decides_only_the_choices() {
         let v = Bytes::new();
         let grid: Vec<_> = [-8.0, 8.0].iter().flat_map(|&x| [-8.0, 8.0].map(move |y| vec2(x, y))).collect();
-        let call = Call {
-            messages: Vec::new(),
-            grammar: Some(Grammar::new(&Shape::Recommend, &grid)),
-            max_tokens: 40,
-            sampling: Sampling { temperature: 0.0, top_p: 1.0 },
-        };
+        let call = recommend(&grid);
         let mut d = Decode::new(&call, 0);
         let open = d.opening(&v);
         // "I recommend going to target [": every point starts with "[", so it is forced too.
@@ -278,12 +283,7 @@ mod tests {
     fn greedy_takes_the_best_legal_token_when_the_best_is_illegal_and_free_text_stops_at_the_end() {
         let v = Bytes::new();
         let grid = vec![vec2(8.0, 8.0), vec2(-8.0, 8.0)];
-        let call = Call {
-            messages: Vec::new(),
-            grammar: Some(Grammar::new(&Shape::Recommend, &grid)),
-            max_tokens: 40,
-            sampling: Sampling { temperature: 0.0, top_p: 1.0 },
-        };
+        let call = recommend(&grid);
         let mut d = Decode::new(&call, 0);
         d.opening(&v);
         // "x" is the model's favourite but illegal; "-" (45) beats "8" (56) among the legal ones.
