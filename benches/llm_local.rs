@@ -106,26 +106,30 @@ fn main() {
 
     let grammar = Grammar::new(&Shape::of(&init[0], &round), round.grid);
     for threads in [1, 2] {
-        // Prompt and generation speed, whole prompt (no prefix cache), 32 free tokens.
-        let t0 = Instant::now();
-        let lc = LocalConfig { threads, prefix_cache: false, ..LocalConfig::default() };
-        let e = LocalEngine::load(&gguf, &lc).unwrap();
-        let load = t0.elapsed().as_secs_f64();
-        let req = Request { messages: &messages, grammar: None, max_tokens: 32, sampling: GREEDY };
-        let mut best = (f64::INFINITY, f64::INFINITY, 0, 0);
-        for _ in 0..3 {
-            let g = e.generate(&req, &mut substream(0, Stream::Policy, 0)).unwrap();
-            let gen_per = g.gen_s / g.tokens.len().max(1) as f64;
-            best = (best.0.min(g.prompt_s), best.1.min(gen_per), g.prompt_tokens, g.tokens.len());
+        // Prompt and generation speed, whole prompt (no prefix cache), 32 free tokens (or
+        // LLM_LOCAL_GEN), with flash attention (the default) and without.
+        let n_gen = std::env::var("LLM_LOCAL_GEN").ok().and_then(|v| v.parse().ok()).unwrap_or(32);
+        for flash_attention in [true, false] {
+            let t0 = Instant::now();
+            let lc = LocalConfig { threads, prefix_cache: false, flash_attention, ..LocalConfig::default() };
+            let e = LocalEngine::load(&gguf, &lc).unwrap();
+            let load = t0.elapsed().as_secs_f64();
+            let req = Request { messages: &messages, grammar: None, max_tokens: n_gen, sampling: GREEDY };
+            let mut best = (f64::INFINITY, f64::INFINITY, 0, 0);
+            for _ in 0..3 {
+                let g = e.generate(&req, &mut substream(0, Stream::Policy, 0)).unwrap();
+                let gen_per = g.gen_s / g.tokens.len().max(1) as f64;
+                best = (best.0.min(g.prompt_s), best.1.min(gen_per), g.prompt_tokens, g.tokens.len());
+            }
+            let fa = if flash_attention { "on " } else { "off" };
+            println!(
+                "rally local   threads {threads} | flash attention {fa} | load {load:.2} s | prompt {} tok: {:.1} tok/s | generated {} tok: {:.1} tok/s",
+                best.2,
+                best.2 as f64 / best.0,
+                best.3,
+                1.0 / best.1
+            );
         }
-        println!(
-            "rally local   threads {threads} | load {load:.2} s | prompt {} tok: {:.1} tok/s | generated {} tok: {:.1} tok/s",
-            best.2,
-            best.2 as f64 / best.0,
-            best.3,
-            1.0 / best.1
-        );
-        drop(e);
         if std::env::var_os("LLM_LOCAL_SPEED_ONLY").is_some() {
             continue;
         }

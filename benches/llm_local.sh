@@ -7,7 +7,7 @@
 #      call, a decision round of 8 agents cold and warm with and without prefix cache and one
 #      batch per stage; the prompt templates' token counts), which writes the prompts it measured
 #      to target/bench/;
-#   3. times llama-cpp-python on them: prompt eval and 32 greedy tokens of the stage-1 prompt, one
+#   3. times llama-cpp-python on them: prompt eval and 32 (or LLM_LOCAL_GEN) greedy tokens of the stage-1 prompt, one
 #      call (prompt and 24 tokens), and the round's 16 prompts one after another with 24 tokens
 #      each, cold (cache reset before each call) and warm (its own longest-prefix reuse).
 set -euo pipefail
@@ -25,7 +25,8 @@ RALLY_GGUF="$MODEL" cargo bench --features local-llm --bench llm_local
 
 for threads in 1 2; do
     "$VENV/bin/python" - "$MODEL" "$threads" target/bench/llm_prompt.txt target/bench/llm_round.json <<'PY'
-import json, sys, time, llama_cpp
+import json, os, sys, time, llama_cpp
+n_gen = int(os.environ.get("LLM_LOCAL_GEN", "32"))
 path, threads = sys.argv[1], int(sys.argv[2])
 prompt = open(sys.argv[3], encoding="utf-8").read()
 round_prompts = json.load(open(sys.argv[4], encoding="utf-8"))
@@ -38,10 +39,10 @@ for _ in range(3):
     t0 = time.perf_counter()
     m.eval(ids)
     t1 = time.perf_counter()
-    for _ in range(32):
+    for _ in range(n_gen):
         m.eval([m.sample(top_k=1, temp=0.0)])
     t2 = time.perf_counter()
-    best_p, best_g = min(best_p, t1 - t0), min(best_g, (t2 - t1) / 32)
+    best_p, best_g = min(best_p, t1 - t0), min(best_g, (t2 - t1) / n_gen)
 def call(p, reset):
     if reset:
         m.reset()
@@ -53,7 +54,7 @@ for reset in (True, False):
     for p in round_prompts:
         call(p, reset)
     times[reset] = time.perf_counter() - t0
-print(f"llama-cpp-py  threads {threads} | prompt {len(ids)} tok: {len(ids) / best_p:.1f} tok/s | generated 32 tok: {1 / best_g:.1f} tok/s")
+print(f"llama-cpp-py  threads {threads} | prompt {len(ids)} tok: {len(ids) / best_p:.1f} tok/s | generated {n_gen} tok: {1 / best_g:.1f} tok/s")
 print(f"llama-cpp-py  threads {threads} | one call (prompt + 24 tokens) {one:.2f} s | round of {len(round_prompts)} calls, 24 tokens each, one after another: cold {times[True]:.2f} s, warm (prefix reuse) {times[False]:.2f} s")
 PY
 done

@@ -36,6 +36,10 @@ pub struct LocalConfig {
     /// stream of `context` cells, so the cache holds `(sequences + 4) x context` cells (~283 MB
     /// of F16 for SmolLM2-135M at the defaults). In [1, 64]. Default 8.
     pub sequences: usize,
+    /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
+    /// (its one-token kernel; see the README's speed table); a stage is mostly prompt, hence on.
+    /// Default `true`.
+    pub flash_attention: bool,
 }
 
 impl Default for LocalConfig {
@@ -48,6 +52,7 @@ impl Default for LocalConfig {
             batch: true,
             context: 1024,
             sequences: 8,
+            flash_attention: true,
         }
     }
 }
@@ -102,8 +107,8 @@ mod tests {
         assert_eq!(LocalConfig::default().threads(), 2);
         assert!(LocalConfig { threads: 0, ..LocalConfig::default() }.threads() >= 1);
         assert_eq!(LocalConfig { threads: 3, ..LocalConfig::default() }.threads(), 3);
-        let c: LocalConfig = toml::from_str("threads = 2\nbatch = false").unwrap();
-        assert_eq!((c.threads, c.batch), (2, false));
+        let c: LocalConfig = toml::from_str("threads = 2\nbatch = false\nflash_attention = false").unwrap();
+        assert_eq!((c.threads, c.batch, c.flash_attention), (2, false, false));
         // candle's re-quantisation went with candle: the key is now unknown.
         assert!(toml::from_str::<LocalConfig>("requantize = \"q8_0\"").is_err());
     }

@@ -66,8 +66,8 @@ pub struct Llama<'m> {
     kv: KvShape,
 }
 
-/// llama.cpp's `LLAMA_FLASH_ATTN_TYPE_ENABLED`.
-const FLASH_ATTENTION_ENABLED: i32 = 1;
+/// llama.cpp's `LLAMA_FLASH_ATTN_TYPE_DISABLED` and `LLAMA_FLASH_ATTN_TYPE_ENABLED`, by `flash_attention`.
+const FLASH_ATTENTION: [i32; 2] = [0, 1];
 
 fn token(t: u32) -> LlamaToken {
     LlamaToken(t as i32)
@@ -95,9 +95,8 @@ impl<'m> Llama<'m> {
             .with_n_threads_batch(threads as i32)
             // One KV stream per sequence: a sequence attends to its own cells only.
             .with_kv_unified(false)
-            // Flash attention on (llama.cpp's "auto" left it off here): a 391-token prefix in
-            // 2.86 s instead of 3.54 s on one thread.
-            .with_flash_attention_policy(FLASH_ATTENTION_ENABLED);
+            // Explicit, as llama.cpp's "auto" leaves it off on this CPU (`llm.local.flash_attention`).
+            .with_flash_attention_policy(FLASH_ATTENTION[usize::from(cfg.flash_attention)]);
         let ctx = model
             .new_context(backend()?, params)
             .map_err(|e| LocalError::Engine(format!("llama.cpp context: {e}")))?;
