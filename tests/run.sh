@@ -12,7 +12,9 @@
 #      `cargo test --release` lists them as ignored), so every run here passes `--include-ignored`;
 #      the last one skips exactly the two modules the first two ran, so no test runs twice and
 #      none is left out;
-#   4. stops the server by its PID, whatever happened.
+#   4. builds the Python package (python/, the rally_swarm wheel) and runs its pytest suite
+#      (tests/python.sh: PettingZoo's API and seed tests, the CLI's episode, Ray RLlib);
+#   5. stops the server by its PID, whatever happened.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -77,3 +79,7 @@ RALLY_LLM_URL="$URL" cargo test --release --features local-llm --test tests llm_
 RALLY_GGUF="$MODEL" RAYON_NUM_THREADS=1 \
     cargo test --release --features local-llm --test tests llm_local:: -- --include-ignored --nocapture --test-threads 1
 cargo test --release --features local-llm -- --include-ignored --skip llm_real:: --skip llm_local::
+
+# The Python face: the rally_swarm wheel built and tested against PettingZoo, the CLI and RLlib
+# (tests/python.sh; its torch venv is cached under ~/.cache/rally-py/).
+bash tests/python.sh

@@ -7,6 +7,7 @@ mod dynamics;
 mod env;
 mod experiment;
 mod first_hour;
+mod gym;
 mod llm;
 mod llm_cli;
 #[cfg(feature = "local-llm")]

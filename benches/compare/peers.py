@@ -22,7 +22,32 @@ def timed(step, seconds):
             return done / elapsed
 
 
-def mpe2(good, adversaries, obstacles, seconds):
+def pool(spaces, n=1000):
+    """n action dicts drawn beforehand, so that a timing counts the env, not gymnasium's sample()."""
+    return [{a: s.sample() for a, s in spaces.items()} for _ in range(n)]
+
+
+def parallel_stepper(env, predrawn):
+    """One step of a PettingZoo ParallelEnv with random actions (reset at episode end): sampled
+    from its action spaces each step, or taken from a pool drawn beforehand; returns 1."""
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+    drawn = pool(spaces) if predrawn else None
+    k = [0]
+
+    def step():
+        if not env.agents:
+            env.reset()
+        if drawn is None:
+            env.step({a: spaces[a].sample() for a in env.agents})
+        else:
+            k[0] = (k[0] + 1) % len(drawn)
+            env.step(drawn[k[0]])
+        return 1
+
+    return step
+
+
+def mpe2(good, adversaries, obstacles, seconds, predrawn=False):
     from mpe2 import simple_tag_v4
 
     env = simple_tag_v4.parallel_env(
@@ -32,15 +57,7 @@ def mpe2(good, adversaries, obstacles, seconds):
     env.reset(seed=0)
     for a in env.possible_agents:
         env.action_space(a).seed(0)
-    spaces = {a: env.action_space(a) for a in env.possible_agents}
-
-    def step():
-        if not env.agents:
-            env.reset()
-        env.step({a: spaces[a].sample() for a in env.agents})
-        return 1
-
-    return timed(step, seconds)
+    return timed(parallel_stepper(env, predrawn), seconds)
 
 
 def vmas(good, adversaries, obstacles, seconds, batch):
@@ -72,6 +89,8 @@ def main():
     scene = {"good": good, "adversaries": adversaries, "obstacles": obstacles}
     rate = mpe2(good, adversaries, obstacles, seconds)
     print(json.dumps({"sim": "mpe2", "batch": 1, **scene, "env_steps_per_s": rate}), flush=True)
+    rate = mpe2(good, adversaries, obstacles, seconds, predrawn=True)
+    print(json.dumps({"sim": "mpe2", "mode": "predrawn", "batch": 1, **scene, "env_steps_per_s": rate}), flush=True)
     for b in batches:
         rate = vmas(good, adversaries, obstacles, seconds, b)
         print(json.dumps({"sim": "vmas", "batch": b, **scene, "env_steps_per_s": rate}), flush=True)

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Side-by-side env-steps/s of MPE2, VMAS and rally on the same machine in the same run, for
+# Side-by-side env-steps/s of MPE2, VMAS, rally and rally from Python (rally_swarm) on the same
+# machine in the same run, for
 # `simple_tag`-sized scenes: GOOD good agents (rally: UAVs), 1 adversary (rally: the pursuer) and
 # OBSTACLES obstacles. Builds the Python venv first (benches/compare/setup.sh, cached).
 #   bash benches/compare/run.sh [GOOD] [OBSTACLES] [SECONDS]      (defaults 8 12 5)
@@ -24,4 +25,7 @@ OMP_NUM_THREADS=1 "$VENV/bin/python" benches/compare/peers.py "$GOOD" 1 "$OBSTAC
     | tee "$OUT/peers.jsonl"
 RAYON_NUM_THREADS=1 cargo bench --quiet --bench compare -- compare --agents "$GOOD" --obstacles "$OBSTACLES" \
     --seconds "$SECONDS_EACH" | tee "$OUT/rally.jsonl"
-"$VENV/bin/python" benches/compare/table.py "$OUT/peers.jsonl" "$OUT/rally.jsonl" | tee "$OUT/table.md"
+# rally from Python (rally_swarm: the PettingZoo env and VecEnv at each batch, 1 and 2 threads).
+(cd benches/compare && OMP_NUM_THREADS=1 "$VENV/bin/python" rally_py.py "$GOOD" "$OBSTACLES" "$SECONDS_EACH" $BATCHES) \
+    | tee "$OUT/rally_py.jsonl"
+"$VENV/bin/python" benches/compare/table.py "$OUT/peers.jsonl" "$OUT/rally.jsonl" "$OUT/rally_py.jsonl" | tee "$OUT/table.md"

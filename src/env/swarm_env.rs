@@ -344,14 +344,32 @@ impl SwarmEnv {
 
     /// Advances one step with `pursuer` driving the adversary.
     pub fn step(&mut self, pursuer: &mut dyn PursuerPolicy) -> StepOutcome {
+        self.step_with(pursuer, None)
+    }
+
+    /// Advances one step with `accelerations` (one per UAV, in m/s^2, world frame) in place of
+    /// the formation controller's commands: a low-level learner's actions. The safety filter
+    /// still applies when `safety.enabled`, and the low layer limits them to `uav.max_accel`.
+    /// Panics if there is not one per UAV (callers check).
+    pub fn step_commanded(&mut self, pursuer: &mut dyn PursuerPolicy, accelerations: &[Vec2]) -> StepOutcome {
+        assert_eq!(accelerations.len(), self.num_agents(), "one acceleration per UAV");
+        self.step_with(pursuer, Some(accelerations))
+    }
+
+    fn step_with(&mut self, pursuer: &mut dyn PursuerPolicy, accelerations: Option<&[Vec2]>) -> StepOutcome {
         let dt = self.cfg.episode.dt;
         let n = self.num_agents();
         self.commands.clear();
         self.nominal.clear();
         for i in 0..n {
-            let slot = self.planner.current().slot[i];
             let seen = self.sees_pursuer(i);
-            let u = nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], seen);
+            let u = match accelerations {
+                Some(a) => a[i],
+                None => {
+                    let slot = self.planner.current().slot[i];
+                    nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], seen)
+                }
+            };
             self.nominal.push(u);
             let u = if self.cfg.safety.enabled {
                 self.safety.filter(&self.world, i, u, &self.neighbours[i], seen)

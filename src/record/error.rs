@@ -48,6 +48,9 @@ pub enum RecordError {
         /// Why.
         reason: String,
     },
+    /// Drawing a live environment's frame failed.
+    #[error("cannot render the frame: {0}")]
+    Frame(String),
 }
 
 /// Reading a log failed; each variant names the file.

@@ -51,7 +51,7 @@ pub use messages::{
 pub use plot::plot_rewards;
 pub use reader::{ChannelInfo, EpisodeLog, LoggedMessage, RawLog, Stop, read_messages};
 pub use recorder::Recorder;
-pub use render::{FrameOptions, SIZE_RANGE, check_size, render_frames, render_gif};
+pub use render::{FrameOptions, SIZE_RANGE, check_size, render_env, render_frames, render_gif};
 pub use report::{Replay, TopicCount, Truncation};
 pub use scene::{FRAME, dynamic_entities, role_rgb, scene_update, static_entities, urgency_rgb};
 pub use schemas::{DECISION_SCHEMA, EPISODE_SCHEMA, STATE_SCHEMA, Topic};

@@ -15,8 +15,12 @@ use plotters::style::FontStyle;
 use crate::decision::Role;
 use crate::math::Real;
 
+use crate::env::SwarmEnv;
+
+use super::config::RecordConfig;
+use super::encode::{EpisodeEncoder, EpisodeMeta};
 use super::error::RecordError;
-use super::messages::{AgentState, BodyState, TargetState};
+use super::messages::{AgentState, BodyState, EpisodeMessage, TargetState};
 use super::plot::return_per_step;
 use super::raster::Raster;
 use super::reader::EpisodeLog;
@@ -125,6 +129,7 @@ fn draw_frame(
     roles: &[Option<Role>],
     goals: Option<&[usize]>,
     opts: &FrameOptions,
+    now: Option<(usize, Real)>,
 ) -> Result<Vec<u8>, String> {
     let (w, h) = opts.size;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
@@ -230,13 +235,15 @@ fn draw_frame(
         }
         if text {
             // + 0.0 turns the empty sum, -0.0, into 0.
-            let sum: Real = log.states.iter().take(step).map(|s| s.reward.total).sum::<Real>();
-            let reward = sum * return_per_step(log) + 0.0;
+            let (shown, reward) = now.unwrap_or_else(|| {
+                let sum: Real = log.states.iter().take(step).map(|s| s.reward.total).sum::<Real>();
+                (step, sum * return_per_step(log) + 0.0)
+            });
             let title = format!(
-                "seed {}  step {step}/{}  t {:.1} s  return {reward:.1}",
+                "seed {}  step {shown}/{}  t {:.1} s  return {reward:.1}",
                 start.seed,
                 start.steps,
-                step as Real * start.dt
+                shown as Real * start.dt
             );
             let ts = TextStyle::from((FONT, title_h * 6 / 10).into_font()).color(&BLACK);
             title_area.draw_text(&title, &ts, (8, (title_h / 5) as i32)).map_err(e)?;
@@ -261,6 +268,39 @@ fn draw_frame(
         root.present().map_err(e)?;
     }
     Ok(buf)
+}
+
+/// Draws `env` as it is now (no trail; `roles` colour the UAVs, `None` for none), titled with
+/// its step and `episode_return`: an RGB buffer of `size` (width x height x 3 bytes), the frame
+/// of a live environment (the Python binding's `render()`).
+pub fn render_env(
+    env: &SwarmEnv,
+    roles: &[Option<Role>],
+    episode_return: Real,
+    size: (u32, u32),
+) -> Result<Vec<u8>, RecordError> {
+    check_size(size).map_err(RecordError::Frame)?;
+    let mut enc = EpisodeEncoder::new(RecordConfig::default());
+    let meta = EpisodeMeta { seed: env.seed(), ..EpisodeMeta::default() };
+    // The start message of the present state: its "initial" bodies are where they are now.
+    let start = match serde_json::from_slice(enc.start(env, &meta)?)? {
+        EpisodeMessage::Start(start) => *start,
+        EpisodeMessage::End(_) => return Err(RecordError::Frame("no start message".into())),
+    };
+    let log = EpisodeLog {
+        path: PathBuf::new(),
+        size: 0,
+        channels: Vec::new(),
+        start,
+        states: Vec::new(),
+        decisions: Vec::new(),
+        scenes: 0,
+        end: None,
+        stop: None,
+    };
+    let opts = FrameOptions { size, trail: 0, ..FrameOptions::default() };
+    draw_frame(&log, 0, roles, None, &opts, Some((env.step_index(), episode_return)))
+        .map_err(RecordError::Frame)
 }
 
 /// Writes through `NAME.partial`, then renames to `path`.
@@ -317,7 +357,7 @@ pub fn render_gif(log: &EpisodeLog, path: &Path, opts: &FrameOptions) -> Result<
         enc.set_repeat(gif::Repeat::Infinite).map_err(|e| e.to_string())?;
         for &s in &steps {
             let roles = roles_after(&rounds, log.start.agents, round_at(&rounds, s));
-            let rgb = draw_frame(log, s, &roles, None, opts)?;
+            let rgb = draw_frame(log, s, &roles, None, opts, None)?;
             let mut frame = gif::Frame::from_rgb_speed(gw, gh, &rgb, 20);
             frame.delay = delay;
             enc.write_frame(&frame).map_err(|e| e.to_string())?;
@@ -339,7 +379,7 @@ pub fn render_frames(log: &EpisodeLog, dir: &Path, opts: &FrameOptions) -> Resul
         let goals: Vec<usize> = r.moves.iter().map(|m| m.goal).collect();
         let path = dir.join(format!("decision-{:03}-step-{:04}.png", r.round, r.step));
         let roles = roles_after(&rounds, log.start.agents, Some(k));
-        let rgb = draw_frame(log, r.step, &roles, Some(&goals), opts).map_err(draw_err(&path))?;
+        let rgb = draw_frame(log, r.step, &roles, Some(&goals), opts, None).map_err(draw_err(&path))?;
         write_png(&path, opts.size, &rgb)?;
         files.push(path);
     }

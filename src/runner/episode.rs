@@ -72,6 +72,31 @@ impl EpisodeResult {
     }
 }
 
+/// One decision round of `policy` on `env`'s present state: what each agent observes and hears
+/// (its reach over `comm.hops`), the global state in `state` (scratch) for centralised policies.
+pub(crate) fn decide_round(
+    env: &SwarmEnv,
+    policy: &mut dyn HighLevelPolicy,
+    state: &mut Vec<f32>,
+) -> Vec<Decision> {
+    let cfg = env.config();
+    let observations = env.observations();
+    let reach: Vec<Vec<usize>> =
+        (0..env.num_agents()).map(|i| env.reachable(i, cfg.world.comm.hops)).collect();
+    env.state_vector(state);
+    let ctx = DecisionContext {
+        step: env.step_index(),
+        observations: &observations,
+        reach: &reach,
+        goal_points: env.goal_points(),
+        max_formation: cfg.control.max_group,
+        min_formation: cfg.world.targets.min_members,
+        half_width: cfg.world.arena.half_width,
+        state,
+    };
+    policy.decide(&ctx)
+}
+
 /// Runs one episode of `seed` to its step limit, or until the observer stops it (then the
 /// result holds the sums so far and `on_finish` is not called).
 pub fn run_episode(
@@ -95,21 +120,7 @@ pub fn run_episode(
             return result;
         }
         if env.decision_due() {
-            let observations = env.observations();
-            let reach: Vec<Vec<usize>> =
-                (0..env.num_agents()).map(|i| env.reachable(i, cfg.world.comm.hops)).collect();
-            env.state_vector(&mut state);
-            let ctx = DecisionContext {
-                step: env.step_index(),
-                observations: &observations,
-                reach: &reach,
-                goal_points: env.goal_points(),
-                max_formation: cfg.control.max_group,
-                min_formation: cfg.world.targets.min_members,
-                half_width: cfg.world.arena.half_width,
-                state: &state,
-            };
-            let decisions = policy.decide(&ctx);
+            let decisions = decide_round(&env, policy, &mut state);
             goals.clear();
             goals
                 .extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));

@@ -1,4 +1,4 @@
-//! Runs episodes: the hierarchical loop, parallel evaluation, teacher-data collection and the
+//! Runs episodes: the hierarchical loop, the step-by-step environment of outside learners, parallel evaluation, teacher-data collection and the
 //! fine-tuning export, episode recording, statistics, run directories, sharding a run over batch
 //! jobs (`--shard K/N`, `rally merge`), the PPO pursuer's training loop, and the training loops
 //! of the value-decomposition learners (RMIX, CIHRL) and of the MAPPO goal policies.
@@ -10,6 +10,7 @@ mod episode;
 pub mod experiment;
 mod eval;
 mod export;
+mod gym;
 mod policies;
 mod pursuer_rollout;
 mod recording;
@@ -32,6 +33,7 @@ pub use eval::{
     EvalOptions, EvalReport, RecordOptions, evaluate, evaluate_shard, evaluate_with, results_hash,
 };
 pub use export::{Export, check_dataset_name, export_sft, write_dataset};
+pub use gym::{ActionError, GymEnv, GymStep, Level};
 pub use policies::{load_replay_book, policy_factory};
 pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, llm_call};
