@@ -121,3 +121,19 @@ fn the_low_level_flies_the_given_accelerations_within_the_uav_limit() {
     assert!(g.env().world().positions()[0].x > p0.x);
     assert_eq!(total.to_bits(), g.episode_return().to_bits());
 }
+
+#[test]
+fn a_frame_of_the_live_environment_shows_the_swarm_where_it_is() {
+    let cfg = config(PolicyKind::Rules);
+    let mut g = GymEnv::new(&cfg, Level::High).unwrap();
+    let (w, h) = (200u32, 160u32);
+    let first = g.render((w, h)).unwrap();
+    assert_eq!(first.len(), (w * h * 3) as usize);
+    let white = first.chunks(3).filter(|p| p == &[255, 255, 255]).count() as f64 / (w * h) as f64;
+    assert!(0.5 < white && white < 0.999, "{white}");
+    let goals: Vec<i64> = g.baseline_goals().iter().map(|&x| x as i64).collect();
+    g.step_goals(&goals).unwrap();
+    assert_ne!(g.render((w, h)).unwrap(), first, "the swarm moved");
+    let e = g.render((10, 10)).unwrap_err().to_string();
+    assert!(e.starts_with("cannot render the frame: image size 10x10"), "{e}");
+}

@@ -86,7 +86,7 @@ pub enum ActionError {
 pub struct GymStep {
     /// The team reward: what this step adds to the episode return.
     pub reward: Real,
-    /// Its components, each times its weight and sign (completion positive, the rest negative)
+    /// Its components, each times its weight and the sign it has in R (+ completion, - the rest)
     /// and scaled as the reward is; they add up to `reward` up to rounding.
     pub parts: RewardTerms,
     /// Simulation steps taken.
