@@ -20,6 +20,7 @@ mod safety;
 mod shard;
 mod shipped;
 mod support;
+mod teacher;
 mod pursuer;
 mod record;
 mod rmix;

@@ -25,7 +25,7 @@ use super::{LayerArgs, LlmArgs};
 /// What collect-gpt sets unless a later layer (`--set`, a flag) says otherwise: the paper's
 /// teacher through the two-stage consensus with its own role proposals as the roles flown (the
 /// offline collection of Algorithm 1, so the logs seed `train-rmix --offline`), one few-shot
-/// example, room for 200-400 tokens.
+/// example, room for 200-400 tokens; with `--llm rules`, the offline teacher's reasoning.
 const COLLECT_DEFAULTS: &[&str] = &[
     "policy.kind=\"rally\"",
     "policy.roles_from=\"llm\"",
@@ -34,6 +34,7 @@ const COLLECT_DEFAULTS: &[&str] = &[
     "llm.endpoints=[\"https://api.openai.com/v1\"]",
     "llm.few_shot=1",
     "llm.max_tokens=512",
+    "llm.rules_reasoning=true",
 ];
 
 /// `rally collect-gpt`: run episodes with a teacher model and record every call.

@@ -129,6 +129,11 @@ pub struct LlmConfig {
     /// Few-shot examples (the paper's rho) from `few_shot.md` shown before each stage-1 and
     /// stage-2 question, in [0, 8]. Default 0; `rally collect-gpt` uses 1, as the paper does.
     pub few_shot: usize,
+    /// With backend `rules`: the offline teacher. Write the chain of thought the rules follow
+    /// (threat, targets, goal scores, teammates, clusters) before the answer sentence, and record
+    /// the prompts an LLM would be sent, so the calls are fine-tuning samples; the decisions do
+    /// not change. Default `false`; `rally collect-gpt` sets `true`.
+    pub rules_reasoning: bool,
     /// The embedded GGUF backend.
     pub local: LocalConfig,
 }
@@ -159,6 +164,7 @@ impl Default for LlmConfig {
             goal_tolerance: 0.5,
             replay: String::new(),
             few_shot: 0,
+            rules_reasoning: false,
             local: LocalConfig::default(),
         }
     }

@@ -27,6 +27,7 @@ mod sentence;
 mod servers;
 mod service;
 mod stats;
+mod teacher;
 
 pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, TaskFacts, render_messages};
 pub use backend::Answer;

@@ -9,7 +9,7 @@
 //!
 //! The reasoner is also the `rules` backend ([`Backend`]): its answers to every stage, and the
 //! rules CoNavGPT planner's one line per agent; pure functions of the round, no clock, no
-//! randomness.
+//! randomness. With `llm.rules_reasoning` it is the offline teacher (`teacher.rs`).
 
 use serde::{Deserialize, Serialize};
 
@@ -18,9 +18,10 @@ use crate::env::Observation;
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
 
-use super::ask::{Ask, Round};
+use super::ask::{Ask, Round, render_messages};
 use super::backend::{Answer, Backend, Shared};
 use super::sentence::{format_point, intent_sentence, recommend_sentence};
+use super::teacher::reasoning;
 
 use super::stats::LlmStats;
 
@@ -244,8 +245,19 @@ impl RulesReasoner {
 }
 
 impl Backend for RulesReasoner {
-    fn answer(&self, _: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
-        asks.iter().map(|a| Answer::text(rules_answer(self, round, a), Source::Rules)).collect()
+    fn answer(&self, shared: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
+        asks.iter()
+            .map(|a| {
+                let text = rules_answer(self, round, a);
+                if !shared.cfg.rules_reasoning {
+                    return Answer::text(text, Source::Rules);
+                }
+                // The offline teacher: its chain of thought first, and the prompts it answers.
+                let mut answer = Answer::text(format!("{}{text}", reasoning(self, round, a)), Source::Rules);
+                answer.messages = render_messages(&shared.prompts, round, a).unwrap_or_default();
+                answer
+            })
+            .collect()
     }
 }
 

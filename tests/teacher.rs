@@ -1,0 +1,90 @@
+//! The offline teacher (`llm.rules_reasoning`): the rules backend's chain of thought changes no
+//! decision (the same episodes, bit for bit, as the plain rules backend), and `rally
+//! collect-gpt --llm rules` with no network yields samples that `rally export-sft` keeps: prompts
+//! recorded, replies that read to the same answer sentence and fall inside Check's length window.
+
+use std::fs;
+
+use rally::config::Config;
+use rally::llm::BackendKind;
+use rally::policy::PolicyKind;
+use rally::runner::RunSetup;
+
+use crate::support::{json, ok, small_config};
+
+fn rally_rules(reasoning: bool) -> Config {
+    let mut c = small_config(11, 6, 200, PolicyKind::Rally);
+    c.llm.backend = BackendKind::Rules;
+    c.llm.rules_reasoning = reasoning;
+    c
+}
+
+#[test]
+fn the_teachers_reasoning_changes_no_decision() {
+    let plain = RunSetup::new(&rally_rules(false), 1, "test").unwrap();
+    let teacher = RunSetup::new(&rally_rules(true), 1, "test").unwrap();
+    for seed in [11, 12] {
+        let (a, b) = (plain.run(seed, &mut ()), teacher.run(seed, &mut ()));
+        assert_eq!(a.reward.to_bits(), b.reward.to_bits(), "seed {seed}");
+        assert_eq!(
+            (a.info, a.decisions, a.goal_changes),
+            (b.info, b.decisions, b.goal_changes),
+            "seed {seed}"
+        );
+        assert_eq!(a.llm.calls, b.llm.calls);
+        assert!(a.llm.calls > 0);
+    }
+}
+
+#[test]
+fn collect_gpt_with_the_rules_teacher_gives_samples_export_sft_keeps() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(
+        d,
+        &[
+            "collect-gpt",
+            "--episodes",
+            "2",
+            "--llm",
+            "rules",
+            "--agents",
+            "6",
+            "--set",
+            "episode.steps=200",
+            "--out",
+            "col",
+            "--quiet",
+        ],
+    );
+    ok(d, &["export-sft", "col", "--out", "sft"]);
+    let summary = json(&d.join("sft/rally_sft.summary.json"));
+    // 2 episodes x 4 rounds x 6 agents x 2 stages, every one with its prompts.
+    assert_eq!(summary["candidates"], 96, "{summary}");
+    assert_eq!(summary["calls_without_prompt"], 0);
+    let failing = &summary["dropped_failing"];
+    assert_eq!((failing["goal"].as_u64(), failing["symbols"].as_u64()), (Some(0), Some(0)), "{summary}");
+    let kept = summary["kept"].as_u64().unwrap();
+    assert!(kept >= 48, "at least half kept: {summary}");
+    let data: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("sft/rally_sft.json")).unwrap()).unwrap();
+    let records = data.as_array().unwrap();
+    assert_eq!(records.len() as u64, kept);
+    for r in records {
+        let turns = r["conversations"].as_array().unwrap();
+        let (question, reply) = (turns[0]["value"].as_str().unwrap(), turns[1]["value"].as_str().unwrap());
+        assert!(question.contains("You are UAV"), "{question}");
+        assert!(!r["system"].as_str().unwrap().is_empty());
+        // Reasoning first, then the one answer sentence, as the plain rules backend writes it.
+        let last = reply.lines().last().unwrap();
+        assert!(
+            last.starts_with("My role is ") || last.starts_with("I recommend going to target ["),
+            "{reply}"
+        );
+        assert!(reply.starts_with("Me: UAV ") || reply.starts_with("Threat: "), "{reply}");
+        assert_eq!(reply.matches("My role is").count(), usize::from(last.starts_with("My role is")));
+        // Check's window at 4 characters a token: 200 to 400 tokens.
+        let tokens = reply.chars().count().div_ceil(4);
+        assert!((200..=400).contains(&tokens), "{tokens} tokens: {reply}");
+    }
+}
