@@ -66,8 +66,7 @@ fn step_sums_add_up_the_same_bits_and_observations_have_the_documented_width() {
     let dim = 4 + 5 + 3 * c.world.targets.active + c.world.sensors.rays + 1 + 2 * goals;
     assert_eq!((g.obs_dim(), g.num_goals()), (dim, goals));
     g.reset(40);
-    let mut obs = Vec::new();
-    g.observe(&mut obs);
+    let obs = g.observe().to_vec();
     assert_eq!(obs.len(), 6 * dim);
     // Each agent's own goal is one-hot, and the heard shares add up to 1 (or 0 when alone).
     for a in obs.chunks(dim) {

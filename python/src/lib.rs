@@ -78,8 +78,13 @@ fn step_one(g: &mut GymEnv, goals: &[i64], accel: &[[f64; 2]]) -> Result<GymStep
     }
 }
 
-fn pairs(flat: &[f64]) -> Vec<[f64; 2]> {
-    flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+/// (x, y) pairs of a flat sequence x0, y0, x1, y1, ... (an (..., 2) array in C order).
+fn pairs(mut flat: impl Iterator<Item = f64>) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    while let (Some(x), Some(y)) = (flat.next(), flat.next()) {
+        out.push([x, y]);
+    }
+    out
 }
 
 /// `m`'s value, also after a panic elsewhere (nothing here leaves an environment half-changed
@@ -97,7 +102,6 @@ fn owned<T>(m: &mut Mutex<T>) -> &mut T {
 #[pyclass(module = "rally_swarm._core")]
 pub struct Env {
     inner: Mutex<GymEnv>,
-    obs: Vec<f32>,
 }
 
 #[pymethods]
@@ -113,7 +117,7 @@ impl Env {
         level: &str,
     ) -> PyResult<Self> {
         let (cfg, level) = load(config, scenario, set, level)?;
-        Ok(Self { inner: Mutex::new(make(&cfg, level)?), obs: Vec::new() })
+        Ok(Self { inner: Mutex::new(make(&cfg, level)?) })
     }
 
     /// Starts episode `seed` (the scene `rally eval` runs for that seed).
@@ -124,8 +128,8 @@ impl Env {
     /// Every agent's observation, shape (num_agents, obs_dim), float32.
     fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let g = owned(&mut self.inner);
-        g.observe(&mut self.obs);
-        let a = Array2::from_shape_vec((g.num_agents(), g.obs_dim()), self.obs.clone())
+        let (n, d) = (g.num_agents(), g.obs_dim());
+        let a = Array2::from_shape_vec((n, d), g.observe().to_vec())
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         Ok(a.into_pyarray(py))
     }
@@ -175,8 +179,7 @@ impl Env {
                 "accelerations must have shape (num_agents, 2), got {shape:?}"
             )));
         }
-        let flat: Vec<f64> = accel.as_array().iter().copied().collect();
-        let s = g.step_accel(&pairs(&flat)).map_err(action_err)?;
+        let s = g.step_accel(&pairs(accel.as_array().iter().copied())).map_err(action_err)?;
         Ok((s.reward, parts(py, &s)?, s.done))
     }
 
@@ -275,11 +278,9 @@ impl Batch {
         let mut out = vec![0.0f32; n * a * d];
         let envs = &mut self.envs;
         self.pool.install(|| {
-            out.par_chunks_mut(a * d).zip(envs.par_iter_mut()).for_each(|(chunk, g)| {
-                let mut buf = Vec::with_capacity(a * d);
-                g.observe(&mut buf);
-                chunk.copy_from_slice(&buf);
-            })
+            out.par_chunks_mut(a * d)
+                .zip(envs.par_iter_mut())
+                .for_each(|(chunk, g)| chunk.copy_from_slice(g.observe()))
         });
         Array3::from_shape_vec((n, a, d), out).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
@@ -289,7 +290,7 @@ impl Batch {
     fn step(
         &mut self,
         goals: &[i64],
-        accel: &[f64],
+        accel: &[[f64; 2]],
         rewards: &mut [f64],
         dones: &mut [bool],
     ) -> Result<(), (usize, ActionError)> {
@@ -298,7 +299,7 @@ impl Batch {
         for (i, g) in self.envs.iter().enumerate() {
             match g.level() {
                 Level::High => g.check_goals(&goals[i * a..(i + 1) * a]),
-                Level::Low => g.check_accel(&pairs(&accel[i * a * 2..(i + 1) * a * 2])),
+                Level::Low => g.check_accel(&accel[i * a..(i + 1) * a]),
             }
             .map_err(|e| (i, e))?;
         }
@@ -313,7 +314,7 @@ impl Batch {
                 .map(|(i, ((g, k), (r, d)))| {
                     let s = match g.level() {
                         Level::High => step_one(g, &goals[i * a..(i + 1) * a], &[]),
-                        Level::Low => step_one(g, &[], &pairs(&accel[i * a * 2..(i + 1) * a * 2])),
+                        Level::Low => step_one(g, &[], &accel[i * a..(i + 1) * a]),
                     }
                     .map_err(|e| (i, e))?;
                     *r = s.reward;
@@ -389,7 +390,7 @@ impl VecEnv {
     ) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>)> {
         let b = owned(&mut self.batch);
         let (n, a) = (b.envs.len(), b.envs[0].num_agents());
-        let (goals, accel): (Vec<i64>, Vec<f64>) = match b.envs[0].level() {
+        let (goals, accel): (Vec<i64>, Vec<[f64; 2]>) = match b.envs[0].level() {
             Level::High => {
                 let x: PyReadonlyArray2<i64> = actions.extract()?;
                 if x.shape() != [n, a] {
@@ -408,7 +409,7 @@ impl VecEnv {
                         x.shape()
                     )));
                 }
-                (Vec::new(), x.as_array().iter().copied().collect())
+                (Vec::new(), pairs(x.as_array().iter().copied()))
             }
         };
         let mut rewards = vec![0.0; n];

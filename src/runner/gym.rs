@@ -12,18 +12,18 @@
 //! `rally eval`'s return for the same seed and goals (bit for bit with the default window
 //! means; [`GymEnv::episode_return`] is always the same bits).
 
-use anyhow::Context;
-
 use crate::config::Config;
-use crate::env::{EnvConfig, EpisodeReturn, PursuerPolicy, RewardTerms, SwarmEnv};
+use crate::env::{EnvConfig, EpisodeReturn, Observation, PursuerPolicy, RewardTerms, SwarmEnv};
 use crate::math::{Real, Vec2};
 use crate::policy::{
-    ActionKind, FeatureScale, FeatureSpec, HighLevelPolicy, PolicyFactory, PursuerFactory, run_scale,
+    ActionKind, FeatureScale, FeatureSpec, HighLevelPolicy, PolicyFactory, PursuerFactory, QNetConfig,
+    run_scale, run_spec,
 };
 use crate::world::GoalId;
 
 use super::episode::decide_round;
 use super::policies::policy_factory;
+use super::setup::pursuer_factory;
 
 /// What one action of the learner stands for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -109,6 +109,9 @@ pub struct GymEnv {
     spec: FeatureSpec,
     scale: FeatureScale,
     state: Vec<f32>,
+    seen: Vec<Observation>,
+    heard: Vec<GoalId>,
+    features: Vec<f32>,
     accel: Vec<Vec2>,
     reward: Real,
 }
@@ -119,21 +122,10 @@ impl GymEnv {
     pub fn new(cfg: &Config, level: Level) -> anyhow::Result<Self> {
         let env_cfg = cfg.env();
         let policies = policy_factory(cfg)?;
-        let pursuers = PursuerFactory::new(&cfg.pursuer).with_context(|| {
-            let shown = if cfg.pursuer.checkpoint.is_empty() { "builtin" } else { &cfg.pursuer.checkpoint };
-            format!("pursuer.checkpoint = {shown:?}")
-        })?;
-        let t = &env_cfg.world.targets;
-        let goals = t.xs.len() * t.ys.len();
-        let spec = FeatureSpec {
-            kind: ActionKind::Goals,
-            targets: t.active,
-            rays: env_cfg.world.sensors.rays,
-            goals,
-            agents: None,
-            messages: true,
-            actions: goals,
-        };
+        let pursuers = pursuer_factory(cfg)?;
+        // The goal networks' layout with the heard goals and without the agent id.
+        let net = QNetConfig { agent_id: false, messages: true, ..QNetConfig::default() };
+        let spec = run_spec(ActionKind::Goals, &env_cfg, 0, &net);
         let seed = cfg.seed;
         let mut me = Self {
             scale: run_scale(&env_cfg),
@@ -146,6 +138,9 @@ impl GymEnv {
             policies,
             spec,
             state: Vec::new(),
+            seen: Vec::new(),
+            heard: Vec::new(),
+            features: Vec::new(),
             accel: Vec::new(),
             reward: 0.0,
         };
@@ -228,15 +223,22 @@ impl GymEnv {
         self.env.done()
     }
 
-    /// Writes every agent's observation, agent after agent (`num_agents x obs_dim` values).
-    pub fn observe(&self, out: &mut Vec<f32>) {
-        out.clear();
-        let obs = self.env.observations();
-        let hops = self.cfg.world.comm.hops;
-        for (i, o) in obs.iter().enumerate() {
-            let heard: Vec<GoalId> = self.env.reachable(i, hops).iter().map(|&j| obs[j].goal).collect();
-            self.spec.encode(o, &self.scale, o.goal, &heard, out);
+    /// Every agent's observation, agent after agent (`num_agents x obs_dim` values), in buffers
+    /// kept between calls.
+    pub fn observe(&mut self) -> &[f32] {
+        let n = self.num_agents();
+        self.seen.resize_with(n, Observation::default);
+        for (i, o) in self.seen.iter_mut().enumerate() {
+            self.env.observe_into(i, o);
         }
+        self.features.clear();
+        let hops = self.cfg.world.comm.hops;
+        for (i, o) in self.seen.iter().enumerate() {
+            self.heard.clear();
+            self.heard.extend(self.env.reachable(i, hops).iter().map(|&j| self.seen[j].goal));
+            self.spec.encode(o, &self.scale, o.goal, &self.heard, &mut self.features);
+        }
+        &self.features
     }
 
     /// Writes the global state s.

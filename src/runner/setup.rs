@@ -29,6 +29,14 @@ pub fn thread_pool(jobs: usize, purpose: &str) -> anyhow::Result<Arc<rayon::Thre
     Ok(Arc::new(pool))
 }
 
+/// The pursuer factory of `cfg` (its checkpoint loaded and checked); the error names the key.
+pub(crate) fn pursuer_factory(cfg: &Config) -> anyhow::Result<PursuerFactory> {
+    PursuerFactory::new(&cfg.pursuer).with_context(|| {
+        let shown = if cfg.pursuer.checkpoint.is_empty() { "builtin" } else { &cfg.pursuer.checkpoint };
+        format!("pursuer.checkpoint = {shown:?}")
+    })
+}
+
 /// Everything the resolved config fixes for a run's episodes.
 #[derive(Clone)]
 pub struct RunSetup {
@@ -59,10 +67,7 @@ impl RunSetup {
     /// The setup of `cfg` on an existing pool (the arms of a sweep share one).
     pub fn with_pool(cfg: &Config, pool: Arc<rayon::ThreadPool>) -> anyhow::Result<Self> {
         let policies = policy_factory(cfg)?;
-        let pursuers = PursuerFactory::new(&cfg.pursuer).with_context(|| {
-            let shown = if cfg.pursuer.checkpoint.is_empty() { "builtin" } else { &cfg.pursuer.checkpoint };
-            format!("pursuer.checkpoint = {shown:?}")
-        })?;
+        let pursuers = pursuer_factory(cfg)?;
         Ok(Self { env: cfg.env(), policies, pursuers, pool })
     }
 
