@@ -13,6 +13,7 @@ mod llm_cli;
 #[cfg(feature = "local-llm")]
 mod llm_local;
 mod llm_real;
+mod lora;
 mod mappo;
 mod mock_server;
 mod perf;

@@ -1,7 +1,7 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
-//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `train_pursuer.rs`,
-//! `train_rmix.rs`, `train_mappo.rs`); `resume.rs` holds the one `--resume` rule for config flags.
+//! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `merge_lora.rs`,
+//! `train_pursuer.rs`, `train_rmix.rs`, `train_mappo.rs`); `resume.rs` holds the one `--resume` rule for config flags.
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -13,6 +13,7 @@ mod experiment;
 mod export_sft;
 mod llm_args;
 mod merge;
+mod merge_lora;
 mod replay;
 mod resume;
 mod train_mappo;
@@ -26,6 +27,7 @@ pub use experiment::{ExperimentArgs, run as run_experiment};
 pub use export_sft::{ExportSftArgs, run as run_export_sft};
 pub use llm_args::LlmArgs;
 pub use merge::{MergeArgs, run as run_merge};
+pub use merge_lora::{MergeLoraArgs, run as run_merge_lora};
 pub use replay::{ReplayArgs, Size, run as run_replay};
 pub use train_mappo::{TrainMappoArgs, run as run_train_mappo};
 pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
@@ -74,6 +76,8 @@ pub enum Command {
     ExportSft(ExportSftArgs),
     /// Combine the run directories of `rally eval --shard K/N` jobs into the unsharded run's results.
     Merge(MergeArgs),
+    /// Write a GGUF model with a LoRA adapter (LLaMA-Factory's PEFT output) merged into it.
+    MergeLora(MergeLoraArgs),
     /// Train the PPO pursuer against the swarm; metrics.csv, curve.png and a checkpoint.
     #[command(
         mut_arg("episodes", |a| a.hide(true)),
@@ -116,6 +120,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CollectGpt(args) => collect_gpt::run(args),
         Command::ExportSft(args) => export_sft::run(args),
         Command::Merge(args) => merge::run(args),
+        Command::MergeLora(args) => merge_lora::run(args),
         Command::TrainPursuer(args) => train_pursuer::run(args),
         Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
         Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),

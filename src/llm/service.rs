@@ -39,15 +39,30 @@ impl LlmService {
                 "the replay backend needs recorded decisions (a ReplayBook)".into(),
             ));
         }
-        Self::build(cfg, rules, None)
+        Self::build(cfg, rules, None, None)
+    }
+
+    /// A `local` service whose engine loads `file` in place of `cfg.model` (the model with its
+    /// LoRA adapter merged, written by the caller); `cfg.model` stays the name its records carry.
+    pub fn with_model_file(
+        cfg: &LlmConfig,
+        rules: &RulesConfig,
+        file: &std::path::Path,
+    ) -> Result<Self, LlmError> {
+        Self::build(cfg, rules, None, Some(file))
     }
 
     /// A `replay` service answering from `book` (whatever `cfg.backend` says).
     pub fn with_replay(cfg: &LlmConfig, rules: &RulesConfig, book: ReplayBook) -> Result<Self, LlmError> {
-        Self::build(cfg, rules, Some(book))
+        Self::build(cfg, rules, Some(book), None)
     }
 
-    fn build(cfg: &LlmConfig, rules: &RulesConfig, book: Option<ReplayBook>) -> Result<Self, LlmError> {
+    fn build(
+        cfg: &LlmConfig,
+        rules: &RulesConfig,
+        book: Option<ReplayBook>,
+        model_file: Option<&std::path::Path>,
+    ) -> Result<Self, LlmError> {
         let mut prompts = PromptSet::new(&cfg.prompt_dir)?;
         prompts.set_few_shot(cfg.few_shot);
         let reasoner = RulesReasoner::new(rules.clone());
@@ -58,7 +73,9 @@ impl LlmService {
                 Box::new(book)
             }
             (None, BackendKind::Openai) => Box::new(Servers::new(&cfg)?),
-            (None, BackendKind::Local) => local_backend(&cfg)?,
+            (None, BackendKind::Local) => {
+                local_backend(&cfg, model_file.unwrap_or(std::path::Path::new(&cfg.model)))?
+            }
             (None, _) => Box::new(reasoner.clone()),
         };
         Ok(Self { shared: Shared { cfg, prompts }, rules: reasoner, backend })
@@ -104,16 +121,16 @@ impl LlmService {
     }
 }
 
-/// The `local` backend: the GGUF file `cfg.model` loaded once.
+/// The `local` backend: the GGUF file `file` (`cfg.model`, or its merge with a LoRA) loaded once.
 #[cfg(feature = "local-llm")]
-fn local_backend(cfg: &LlmConfig) -> Result<Box<dyn Backend>, LlmError> {
-    let engine = super::local::LocalEngine::load(std::path::Path::new(&cfg.model), &cfg.local)
+fn local_backend(cfg: &LlmConfig, file: &std::path::Path) -> Result<Box<dyn Backend>, LlmError> {
+    let engine = super::local::LocalEngine::load(file, &cfg.local)
         .map_err(|e| LlmError::Local(format!("{}: {e}", cfg.model)))?;
     Ok(Box::new(engine))
 }
 
 #[cfg(not(feature = "local-llm"))]
-fn local_backend(_cfg: &LlmConfig) -> Result<Box<dyn Backend>, LlmError> {
+fn local_backend(_cfg: &LlmConfig, _file: &std::path::Path) -> Result<Box<dyn Backend>, LlmError> {
     Err(LlmError::Local(
         "this build has no local backend (rebuild with the cargo feature `local-llm`)".into(),
     ))

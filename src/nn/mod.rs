@@ -1,6 +1,7 @@
 //! The one module that names the tensor library (candle, CPU, f32): seeded parameter stores,
 //! MLP blocks, Adam with gradient-norm clipping, and safetensors checkpoints whose loading checks
-//! every tensor's name and shape.
+//! every tensor's name and shape; and LoRA adapters (PEFT's layout) merged into GGUF models
+//! (`lora.rs`), so the local LLM backend runs a fine-tuned student.
 //!
 //! Rank 5: uses `rng` and `fsio`. Higher modules (`policy`, `learn`) build networks from
 //! [`ParamStore`] + [`Mlp`] and train them with [`Adam`]; they use the re-exported [`Tensor`]
@@ -11,10 +12,12 @@
 //! the same seed gives the same network bit for bit.
 
 mod adam;
+mod lora;
 mod mlp;
 mod params;
 
 pub use adam::{Adam, AdamConfig};
+pub use lora::{LoraAdapter, MergeReport, merge_lora, write_merged};
 pub use mlp::{Activation, Mlp};
 pub use params::{ParamStore, checkpoint_config_path, load_tensors, save_tensors};
 
@@ -36,6 +39,14 @@ pub enum NnError {
         /// The file.
         path: PathBuf,
         /// What is wrong, naming the tensor where one is at fault.
+        reason: String,
+    },
+    /// A LoRA adapter or the GGUF model it is merged into is unusable (the reason names the tensor).
+    #[error("{path}: {reason}")]
+    Model {
+        /// The adapter, config or model file at fault.
+        path: PathBuf,
+        /// What is wrong.
         reason: String,
     },
 }

@@ -48,7 +48,9 @@ pub enum PolicyError {
 impl From<NnError> for PolicyError {
     fn from(e: NnError) -> Self {
         match e {
-            NnError::Checkpoint { path, reason } => PolicyError::Checkpoint { path, reason },
+            NnError::Checkpoint { path, reason } | NnError::Model { path, reason } => {
+                PolicyError::Checkpoint { path, reason }
+            }
             other => PolicyError::Checkpoint { path: PathBuf::new(), reason: other.to_string() },
         }
     }

@@ -7,10 +7,13 @@
 //! (its PPO checkpoint read once). Neither ever stands in a default for something that fails to
 //! load: a bad checkpoint is an error before any episode runs.
 
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use crate::env::{EnvConfig, GreedyPursuer, IdlePursuer, PursuerPolicy};
-use crate::llm::{LlmConfig, LlmService, TaskFacts};
+use crate::llm::{BackendKind, LlmConfig, LlmService, TaskFacts};
+use crate::nn::{LoraAdapter, write_merged};
 use crate::world::{PursuerConfig, PursuerKind};
 
 use super::checkpoint::{PolicyError, load_agent_net, run_scale};
@@ -31,6 +34,29 @@ pub fn task_facts(env: &EnvConfig) -> TaskFacts {
         cover_radius: env.world.targets.cover_radius,
         comm_radius: env.world.comm.radius,
         enemy_radius: env.reward.enemy_radius,
+    }
+}
+
+/// The LLM service of `llm`; for the `local` backend with `llm.local.lora`, the model with its
+/// adapter merged into a temporary GGUF file that is deleted once llama.cpp has it loaded.
+fn llm_service(llm: &LlmConfig, policy: &PolicyConfig) -> Result<LlmService, PolicyError> {
+    if llm.backend != BackendKind::Local || llm.local.lora.is_empty() {
+        return Ok(LlmService::new(llm, &policy.rules)?);
+    }
+    static MERGES: AtomicUsize = AtomicUsize::new(0);
+    let adapter = LoraAdapter::open(Path::new(&llm.local.lora))?;
+    let n = MERGES.fetch_add(1, Ordering::Relaxed);
+    let merged = TempFile(std::env::temp_dir().join(format!("rally-lora-{}-{n}.gguf", std::process::id())));
+    write_merged(Path::new(&llm.model), &adapter, llm.local.lora_scale, &merged.0)?;
+    Ok(LlmService::with_model_file(llm, &policy.rules, &merged.0)?)
+}
+
+/// A file removed when dropped (llama.cpp maps the model, so the mapping outlives the name).
+struct TempFile(PathBuf);
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
     }
 }
 
@@ -59,8 +85,7 @@ impl PolicyFactory {
     /// the client built here, so a bad cache path fails before any episode runs), and the
     /// trained network the policy needs is loaded and checked here.
     pub fn new(policy: &PolicyConfig, llm: &LlmConfig, env: &EnvConfig) -> Result<Self, PolicyError> {
-        let service =
-            if policy.kind.uses_llm() { Some(Arc::new(LlmService::new(llm, &policy.rules)?)) } else { None };
+        let service = if policy.kind.uses_llm() { Some(Arc::new(llm_service(llm, policy)?)) } else { None };
         Self::build(policy, service, env)
     }
 

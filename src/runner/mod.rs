@@ -25,6 +25,8 @@ mod train_plot;
 mod train_q;
 mod transitions;
 
+/// The LoRA merge of `llm.local.lora`, for `rally merge-lora`.
+pub use crate::nn::{LoraAdapter, MergeReport, write_merged};
 pub use collect::{
     COLLECT_JSON, CallCounts, CollectOptions, CollectReport, EPISODES_DIR, collect, finished_logs,
 };

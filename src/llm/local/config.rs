@@ -40,6 +40,14 @@ pub struct LocalConfig {
     /// (its one-token kernel; see the README's speed table); a stage is mostly prompt, hence on.
     /// Default `true`.
     pub flash_attention: bool,
+    /// A LoRA adapter in PEFT's layout (the directory LLaMA-Factory writes, with
+    /// `adapter_model.safetensors` and `adapter_config.json`, or that `.safetensors` file) merged
+    /// into `llm.model` when the model loads: every adapted weight becomes `W + s B A`
+    /// (`s = lora_scale * lora_alpha / r`). `rally merge-lora` writes the same merge to a file
+    /// for a llama.cpp server. Empty = the model as it is. Default `""`.
+    pub lora: String,
+    /// The adapter's strength: 1 = as trained, 0 = the base model. In [0, 4]. Default 1.
+    pub lora_scale: f64,
 }
 
 impl Default for LocalConfig {
@@ -53,6 +61,8 @@ impl Default for LocalConfig {
             context: 1024,
             sequences: 8,
             flash_attention: true,
+            lora: String::new(),
+            lora_scale: 1.0,
         }
     }
 }
@@ -69,6 +79,9 @@ impl LocalConfig {
         }
         if self.reasoning_tokens as usize >= self.context {
             return bad("reasoning_tokens", self.reasoning_tokens.to_string(), "below llm.local.context");
+        }
+        if !(0.0..=4.0).contains(&self.lora_scale) {
+            return bad("lora_scale", self.lora_scale.to_string(), "in [0, 4]");
         }
         if self.threads > 256 {
             return bad("threads", self.threads.to_string(), "in [0, 256]");
@@ -100,6 +113,8 @@ mod tests {
         assert_eq!(c.check().unwrap_err().key, "sequences");
         let c = LocalConfig { threads: 1000, ..LocalConfig::default() };
         assert_eq!(c.check().unwrap_err().key, "threads");
+        let c = LocalConfig { lora_scale: f64::NAN, ..LocalConfig::default() };
+        assert_eq!(c.check().unwrap_err().key, "lora_scale");
     }
 
     #[test]
