@@ -88,3 +88,34 @@ fn collect_gpt_with_the_rules_teacher_gives_samples_export_sft_keeps() {
         assert!((200..=400).contains(&tokens), "{tokens} tokens: {reply}");
     }
 }
+
+#[test]
+fn a_replay_of_the_teachers_own_answers_agrees_with_it_on_every_call() {
+    // The rules run, recorded; replayed, each answer is the teacher's own for the same call, so
+    // the agreement a model-backed run reports (llm.json's per-stage `teacher`) must be total.
+    let tmp = tempfile::tempdir().unwrap();
+    let common =
+        ["--policy", "rally", "--agents", "4", "--episodes", "1", "--set", "episode.steps=150", "--quiet"];
+    ok(
+        tmp.path(),
+        &[&["eval", "--llm", "rules", "--record", "logs", "--out", "rules"][..], &common].concat(),
+    );
+    let rules = json(&tmp.path().join("rules/llm.json"));
+    for stage in ["init", "cons"] {
+        assert!(rules["total"]["stages"][stage].get("teacher").is_none(), "the rules compare with nobody");
+    }
+    ok(
+        tmp.path(),
+        &[&["eval", "--llm", "replay", "--set", "llm.replay=logs", "--out", "re"][..], &common].concat(),
+    );
+    let replay = json(&tmp.path().join("re/llm.json"));
+    for stage in ["init", "cons"] {
+        let s = &replay["total"]["stages"][stage];
+        assert_eq!(s["calls"].as_u64(), Some(12), "{s}");
+        assert_eq!(
+            (s["teacher"]["compared"].as_u64(), s["teacher"]["agree"].as_u64()),
+            (Some(12), Some(12)),
+            "{s}"
+        );
+    }
+}

@@ -45,7 +45,7 @@ pub use sentence::{
     format_point, goal_of, intent_sentence, parse_intent, parse_recommendation, recommend_sentence,
 };
 pub use service::LlmService;
-pub use stats::{CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, percentile};
+pub use stats::{Agreement, CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, percentile};
 
 /// Collapses a message into one line.
 pub(crate) fn one_line(msg: &str) -> String {

@@ -261,6 +261,15 @@ impl Backend for RulesReasoner {
     }
 }
 
+impl RulesReasoner {
+    /// The answer sentence the rules reasoner (the offline teacher of `rally collect-gpt --llm
+    /// rules`) gives to `ask`, without its chain of thought: what a distilled student's answer is
+    /// compared with.
+    pub fn teacher_answer(&self, round: &Round<'_>, ask: &Ask) -> String {
+        rules_answer(self, round, ask)
+    }
+}
+
 /// What the rules reasoner answers to `ask`: the same sentences an LLM is asked for.
 fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
     let Some(o) = round.observations.get(ask.agent) else { return String::new() };

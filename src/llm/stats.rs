@@ -76,6 +76,19 @@ pub struct StageCounts {
     pub illegal: u64,
     /// Calls that got no answer at all (timeouts, errors, empty choices).
     pub failed: u64,
+    /// The answers compared with the rules teacher's (every call of a model-backed RALLY run;
+    /// left out when nothing was compared, as for the rules backend itself).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<Agreement>,
+}
+
+/// How often a model's answers name the goal the rules teacher names for the same call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Agreement {
+    /// Answers compared.
+    pub compared: u64,
+    /// Of those, the ones with a legal goal equal to the teacher's.
+    pub agree: u64,
 }
 
 impl StageCounts {
@@ -84,6 +97,11 @@ impl StageCounts {
         self.parsed += o.parsed;
         self.illegal += o.illegal;
         self.failed += o.failed;
+        if let Some(t) = o.teacher {
+            let mine = self.teacher.get_or_insert_default();
+            mine.compared += t.compared;
+            mine.agree += t.agree;
+        }
     }
 }
 
@@ -195,6 +213,13 @@ impl LlmStats {
                 self.failed += 1;
             }
         }
+    }
+
+    /// Counts one `stage` answer compared with the teacher's: `agree` when both name the same goal.
+    pub fn compare(&mut self, stage: Stage, agree: bool) {
+        let t = self.stages.entry(stage).or_default().teacher.get_or_insert_default();
+        t.compared += 1;
+        t.agree += u64::from(agree);
     }
 
     /// Adds `o` into `self`.
@@ -342,9 +367,18 @@ impl LlmSummary {
             s.push_str(&m.render());
         }
         for (stage, c) in &t.stages {
+            let agree = match c.teacher {
+                Some(Agreement { compared: n, agree }) if n > 0 => {
+                    format!(
+                        ", the rules teacher's goal in {agree} of {n} ({:.1}%)",
+                        100.0 * agree as f64 / n as f64
+                    )
+                }
+                _ => String::new(),
+            };
             let _ = writeln!(
                 s,
-                "llm stage {}: {} calls, {} parsed, {} illegal, {} failed",
+                "llm stage {}: {} calls, {} parsed, {} illegal, {} failed{agree}",
                 stage.name(),
                 c.calls,
                 c.parsed,
@@ -375,7 +409,10 @@ mod tests {
         b.count(Stage::Cons, Verdict::Failed);
         b.merge(&a);
         assert_eq!((b.calls, b.parsed, b.illegal, b.failed), (5, 2, 2, 1));
-        assert_eq!(b.stages[&Stage::Cons], StageCounts { calls: 3, parsed: 0, illegal: 2, failed: 1 });
+        assert_eq!(
+            b.stages[&Stage::Cons],
+            StageCounts { calls: 3, parsed: 0, illegal: 2, failed: 1, ..StageCounts::default() }
+        );
         assert_eq!(b.fallbacks.coordinator, 2);
         let s = LlmSummary::of([&a, &b]);
         assert_eq!(s.total.calls, 7);

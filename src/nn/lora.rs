@@ -329,7 +329,10 @@ fn merge_one(
     let (out, inp) = match dims[..] {
         [out, inp] => (out, inp),
         _ => {
-            return Err(bad(file, format!("module {module}: base tensor {name} has shape {dims:?}, not 2-D")));
+            return Err(bad(
+                file,
+                format!("module {module}: base tensor {name} has shape {dims:?}, not 2-D"),
+            ));
         }
     };
     let (a_dims, b_dims) = (pair.a.dims(), pair.b.dims());

@@ -17,9 +17,10 @@ use std::time::Instant;
 
 use crate::decision::{Fallback, Role, Source, Stage, Verdict};
 use crate::llm::{
-    Answer, Ask, CallTrace, LlmService, LlmStats, NeighbourView, Reading, Round, TaskFacts, read_assignments,
-    read_intent, read_recommendation, read_role,
+    Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, NeighbourView, Reading, Round, TaskFacts,
+    read_assignments, read_intent, read_recommendation, read_role,
 };
+use crate::math::Vec2;
 use crate::world::GoalId;
 
 use super::roles::{RoleSelector, RuleRoles, role_fallback};
@@ -112,6 +113,25 @@ impl LlmPolicy {
         verdict
     }
 
+    /// Compares the goal of a model's RALLY answer (`None` when it named none) with the goal of
+    /// the rules teacher's answer to the same call, read by the same `reader`, and counts it
+    /// (`llm.json`'s per-stage `compared` / `agree`): the distilled student's agreement with its
+    /// teacher on the student's own states. Nothing is compared when the rules answer anyway.
+    fn compare(
+        &mut self,
+        round: &Round<'_>,
+        ask: &Ask,
+        goal: Option<GoalId>,
+        reader: impl Fn(&str) -> Option<Vec2>,
+    ) {
+        if self.service.backend() == BackendKind::Rules {
+            return;
+        }
+        let text = self.service.reasoner().teacher_answer(round, ask);
+        let teacher = Reading::of(reader(&text), round.grid, self.tolerance()).goal();
+        self.stats.compare(ask.stage, goal.is_some() && goal == teacher);
+    }
+
     /// The round's roles from the configured source: the LLM's stage-1 proposals (an answer
     /// without a role of the set takes the rules role rule's, counted in `role_fallbacks`), or the
     /// role seam (RMIX or the rules rank rule), which overrides them.
@@ -152,9 +172,11 @@ impl LlmPolicy {
         let asks: Vec<Ask> = (0..n).map(|i| Ask::new(Stage::Init, i)).collect();
         let first = self.ask(&round, &asks);
         let mut valid: Vec<Option<GoalId>> = Vec::with_capacity(n);
+        let intent = |t: &str| read_intent(t).map(|(_, p)| p);
         for (ask, a) in asks.iter().zip(&first) {
-            let reading = Reading::of(a.text.as_deref().and_then(read_intent).map(|(_, p)| p), grid, tol);
+            let reading = Reading::of(a.text.as_deref().and_then(intent), grid, tol);
             self.judge(ask, a, reading.goal().is_some());
+            self.compare(&round, ask, reading.goal(), intent);
             valid.push(reading.goal());
         }
         let intents: Vec<GoalId> = (0..n)
@@ -200,6 +222,7 @@ impl LlmPolicy {
                 let a = &second[i];
                 let reading = Reading::of(a.text.as_deref().and_then(read_recommendation), grid, tol);
                 self.judge(&asks[i], a, reading.goal().is_some());
+                self.compare(&round, &asks[i], reading.goal(), read_recommendation);
                 let (goal, fallback) = match reading.goal() {
                     Some(g) => (g, None),
                     None => {
