@@ -14,7 +14,9 @@
 #      none is left out;
 #   4. builds the Python package (python/, the rally_swarm wheel) and runs its pytest suite
 #      (tests/python.sh: PettingZoo's API and seed tests, the CLI's episode, Ray RLlib);
-#   5. stops the server by its PID, whatever happened.
+#   5. the distillation loop's smoke test (tests/distill-smoke.sh: LLaMA-Factory trains 2 LoRA
+#      steps on an export, rally loads the adapter);
+#   6. stops the server by its PID, whatever happened.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -83,3 +85,7 @@ cargo test --release --features local-llm -- --include-ignored --skip llm_real::
 # The Python face: the rally_swarm wheel built and tested against PettingZoo, the CLI and RLlib
 # (tests/python.sh; its torch venv is cached under ~/.cache/rally-py/).
 bash tests/python.sh
+# The distillation loop's smoke test (issue 19): export-sft -> LLaMA-Factory LoRA (2 steps) in the
+# same torch venv -> rally loads the adapter, and the merged GGUF is served by llama-cpp-python.
+# Skipped loudly if that venv cannot be built, unless RALLY_REQUIRE_DISTILL=1 (.ci/run sets it).
+RALLY_GGUF="$MODEL" RALLY_VENV="$VENV" bash tests/distill-smoke.sh
