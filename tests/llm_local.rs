@@ -9,6 +9,7 @@
 //! constrained answer parses to a goal of G), and self-consistency (same seed, same tokens; prefix
 //! cache or not, one batch per stage or one call after another, same greedy answers).
 
+mod distilled;
 mod lora;
 
 use std::path::PathBuf;

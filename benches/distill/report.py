@@ -6,9 +6,12 @@ run on the same seeds -- e.g. the rules teacher, the base model and the fine-tun
 prints a markdown report:
 
 * the episode return per arm: mean and 95% CI (Student's t over episodes), and the paired
-  difference against each arm named by --pair (same seeds: common random numbers);
-* per stage: the share of answers with a legal goal (pooled over calls, and per episode with a
-  CI), and the share that names the rules teacher's goal for the same call (llm.json's `teacher`);
+  difference against each arm named by --pair, over the seeds both arms ran (common random
+  numbers);
+* per stage: the share of answers with a legal goal, and the share that names the rules
+  teacher's goal for the same call (llm.json's `teacher`), pooled over calls, with 95% Wilson
+  intervals over calls (calls of one round are not independent: read them as a lower bound on
+  the uncertainty);
 * AIT per call and per decision round, completion tokens per call, and the memory footprint.
 
 Usage: report.py --arm teacher=DIR --arm base=DIR --arm student=DIR \
@@ -61,29 +64,33 @@ def load(arg):
     return name, results, llm
 
 
+def wilson(k, n, z=1.96):
+    """The (low, high) 95% Wilson interval of k successes in n calls, or None."""
+    if n == 0:
+        return None
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
 def share(num, den):
     return float("nan") if den == 0 else num / den
 
 
-def stage_figures(llm_total, episodes, stage):
-    """Pooled legal share and teacher agreement of one stage, with per-episode CIs."""
+def stage_figures(llm_total, stage):
+    """Pooled legal share and teacher agreement of one stage, with Wilson intervals over calls."""
     s = llm_total.get("stages", {}).get(stage, {})
     teacher = s.get("teacher") or {}
-    per_ep_legal, per_ep_agree = [], []
-    for e in episodes:
-        es = e["llm"].get("stages", {}).get(stage, {})
-        if es.get("calls"):
-            per_ep_legal.append(es["parsed"] / es["calls"])
-        t = es.get("teacher") or {}
-        if t.get("compared"):
-            per_ep_agree.append(t.get("agree", 0) / t["compared"])
+    calls, parsed = s.get("calls", 0), s.get("parsed", 0)
+    compared, agree = teacher.get("compared", 0), teacher.get("agree", 0)
     return {
-        "calls": s.get("calls", 0),
-        "legal": share(s.get("parsed", 0), s.get("calls", 0)),
-        "legal_ci": ci(per_ep_legal)[1],
-        "compared": teacher.get("compared", 0),
-        "agree": share(teacher.get("agree", 0), teacher.get("compared", 0)),
-        "agree_ci": ci(per_ep_agree)[1],
+        "calls": calls,
+        "legal": share(parsed, calls),
+        "legal_ci": wilson(parsed, calls),
+        "compared": compared,
+        "agree": share(agree, compared),
+        "agree_ci": wilson(agree, compared),
     }
 
 
@@ -104,7 +111,7 @@ def main():
         eps = results["episodes"]
         ret = ci([e["reward"] for e in eps])
         total = llm["total"]
-        st = {stage: stage_figures(total, eps, stage) for stage in ("init", "cons")}
+        st = {stage: stage_figures(total, stage) for stage in ("init", "cons")}
         calls = total.get("calls", 0)
         tokens = share(total.get("completion_tokens", 0), calls)
         mem = llm.get("memory") or {}
@@ -116,10 +123,11 @@ def main():
         }
         out["arms"][name] = fig
 
-        def pct(x, half):
+        def pct(x, interval):
             if x != x:  # NaN: nothing to show
                 return "-"
-            return f"{100 * x:.1f}%" + (f" ± {100 * half:.1f}" if half is not None else "")
+            lo_hi = f" [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]" if interval else ""
+            return f"{100 * x:.1f}%{lo_hi}"
 
         def num(x, d=2):
             return "-" if x is None else f"{x:.{d}f}"
@@ -136,9 +144,9 @@ def main():
             sys.exit(f"report.py: --pair {p!r}: both arms must be given with --arm")
         ra = {e["seed"]: e["reward"] for e in by_name[a][0]["episodes"]}
         rb = {e["seed"]: e["reward"] for e in by_name[b][0]["episodes"]}
-        common = sorted(set(ra) & set(rb))
-        if len(common) != len(seeds[a]) or len(common) != len(seeds[b]):
-            sys.exit(f"report.py: --pair {p}: the arms did not run the same seeds")
+        common = sorted(set(ra) & set(rb))  # an arm cut short pairs on the seeds both ran
+        if not common:
+            sys.exit(f"report.py: --pair {p}: the arms share no seed")
         mean, half = ci([ra[s] - rb[s] for s in common])
         sig = "-" if half is None else ("yes" if abs(mean) > half else "no")
         out["pairs"].append({"a": a, "b": b, "pairs": len(common), "mean_diff": mean, "ci95": half})
