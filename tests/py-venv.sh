@@ -4,7 +4,7 @@
 # (benches/compare) and the distillation loop with LLaMA-Factory (tests/distill-smoke.sh,
 # benches/distill.sh: llamafactory-cli, transformers' GGUF loader via gguf) share, and prints its
 # path on stdout. It lives under ~/.cache/rally-py/ keyed by the versions, so a machine that
-# keeps it builds it once (~2.5 min from PyPI, ~7 GB). torch comes from PyPI, which also pulls its
+# keeps it builds it once (2.5-8 min from PyPI, ~7 GB). torch comes from PyPI, which also pulls its
 # CUDA runtime wheels (~3 GB; installed, never used on this CPU machine).
 set -euo pipefail
 
@@ -17,7 +17,7 @@ GYMNASIUM_VERSION="1.1.1"   # the version ray[rllib] 2.52.1 pins
 NUMPY_VERSION="2.2.6"
 PYTEST_VERSION="8.4.2"
 # LLaMA-Factory and the stack under it (llamafactory 0.9.5 caps each at these versions; pinned so
-# a rebuild trains the same way). gguf: transformers' GGUF loader and benches/distill/hf_to_gguf.py.
+# a rebuild trains the same way). gguf: transformers' GGUF loader (benches/distill/gguf_to_hf.py).
 LLAMAFACTORY_VERSION="0.9.5"
 TRANSFORMERS_VERSION="5.6.0"
 PEFT_VERSION="0.18.1"
