@@ -102,7 +102,6 @@ def main():
     args = ap.parse_args()
     arms = [load(a) for a in args.arm]
     by_name = {name: (results, llm) for name, results, llm in arms}
-    seeds = {name: [e["seed"] for e in r["episodes"]] for name, r, _ in arms}
     out = {"arms": {}, "pairs": []}
     lines = ["| arm | episodes | return (mean ± 95% CI) | stage-1 legal | stage-2 legal | stage-1 = teacher | "
              "stage-2 = teacher | AIT / call (s) | AIT / round (s) | tokens / call | model MB | RSS growth MB |",
