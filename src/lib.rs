@@ -1,6 +1,6 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
-//! Modules are ranked; a module only uses modules of lower rank (see DESIGN.md):
+//! Modules are ranked; a module only uses modules of lower rank (see docs/architecture.md, "Module ranks"):
 //! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `decision` -> `llm`/`nn` ->
 //! `policy`/`record` -> `sft` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.

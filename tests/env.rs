@@ -4,7 +4,8 @@
 use rally::config::Config;
 use rally::control::ideal_shape;
 use rally::env::{
-    EnvConfig, EpisodeReturn, IdlePursuer, Navigation, StepOutcome, SwarmEnv, collision_penalty,
+    AgentSum, DangerTime, EnemyForm, EnvConfig, EpisodeReturn, IdlePursuer, Navigation, StepOutcome,
+    SwarmEnv, collision_penalty,
 };
 use rally::math::{Vec2, vec2};
 use rally::policy::{Decision, make_policy, make_pursuer};
@@ -269,7 +270,10 @@ fn the_episode_return_is_the_per_step_sum_over_the_decision_interval() {
 #[test]
 fn reward_components_match_hand_computed_values() {
     // Three agents on the triangle around the first target, a fourth far away heading for it too.
-    let mut env = SwarmEnv::new(quiet(4), 3);
+    // Navigation to the own goal first (the default is every agent to every target, below).
+    let mut own = quiet(4);
+    own.reward.navigation = Navigation::OwnGoal;
+    let mut env = SwarmEnv::new(own, 3);
     let goal = active_goal(&env, 0);
     let centre = env.goal_points()[goal];
     form(&mut env, goal, 3);
@@ -294,23 +298,33 @@ fn reward_components_match_hand_computed_values() {
     let w = &env.config().reward.weights;
     assert!((out.reward - (-w.navigation * t.navigation + w.completion * 3.0)).abs() < 1e-9);
     // N over every active target (CIHRL Eq. 16) on the same scene: every agent's urgency-weighted
-    // distance to both targets, on the post-step positions (where the terms are scored).
-    let mut cfg = env.config().clone();
-    cfg.reward.navigation = Navigation::AllTargets;
-    let mut all = SwarmEnv::new(cfg, 3);
-    all.set_goals(env.goals());
-    for (i, q) in env.world().positions().iter().enumerate() {
-        all.place_agent(i, *q, Vec2::zeros());
+    // distance to both targets, on the post-step positions (where the terms are scored); summed
+    // over the targets, or their mean (the default: the sum / 2 for the 2 active targets).
+    for (nav, per) in [(Navigation::AllTargets, 1.0), (Navigation::AllTargetsMean, 2.0)] {
+        let mut cfg = env.config().clone();
+        cfg.reward.navigation = nav;
+        let mut all = SwarmEnv::new(cfg, 3);
+        all.set_goals(env.goals());
+        for (i, q) in env.world().positions().iter().enumerate() {
+            all.place_agent(i, *q, Vec2::zeros());
+        }
+        let targets = all.world().targets().active().to_vec();
+        assert_eq!(targets.len(), 2);
+        let out = all.step(&mut IdlePursuer);
+        let want: f64 = all
+            .world()
+            .positions()
+            .iter()
+            .map(|q| targets.iter().map(|t| t.urgency * (q - t.position).norm()).sum::<f64>())
+            .sum::<f64>()
+            / per;
+        assert!(
+            (out.terms.navigation - want).abs() < 1e-9,
+            "{nav:?}: N = {}, want {want}",
+            out.terms.navigation
+        );
     }
-    let targets = all.world().targets().active().to_vec();
-    let out = all.step(&mut IdlePursuer);
-    let want: f64 = all
-        .world()
-        .positions()
-        .iter()
-        .map(|q| targets.iter().map(|t| t.urgency * (q - t.position).norm()).sum::<f64>())
-        .sum();
-    assert!((out.terms.navigation - want).abs() < 1e-9, "N = {}, want {want}", out.terms.navigation);
+    assert_eq!(quiet(1).reward.navigation, Navigation::AllTargetsMean);
 }
 
 #[test]
@@ -328,16 +342,35 @@ fn enemy_and_collision_terms_on_a_hand_built_scene() {
     // The pursuer (not moving) 1.5 m right of the top vertex: E = 2 - 1.5 for it, and the others
     // are farther than 2 m.
     let pe = p[0] + vec2(1.5, 0.0);
+    let mut depth = env.config().clone();
     env.place_pursuer(pe, Vec2::zeros());
     let out = env.step(&mut IdlePursuer);
+    // The default reading of Eq. 20: the share of the 3 agents within 2 m.
+    let under = p.iter().filter(|q| (*q - pe).norm() < 2.0).count();
+    assert!(under >= 1);
+    assert!((out.terms.enemy - under as f64 / 3.0).abs() < 1e-12, "E = {}", out.terms.enemy);
+    // The depth reading, summed over the agents, on the same scene.
+    depth.reward.enemy_form = EnemyForm::Depth;
+    depth.reward.enemy_agents = AgentSum::Sum;
+    let mut d = SwarmEnv::new(depth, 1);
+    form(&mut d, left, 3);
+    d.place_pursuer(pe, Vec2::zeros());
     let want_e: f64 = p.iter().map(|q| (2.0 - (q - pe).norm()).max(0.0)).sum();
-    assert!((out.terms.enemy - want_e).abs() < 1e-9);
+    assert!((d.step(&mut IdlePursuer).terms.enemy - want_e).abs() < 1e-9);
     assert!(want_e >= 0.5 - 1e-12);
     assert!((out.terms.collision - collision_penalty(gap)).abs() < 1e-9);
     assert!((collision_penalty(gap) - (8.0 * (0.5 - gap) + 1.0)).abs() < 1e-12);
-    // Time under threat: agents within 2 m for one step of 0.1 s.
-    let under = p.iter().filter(|q| (*q - pe).norm() < 2.0).count();
+    // Time under threat: agents within 2 m for one step of 0.1 s; CIHRL's E the swarm's total by
+    // default, per UAV (/ 3) when asked.
     assert!((env.info().threat_time - under as f64 * 0.1).abs() < 1e-12);
+    assert_eq!(env.info().danger_time, Some(env.info().threat_time));
+    let mut per = env.config().clone();
+    per.reward.danger_time = DangerTime::PerUav;
+    let mut e = SwarmEnv::new(per, 1);
+    form(&mut e, left, 3);
+    e.place_pursuer(pe, Vec2::zeros());
+    e.step(&mut IdlePursuer);
+    assert!((e.info().danger_time.unwrap() - under as f64 * 0.1 / 3.0).abs() < 1e-12);
 }
 
 #[test]

@@ -362,3 +362,125 @@ fn a_bad_train_value_or_episodes_for_a_training_sweep_is_one_line_and_exit_2() {
     assert_eq!(out.status.code(), Some(2), "{}", streams(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("train_seeds"), "{}", streams(&out));
 }
+
+const MAPPO_SWEEP: &str = r#"
+name = "table"
+train = "mappo"
+train_seeds = 2
+train_seed = 3
+episodes = 2
+seed = 500
+baseline = "plain"
+metrics = ["reward", "r_enemy", "danger_time"]
+set = ["episode.steps=40", "episode.decision_interval=10", "uav.count=4", "mappo.updates=2", "mappo.episodes_per_update=2", "mappo.test_interval=1", "mappo.test_episodes=1", "mappo.epochs=1", "mappo.jobs=1", "obstacles.density=0.0"]
+eval_set = ["obstacles.density=0.03"]
+
+[[arms]]
+name = "plain"
+set = ['mappo.method="mappo"']
+reference = { reward = -10.0 }
+
+[[arms]]
+name = "consensus"
+set = ['mappo.method="cihrl-consensus"']
+"#;
+
+#[test]
+fn a_mappo_sweep_trains_as_train_mappo_does_evaluates_on_shared_seeds_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("t.toml"), MAPPO_SWEEP).unwrap();
+    let out = rally(dir.path(), &["experiment", "t.toml", "--out", "run", "--jobs", "2", "-q"]);
+    assert!(out.status.success(), "{}", streams(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("4 training runs run"), "{}", streams(&out));
+    let run = dir.path().join("run");
+    let results = json(&run.join("results.json"));
+    for a in results["arms"].as_array().unwrap() {
+        assert_eq!(a["seeds"], serde_json::json!([3, 4]), "run k trains with train_seed + k");
+    }
+    assert_eq!(results["references"][0]["published"], -10.0);
+
+    // Run 1 of `plain` is `rally train-mappo` with the same keys and seed 4 on one thread, bit for
+    // bit (the sweep ran two trainings at a time, each on one thread).
+    let keys = [
+        "episode.steps=40",
+        "episode.decision_interval=10",
+        "uav.count=4",
+        "mappo.episodes_per_update=2",
+        "mappo.test_interval=1",
+        "mappo.test_episodes=1",
+        "mappo.epochs=1",
+        "mappo.jobs=1",
+        "obstacles.density=0.0",
+    ];
+    let flags = |keys: &[&str]| -> Vec<String> {
+        keys.iter().flat_map(|s| ["--set".to_string(), s.to_string()]).collect()
+    };
+    let sets = flags(&keys);
+    let mut args: Vec<&str> = vec![
+        "train-mappo",
+        "--method",
+        "mappo",
+        "--updates",
+        "2",
+        "--seed",
+        "4",
+        "--out",
+        "alone",
+        "--quiet",
+    ];
+    args.extend(sets.iter().map(String::as_str));
+    let alone = crate::support::command(dir.path(), &args).env("RAYON_NUM_THREADS", "1").output().unwrap();
+    assert!(alone.status.success(), "{}", streams(&alone));
+    let ckpt = fs::read(run.join("plain/train-1/mappo.safetensors")).unwrap();
+    assert_eq!(ckpt, fs::read(dir.path().join("alone/mappo.safetensors")).unwrap());
+
+    // Its evaluation is `rally eval` of that network on seeds 500, 501 at the eval_set density.
+    let mut args: Vec<&str> = vec![
+        "eval",
+        "--policy",
+        "mappo",
+        "--episodes",
+        "2",
+        "--seed",
+        "500",
+        "--out",
+        "ev",
+        "--quiet",
+        "--set",
+        "policy.mappo_checkpoint=\"alone/mappo.safetensors\"",
+        "--set",
+        "obstacles.density=0.03",
+    ];
+    let eval_sets = flags(&keys[..keys.len() - 1]);
+    args.extend(eval_sets.iter().map(String::as_str));
+    let ev = rally(dir.path(), &args);
+    assert!(ev.status.success(), "{}", streams(&ev));
+    let eval = json(&dir.path().join("ev/results.json"));
+    let stored = json(&run.join("plain/train-1/eval.json"));
+    let episodes = stored["episodes"].as_array().unwrap();
+    assert_eq!(episodes.iter().map(|e| e["seed"].as_u64().unwrap()).collect::<Vec<_>>(), [500, 501]);
+    for (k, e) in episodes.iter().enumerate() {
+        assert_eq!(e["metrics"]["reward"], eval["episodes"][k]["reward"], "episode {k}");
+    }
+    let mean = (episodes[0]["metrics"]["reward"].as_f64().unwrap()
+        + episodes[1]["metrics"]["reward"].as_f64().unwrap())
+        / 2.0;
+    let plain = &results["arms"][0]["values"]["reward"];
+    assert!((plain[1].as_f64().unwrap() - mean).abs() < 1e-9 * mean.abs().max(1.0), "{plain}");
+
+    // Again: nothing trains or evaluates; the report is the same.
+    let again = rally(dir.path(), &["experiment", "t.toml", "--out", "run", "-q"]);
+    assert!(again.status.success(), "{}", streams(&again));
+    assert!(
+        String::from_utf8_lossy(&again.stdout)
+            .contains("0 training runs run (0 continued from a checkpoint), 4 resumed"),
+        "{}",
+        streams(&again)
+    );
+    assert_eq!(json(&run.join("results.json")), results);
+    // More evaluation episodes re-evaluate without training again.
+    let more = rally(dir.path(), &["experiment", "t.toml", "--out", "run", "--episodes", "3", "-q"]);
+    assert!(more.status.success(), "{}", streams(&more));
+    assert_eq!(fs::read(run.join("plain/train-1/mappo.safetensors")).unwrap(), ckpt);
+    assert_eq!(json(&run.join("plain/train-1/eval.json"))["episodes"].as_array().unwrap().len(), 3);
+}

@@ -8,6 +8,7 @@ mod env;
 mod experiment;
 mod first_hour;
 mod gym;
+mod lazy;
 mod llm;
 mod llm_cli;
 #[cfg(feature = "local-llm")]

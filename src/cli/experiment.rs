@@ -10,7 +10,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 
 use crate::config::Sugar;
-use crate::runner::experiment::{CliLayers, ExperimentOptions, ExperimentSpec, run_experiment};
+use crate::runner::experiment::{CliLayers, ExperimentOptions, ExperimentSpec, TrainKind, run_experiment};
 use crate::runner::{RunDir, Shard};
 
 use super::LlmArgs;
@@ -65,7 +65,7 @@ fn parse_shard(s: &str) -> Result<Shard, String> {
 /// Runs `rally experiment`.
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let spec = ExperimentSpec::load(&args.file)?;
-    if spec.train.is_some() && args.episodes.is_some() {
+    if spec.train.is_some_and(|t| t != TrainKind::Mappo) && args.episodes.is_some() {
         bail!(
             "--episodes counts evaluation episodes; {} is a training sweep (its `train_seeds` sets the runs per arm)",
             args.file.display()

@@ -35,7 +35,7 @@ pub(crate) const QUAD_X: [(Real, Real, Real); 4] =
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct QuadrotorConfig {
-    /// Mass, in kg. Default 1.5 (DESIGN.md; Iris).
+    /// Mass, in kg. Default 1.5 (Iris; docs/architecture.md, "Configuration").
     pub mass: Real,
     /// Principal moments of inertia (roll, pitch, yaw), in kg m^2. Default Iris
     /// `[0.029125, 0.029125, 0.055225]`.

@@ -52,11 +52,45 @@ impl Default for RewardWeights {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Navigation {
-    /// CIHRL Eq. 16: N = sum_i sum_{T active} kappa_T |p_i - p_T|, every agent to every active target.
+    /// CIHRL Eq. 16 read as a double sum: N = sum_i sum_{T active} kappa_T |p_i - p_T|, every
+    /// agent to every active target.
     AllTargets,
+    /// CIHRL Eq. 16 read with its target sum averaged: N = sum_i (1/|T|) sum_{T active} kappa_T
+    /// |p_i - p_T|, every agent to the active targets on average.
+    AllTargetsMean,
     /// N = sum_i kappa_{g_i} |p_i - p_{g_i}|, each agent to its own goal (inactive goals weigh
-    /// `inactive_goal_urgency`).
+    /// `inactive_goal_urgency`). A goal near the agent makes it cheap whatever the targets are.
     OwnGoal,
+}
+
+/// What one agent adds to the enemy term E (CIHRL Eq. 20) at distance d from the pursuer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnemyForm {
+    /// max(enemy_radius - d, 0), in m: how deep inside the enemy radius.
+    Depth,
+    /// 1 if d < enemy_radius, else 0: whether it is in danger at all.
+    Indicator,
+}
+
+/// How the agents' shares of a swarm term add up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentSum {
+    /// Summed over the agents.
+    Sum,
+    /// Averaged over the agents (the sum / N).
+    Mean,
+}
+
+/// What the `danger_time` metric (CIHRL's E) reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DangerTime {
+    /// Seconds per UAV within the enemy radius: threat_time / N.
+    PerUav,
+    /// Agent-seconds within the enemy radius summed over the swarm: threat_time itself.
+    SwarmTotal,
 }
 
 /// How the per-step rewards of an episode add up to its return.
@@ -79,8 +113,16 @@ pub struct RewardConfig {
     /// E counts agents closer than this to the pursuer, in m (CIHRL Eq. 20); also the "in danger"
     /// radius of `threat_time`. Default 2.0.
     pub enemy_radius: Real,
-    /// The navigation term. Default `own-goal`, chosen by measurement (README, "The reward
-    /// scale"); `all-targets` is CIHRL Eq. 16.
+    /// What an agent inside the enemy radius adds to E. Default `indicator` (chosen against
+    /// CIHRL's Table IV: docs/fidelity.md, "The calibration").
+    pub enemy_form: EnemyForm,
+    /// How E adds the agents up. Default `mean`.
+    pub enemy_agents: AgentSum,
+    /// What `danger_time` reports. Default `swarm-total` (CIHRL's Table VI is its Table IV / N in
+    /// every column, E included).
+    pub danger_time: DangerTime,
+    /// The navigation term. Default `all-targets-mean` (chosen against CIHRL's Table IV;
+    /// `own-goal` can be won by choosing a goal near where the agent already is).
     pub navigation: Navigation,
     /// Urgency used by `own-goal` navigation for a goal that is not an active target. Default 1.0
     /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
@@ -98,7 +140,10 @@ impl Default for RewardConfig {
         Self {
             weights: RewardWeights::default(),
             enemy_radius: 2.0,
-            navigation: Navigation::OwnGoal,
+            enemy_form: EnemyForm::Indicator,
+            enemy_agents: AgentSum::Mean,
+            danger_time: DangerTime::SwarmTotal,
+            navigation: Navigation::AllTargetsMean,
             inactive_goal_urgency: 1.0,
             formation_lag: 0.3,
             episode_return: EpisodeReturn::WindowMean,

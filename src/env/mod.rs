@@ -10,12 +10,15 @@ mod pursuer;
 mod reward;
 mod swarm_env;
 
-pub use config::{EnvConfig, EpisodeConfig, EpisodeReturn, Navigation, RewardConfig, RewardWeights};
+pub use config::{
+    AgentSum, DangerTime, EnemyForm, EnvConfig, EpisodeConfig, EpisodeReturn, Navigation, RewardConfig,
+    RewardWeights,
+};
 pub use episode_return::ReturnAccumulator;
 pub use observation::{EpisodeInfo, Observation, PursuerSighting};
 pub use pursuer::{GreedyPursuer, IdlePursuer, PursuerPolicy, PursuerView};
 pub use reward::{
-    RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, lagged_formation,
-    navigation_all_targets, navigation_own_goal,
+    RewardTerms, collision_penalty, collision_term, completion_term, enemy_term, enemy_term_of,
+    lagged_formation, navigation_all_targets, navigation_all_targets_mean, navigation_own_goal,
 };
 pub use swarm_env::{StepOutcome, SwarmEnv};

@@ -62,6 +62,10 @@ pub struct EpisodeInfo {
     pub low_level: LowLevelMetrics,
     /// Agent-seconds spent within the pursuer's enemy radius (in danger), in s.
     pub threat_time: Real,
+    /// CIHRL's E, in s, as `reward.danger_time` defines it (per UAV or the swarm's total);
+    /// `None` in files written before it was kept (they meant threat_time / N).
+    #[serde(default)]
+    pub danger_time: Option<Real>,
     /// Agent-seconds spent in a stable formation (a group of >= `targets.min_members` whose
     /// Hausdorff error is below `targets.max_formation_error`), in s.
     #[serde(default)]

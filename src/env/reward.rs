@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::math::{Real, Vec2};
 use crate::world::Target;
 
-use super::config::RewardWeights;
+use super::config::{AgentSum, EnemyForm, RewardWeights};
 
 /// The five reward components of one step (or their sums over an episode).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -73,6 +73,15 @@ pub fn navigation_all_targets(positions: &[Vec2], targets: &[Target]) -> Real {
     positions.iter().map(|p| targets.iter().map(|t| t.urgency * (p - t.position).norm()).sum::<Real>()).sum()
 }
 
+/// N of CIHRL Eq. 16 with the target sum averaged: sum_i (1/|T|) sum_T kappa_T |p_i - p_T| over
+/// the active targets, in m (0 without an active target).
+pub fn navigation_all_targets_mean(positions: &[Vec2], targets: &[Target]) -> Real {
+    match targets.len() {
+        0 => 0.0,
+        n => navigation_all_targets(positions, targets) / n as Real,
+    }
+}
+
 /// N to the own goal: sum_i kappa_{g_i} |p_i - p_{g_i}|, in m, where `urgency[i]` is kappa of
 /// agent i's goal.
 pub fn navigation_own_goal(positions: &[Vec2], goal_points: &[Vec2], urgency: &[Real]) -> Real {
@@ -85,9 +94,33 @@ pub fn lagged_formation(hausdorff_sum: Real, previous: Real, lag: Real) -> Real 
     hausdorff_sum - lag * previous
 }
 
-/// E = sum_i max(radius - |p_i - p_e|, 0).
+/// E = sum_i max(radius - |p_i - p_e|, 0): [`enemy_term_of`] with depth, summed.
 pub fn enemy_term(positions: &[Vec2], pursuer: Vec2, radius: Real) -> Real {
-    positions.iter().map(|p| (radius - (p - pursuer).norm()).max(0.0)).sum()
+    enemy_term_of(positions, pursuer, radius, EnemyForm::Depth, AgentSum::Sum)
+}
+
+/// E of CIHRL Eq. 20 in any of its readings: each agent's share is its depth inside the enemy
+/// radius, max(radius - |p_i - p_e|, 0) in m, or the indicator [|p_i - p_e| < radius]; the shares
+/// are summed or averaged over the agents (0 for no agent).
+pub fn enemy_term_of(
+    positions: &[Vec2],
+    pursuer: Vec2,
+    radius: Real,
+    form: EnemyForm,
+    agents: AgentSum,
+) -> Real {
+    let share = |p: &Vec2| {
+        let d = (p - pursuer).norm();
+        match form {
+            EnemyForm::Depth => (radius - d).max(0.0),
+            EnemyForm::Indicator => Real::from(u8::from(d < radius)),
+        }
+    };
+    let sum: Real = positions.iter().map(share).sum();
+    match agents {
+        AgentSum::Sum => sum,
+        AgentSum::Mean => sum / positions.len().max(1) as Real,
+    }
 }
 
 /// The collision penalty of one agent whose closest obstacle, agent or wall is `d` m away
@@ -148,6 +181,31 @@ mod tests {
             Target { goal: 1, position: vec2(3.0, 0.0), urgency: 1.0 },
         ];
         assert!((navigation_all_targets(&p, &t) - 9.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn every_reading_of_eq_16_and_eq_20_by_hand() {
+        // Agents 0.5 m and 1.5 m from the pursuer, a third 3 m away (outside the 2 m radius).
+        let p = [vec2(0.5, 0.0), vec2(-1.5, 0.0), vec2(0.0, 3.0)];
+        let e = vec2(0.0, 0.0);
+        let of = |f, a| enemy_term_of(&p, e, 2.0, f, a);
+        assert!((of(EnemyForm::Depth, AgentSum::Sum) - 2.0).abs() < 1e-12); // 1.5 + 0.5
+        assert!((of(EnemyForm::Depth, AgentSum::Mean) - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(of(EnemyForm::Indicator, AgentSum::Sum), 2.0);
+        assert!((of(EnemyForm::Indicator, AgentSum::Mean) - 2.0 / 3.0).abs() < 1e-12);
+        // Exactly on the radius is outside (d < radius), for both forms.
+        assert_eq!(enemy_term_of(&[vec2(2.0, 0.0)], e, 2.0, EnemyForm::Indicator, AgentSum::Sum), 0.0);
+        assert_eq!(enemy_term_of(&[], e, 2.0, EnemyForm::Indicator, AgentSum::Mean), 0.0);
+        // Targets (0, 0) at urgency 0.5 and (3, 0) at 1; one agent at (3, 4): 0.5 x 5 + 1 x 4 =
+        // 6.5 summed over the targets, 3.25 as their mean.
+        let t = [
+            Target { goal: 0, position: vec2(0.0, 0.0), urgency: 0.5 },
+            Target { goal: 1, position: vec2(3.0, 0.0), urgency: 1.0 },
+        ];
+        let a = [vec2(3.0, 4.0)];
+        assert!((navigation_all_targets(&a, &t) - 6.5).abs() < 1e-12);
+        assert!((navigation_all_targets_mean(&a, &t) - 3.25).abs() < 1e-12);
+        assert_eq!(navigation_all_targets_mean(&a, &[]), 0.0);
     }
 
     #[test]

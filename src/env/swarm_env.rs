@@ -12,12 +12,12 @@ use crate::math::{Real, Vec2, centroid, hausdorff};
 use crate::world::{BodyKind, CoverRule, DecayPer, GoalId, PursuerKind, World};
 
 use super::config::EnvConfig;
-use super::config::Navigation;
+use super::config::{DangerTime, Navigation};
 use super::observation::{EpisodeInfo, Observation, PursuerSighting};
 use super::pursuer::{PursuerPolicy, PursuerView};
 use super::reward::{
-    RewardTerms, collision_term, completion_term, enemy_term, lagged_formation, navigation_all_targets,
-    navigation_own_goal,
+    RewardTerms, collision_term, completion_term, enemy_term_of, lagged_formation, navigation_all_targets,
+    navigation_all_targets_mean, navigation_own_goal,
 };
 
 /// What one step returns.
@@ -468,6 +468,7 @@ impl SwarmEnv {
         // Navigation (Eq. 16): every agent to every active target, or each to its own goal.
         terms.navigation = match self.cfg.reward.navigation {
             Navigation::AllTargets => navigation_all_targets(positions, active),
+            Navigation::AllTargetsMean => navigation_all_targets_mean(positions, active),
             Navigation::OwnGoal => {
                 let grid = self.world.targets().grid();
                 self.goal_points.clear();
@@ -482,10 +483,16 @@ impl SwarmEnv {
 
         // Enemy interference and threat time.
         let pe = self.world.pursuer_position();
-        let er = self.cfg.reward.enemy_radius;
-        terms.enemy = enemy_term(positions, pe, er);
+        let rc = &self.cfg.reward;
+        let er = rc.enemy_radius;
+        terms.enemy = enemy_term_of(positions, pe, er, rc.enemy_form, rc.enemy_agents);
         let threatened = positions.iter().filter(|p| (*p - pe).norm() < er).count();
         self.info.threat_time += threatened as Real * self.cfg.episode.dt;
+        let per = match rc.danger_time {
+            DangerTime::PerUav => positions.len().max(1) as Real,
+            DangerTime::SwarmTotal => 1.0,
+        };
+        *self.info.danger_time.get_or_insert(0.0) += threatened as Real * self.cfg.episode.dt / per;
 
         // Collision penalty on the closest obstacle, wall or agent, surface to surface.
         self.clearances.clear();

@@ -26,6 +26,10 @@ pub enum PolicyKind {
     Mappo,
     /// CIHRL's method: MAPPO with learned consensus messages pooled from the neighbours.
     CihrlConsensus,
+    /// A lazy baseline: every agent to the grid point nearest its first position, for good.
+    NearestGrid,
+    /// A lazy baseline: every agent to the grid point farthest from the pursuer, targets ignored.
+    Flee,
 }
 
 /// Where the role seam of `rally` and `one-stage` takes its roles from.
@@ -68,6 +72,8 @@ impl PolicyKind {
             PolicyKind::Cihrl => "cihrl",
             PolicyKind::Mappo => "mappo",
             PolicyKind::CihrlConsensus => "cihrl-consensus",
+            PolicyKind::NearestGrid => "nearest-grid",
+            PolicyKind::Flee => "flee",
         }
     }
 
@@ -75,7 +81,12 @@ impl PolicyKind {
     pub fn uses_llm(self) -> bool {
         !matches!(
             self,
-            PolicyKind::Rules | PolicyKind::Cihrl | PolicyKind::Mappo | PolicyKind::CihrlConsensus
+            PolicyKind::Rules
+                | PolicyKind::Cihrl
+                | PolicyKind::Mappo
+                | PolicyKind::CihrlConsensus
+                | PolicyKind::NearestGrid
+                | PolicyKind::Flee
         )
     }
 

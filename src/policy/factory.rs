@@ -18,6 +18,7 @@ use crate::world::{PursuerConfig, PursuerKind};
 
 use super::checkpoint::{PolicyError, load_agent_net, run_scale};
 use super::cihrl::CihrlPolicy;
+use super::lazy::{FleePolicy, NearestGridPolicy};
 use super::llm_policy::LlmPolicy;
 use super::mappo::MappoPolicy;
 use super::mappo_net::{MappoMethod, MappoNet, load_mappo, mappo_from_parts};
@@ -137,6 +138,11 @@ impl PolicyFactory {
         let scale = run_scale(&self.env);
         if let Some(net) = &self.mappo {
             return Box::new(MappoPolicy::new(net.clone(), scale));
+        }
+        match self.cfg.kind {
+            PolicyKind::NearestGrid => return Box::new(NearestGridPolicy::default()),
+            PolicyKind::Flee => return Box::new(FleePolicy),
+            _ => {}
         }
         match (&self.service, &self.net) {
             (_, Some(net)) if self.cfg.kind == PolicyKind::Cihrl => {

@@ -358,7 +358,9 @@ impl HighLevelPolicy for LlmPolicy {
             | PolicyKind::Rules
             | PolicyKind::Cihrl
             | PolicyKind::Mappo
-            | PolicyKind::CihrlConsensus => self.rally(ctx),
+            | PolicyKind::CihrlConsensus
+            | PolicyKind::NearestGrid
+            | PolicyKind::Flee => self.rally(ctx),
         };
         self.stats.rounds_ms.push(start.elapsed().as_secs_f64() * 1e3);
         decisions

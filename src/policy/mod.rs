@@ -5,12 +5,15 @@
 //! policies `rally`, `one-stage`, `ditto` and `conavgpt` ([`LlmPolicy`]) ask the `[llm]` backend,
 //! which is the rules reasoner by default, so they too run offline unless told otherwise; the
 //! learned goal policies without an LLM are `cihrl` ([`CihrlPolicy`], a Q-network) and `mappo` /
-//! `cihrl-consensus` ([`MappoPolicy`], MAPPO actors, the latter with consensus messages).
+//! `cihrl-consensus` ([`MappoPolicy`], MAPPO actors, the latter with consensus messages); and two
+//! policies that do not try, `nearest-grid` and `flee` ([`NearestGridPolicy`], [`FleePolicy`]),
+//! the baselines a reward must not pay.
 
 mod checkpoint;
 mod cihrl;
 mod config;
 mod factory;
+mod lazy;
 mod llm_policy;
 mod mappo;
 mod mappo_net;
@@ -27,6 +30,7 @@ pub use checkpoint::{
 pub use cihrl::CihrlPolicy;
 pub use config::{PolicyConfig, PolicyKind, RoleSource};
 pub use factory::{PolicyFactory, PursuerFactory, task_facts};
+pub use lazy::{FleePolicy, NearestGridPolicy};
 pub use llm_policy::LlmPolicy;
 pub use mappo::{MappoPolicy, MappoStep, log_prob_of, reach_matrix, sample};
 pub use mappo_net::{MappoHeader, MappoMethod, MappoNet, load_mappo, mappo_from_parts};

@@ -40,7 +40,10 @@ pub const METRICS: &[(&str, &str)] = &[
     ("min_obstacle_gap", "smallest UAV-obstacle free distance, in m"),
     ("min_wall_gap", "smallest UAV-wall free distance, in m"),
     ("threat_time", "agent-seconds within the pursuer's enemy radius, summed over the UAVs, in s"),
-    ("danger_time", "seconds per UAV within the pursuer's enemy radius, threat_time / N (CIHRL's E), in s"),
+    (
+        "danger_time",
+        "CIHRL's E: time within the pursuer's enemy radius as reward.danger_time says, the swarm's total (= threat_time, the default) or per UAV (threat_time / N), in s",
+    ),
     (
         "formation_time",
         "seconds per UAV in a stable formation (>= C_min members, Hausdorff error < 1 m), in s",
@@ -114,7 +117,7 @@ pub fn metric_values(r: &EpisodeResult) -> [f64; METRICS.len()] {
         r.info.min_obstacle_gap,
         r.info.min_wall_gap,
         r.info.threat_time,
-        r.info.threat_time / n,
+        r.info.danger_time.unwrap_or(r.info.threat_time / n),
         r.info.formation_time / n,
         r.info.collided_uavs as f64 / n,
         r.goal_changes as f64,

@@ -1,7 +1,7 @@
 //! Parameters of the DS-CEFC world: arena, bodies, obstacles, targets, sensors and communication.
 //!
-//! Every default here is the value fixed in DESIGN.md, and `configs/default.toml` repeats them
-//! (a test asserts the two agree).
+//! Every default here is the value of record (docs/architecture.md, "Configuration"), and
+//! `configs/default.toml` repeats them (a test asserts the two agree).
 
 use serde::{Deserialize, Serialize};
 

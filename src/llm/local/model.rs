@@ -2,7 +2,8 @@
 //! source): the model, one context whose KV cache holds a stream of `llm.local.context` cells per
 //! sequence (so a sequence attends to its own cells only, whatever else the batch holds), one token
 //! batch, and the vocabulary as [`TokenTable`] bytes. Everything here is used from the engine's own
-//! thread (`worker.rs`): a llama.cpp context borrows its model and may not be shared. The only
+//! thread (`serve` in `engine.rs`, which `LocalEngine::load` starts and which drives the
+//! `Runner` of `batch.rs`): a llama.cpp context borrows its model and may not be shared. The only
 //! file naming `llama_cpp_2`.
 
 use std::io::Read;

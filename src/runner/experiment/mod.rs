@@ -7,15 +7,19 @@
 //! - `report`: the statistics and the markdown;
 //! - `train`: training sweeps (`train = "rmix"`): (arm, run) pairs of `train_q`, their learning
 //!   summaries;
-//! - `learning`: their mean learning curves, figures and tables.
+//! - `learning`: their mean learning curves, figures and tables;
+//! - `mappo_sweep`: MAPPO training sweeps (`train = "mappo"`): (arm, run) pairs of `train_mappo`,
+//!   each evaluated on the sweep's seeds.
 
 mod learning;
+mod mappo_sweep;
 mod report;
 mod run;
 mod spec;
 mod train;
 
 pub use learning::{LearningCurve, LearningPoint, learning_x};
+pub use mappo_sweep::MappoEval;
 pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff, quantile};
 pub use run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, pair_path, run_experiment};
 pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, TrainKind, config_number};

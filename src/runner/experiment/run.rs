@@ -22,7 +22,7 @@ use crate::runner::stats::metric_values;
 use crate::runner::{METRICS, Shard, results_hash, to_json};
 
 use super::report::ExperimentReport;
-use super::spec::{Arm, ExperimentSpec, FigureKind, config_number};
+use super::spec::{Arm, ExperimentSpec, FigureKind, TrainKind, config_number};
 
 /// How to run a sweep (nothing here changes its results).
 #[derive(Clone, Debug, Default)]
@@ -102,8 +102,10 @@ pub fn run_experiment(
     arms: &[Arm],
     opts: &ExperimentOptions,
 ) -> anyhow::Result<ExperimentRun> {
-    if spec.train.is_some() {
-        return super::train::run_train_sweep(spec, arms, opts);
+    match spec.train {
+        Some(TrainKind::Mappo) => return super::mappo_sweep::run_mappo_sweep(spec, arms, opts),
+        Some(_) => return super::train::run_train_sweep(spec, arms, opts),
+        None => {}
     }
     let out = &opts.out;
     std::fs::create_dir_all(out.join("arms")).with_context(|| format!("cannot create {}", out.display()))?;

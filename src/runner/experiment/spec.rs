@@ -40,8 +40,9 @@
 //! ```
 //!
 //! An arm's layers, later wins: defaults <- its scenario <- the experiment's `config` files <- the
-//! arm's `config` files <- the experiment's `set` <- the arm's sugar and `set` <- the command
-//! line's `--config`, `--set` and LLM flags.
+//! arm's `config` files <- the command line's `--config` files <- the experiment's `set` <- the
+//! arm's sugar and `set` <- (`eval_set`, for the evaluation of a MAPPO sweep) <- the command
+//! line's `--set` and LLM flags (every file comes before every `set`).
 
 use std::path::{Path, PathBuf};
 
@@ -115,6 +116,9 @@ pub enum TrainKind {
     Rmix,
     /// `rally train-cihrl`: the CIHRL goal network, keys in `[cihrl]`.
     Cihrl,
+    /// `rally train-mappo`: a MAPPO goal policy (`mappo.method`), keys in `[mappo]`; each run is
+    /// then evaluated on the sweep's `episodes`.
+    Mappo,
 }
 
 impl TrainKind {
@@ -122,7 +126,7 @@ impl TrainKind {
     pub fn action_kind(self) -> ActionKind {
         match self {
             TrainKind::Rmix => ActionKind::Roles,
-            TrainKind::Cihrl => ActionKind::Goals,
+            TrainKind::Cihrl | TrainKind::Mappo => ActionKind::Goals,
         }
     }
 
@@ -131,6 +135,7 @@ impl TrainKind {
         match self {
             TrainKind::Rmix => "rmix",
             TrainKind::Cihrl => "cihrl",
+            TrainKind::Mappo => "mappo",
         }
     }
 }
@@ -142,7 +147,8 @@ impl TryFrom<String> for TrainKind {
         match s.as_str() {
             "rmix" => Ok(TrainKind::Rmix),
             "cihrl" => Ok(TrainKind::Cihrl),
-            _ => Err(format!("train = {s:?}: expected \"rmix\" or \"cihrl\"")),
+            "mappo" => Ok(TrainKind::Mappo),
+            _ => Err(format!("train = {s:?}: expected \"rmix\", \"cihrl\" or \"mappo\"")),
         }
     }
 }
@@ -156,7 +162,8 @@ pub struct ExperimentSpec {
     /// One line on what is measured.
     #[serde(default)]
     pub description: String,
-    /// Episodes per arm. Default 30. Unused by training sweeps.
+    /// Episodes per arm. Default 30. Training sweeps: unused, except by `train = "mappo"`, which
+    /// evaluates every trained network on this many episodes.
     #[serde(default = "default_episodes")]
     pub episodes: usize,
     /// Makes this a training sweep: every arm is a training run config of this trainer.
@@ -166,6 +173,9 @@ pub struct ExperimentSpec {
     /// Base seed shared by every arm. Default 0.
     #[serde(default)]
     pub seed: u64,
+    /// `train = "mappo"` only: run k trains with config seed `train_seed + k` (its evaluation
+    /// still runs the episode seeds `seed`, `seed + 1`, ...). Default: `seed`.
+    pub train_seed: Option<u64>,
     /// The arm others are compared against. Default: the first.
     pub baseline: Option<String>,
     /// Metrics in the report. Default: all of [`METRICS`] ([`TRAIN_METRICS`] for a training sweep).
@@ -177,6 +187,10 @@ pub struct ExperimentSpec {
     /// `key=value` overrides for every arm.
     #[serde(default)]
     pub set: Vec<String>,
+    /// `train = "mappo"` only: `key=value` overrides for the evaluation of the trained networks,
+    /// after the arm's keys (e.g. a test obstacle density other than the training one).
+    #[serde(default)]
+    pub eval_set: Vec<String>,
     /// The arms, in report order.
     pub arms: Vec<ArmSpec>,
     /// The figures.
@@ -209,6 +223,8 @@ pub struct Arm {
     pub name: String,
     /// The resolved config (with `seed` and `eval.episodes` of the experiment).
     pub config: Config,
+    /// `train = "mappo"`: the config its trained networks are evaluated under (`eval_set` on top).
+    pub eval_config: Option<Config>,
 }
 
 impl ExperimentSpec {
@@ -254,6 +270,11 @@ impl ExperimentSpec {
             (Some(_), Some(0)) => bail!("train_seeds is 0: nothing to run"),
             _ => {}
         }
+        if (!spec.eval_set.is_empty() || spec.train_seed.is_some()) && spec.train != Some(TrainKind::Mappo) {
+            bail!(
+                "eval_set and train_seed are for MAPPO training sweeps (`train = \"mappo\"`), which evaluate what they train"
+            );
+        }
         let known = spec.metric_table();
         if spec.metrics.is_empty() {
             spec.metrics = known.iter().map(|(m, _)| m.to_string()).collect();
@@ -261,7 +282,7 @@ impl ExperimentSpec {
         for m in spec.metrics.iter().chain(spec.figures.iter().flat_map(|f| &f.metrics)) {
             if !known.iter().any(|(name, _)| name == m) {
                 let names: Vec<&str> = known.iter().map(|(n, _)| *n).collect();
-                let what = if spec.train.is_some() { "metric of a training sweep" } else { "metric" };
+                let what = if known == TRAIN_METRICS { "metric of a training sweep" } else { "metric" };
                 bail!("unknown {what} `{m}` (known: {})", names.join(", "));
             }
         }
@@ -284,8 +305,12 @@ impl ExperimentSpec {
     }
 
     /// The metrics this sweep can report: [`TRAIN_METRICS`] for a training sweep, else [`METRICS`].
+    /// A MAPPO sweep reports the evaluation of its networks: [`METRICS`].
     pub fn metric_table(&self) -> &'static [(&'static str, &'static str)] {
-        if self.train.is_some() { TRAIN_METRICS } else { METRICS }
+        match self.train {
+            Some(TrainKind::Rmix | TrainKind::Cihrl) => TRAIN_METRICS,
+            Some(TrainKind::Mappo) | None => METRICS,
+        }
     }
 
     /// Training runs per arm (`train_seeds`, default 3).
@@ -331,8 +356,11 @@ impl ExperimentSpec {
                 sets.extend(arm.set.iter().cloned());
                 sets.push(format!("seed={}", seed.unwrap_or(self.seed)));
                 sets.push(format!("eval.episodes={}", episodes.unwrap_or(self.episodes)));
+                let mut eval_sets = sets.clone();
+                eval_sets.extend(self.eval_set.iter().cloned());
                 sets.extend(cli.sets.iter().cloned());
-                let layers = Layers {
+                eval_sets.extend(cli.sets.iter().cloned());
+                let layers = |sets: Vec<String>| Layers {
                     scenario: arm.scenario.clone(),
                     files: self
                         .config
@@ -344,8 +372,15 @@ impl ExperimentSpec {
                     sets,
                     sugar: cli.sugar.clone(),
                 };
-                let config = resolve(&layers).with_context(|| format!("arm `{}`", arm.name))?;
-                Ok(Arm { name: arm.name.clone(), config })
+                let config = resolve(&layers(sets)).with_context(|| format!("arm `{}`", arm.name))?;
+                let eval_config = match self.train {
+                    Some(TrainKind::Mappo) => Some(
+                        resolve(&layers(eval_sets))
+                            .with_context(|| format!("arm `{}`, eval_set", arm.name))?,
+                    ),
+                    _ => None,
+                };
+                Ok(Arm { name: arm.name.clone(), config, eval_config })
             })
             .collect()
     }

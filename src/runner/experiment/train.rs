@@ -92,10 +92,12 @@ pub fn train_metrics(s: &TrainSummary) -> BTreeMap<String, f64> {
     TRAIN_METRICS.iter().map(|(m, _)| m.to_string()).zip(values).collect()
 }
 
+/// The `[rmix]` or `[cihrl]` section a Q training sweep trains with (a MAPPO sweep has none:
+/// its keys are `[mappo]`, run by `mappo_sweep`).
 pub(super) fn trainer(cfg: &Config, kind: TrainKind) -> &RmixConfig {
     match kind {
         TrainKind::Rmix => &cfg.rmix,
-        TrainKind::Cihrl => &cfg.cihrl,
+        TrainKind::Cihrl | TrainKind::Mappo => &cfg.cihrl,
     }
 }
 
@@ -104,7 +106,7 @@ fn run_hash(cfg: &Config, kind: TrainKind) -> String {
     let mut c = cfg.clone();
     match kind {
         TrainKind::Rmix => c.rmix.t_max = 0,
-        TrainKind::Cihrl => c.cihrl.t_max = 0,
+        TrainKind::Cihrl | TrainKind::Mappo => c.cihrl.t_max = 0,
     }
     arm_hash(&c)
 }
@@ -177,7 +179,9 @@ pub(super) fn run_train_sweep(
     arms: &[Arm],
     opts: &ExperimentOptions,
 ) -> anyhow::Result<ExperimentRun> {
-    let Some(kind) = spec.train else { bail!("experiment `{}` is not a training sweep", spec.name) };
+    let Some(kind) = spec.train.filter(|k| *k != TrainKind::Mappo) else {
+        bail!("experiment `{}` is not a Q training sweep", spec.name)
+    };
     let out = &opts.out;
     std::fs::create_dir_all(out.join("arms")).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("experiment.toml"), opts.spec_text.as_bytes())
