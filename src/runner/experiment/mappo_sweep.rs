@@ -18,7 +18,6 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
 use rayon::prelude::*;
@@ -31,8 +30,10 @@ use crate::runner::setup::{RunSetup, thread_pool};
 use crate::runner::stats::metric_values;
 use crate::runner::{METRICS, MappoOptions, MappoSummary, mappo_checkpoint, to_json, train_mappo};
 
-use super::report::ExperimentReport;
-use super::run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, draw_figures, progress_bar};
+use super::run::{
+    ExperimentOptions, ExperimentRun, PairRecord, arm_hash, draw_figures, on_workers, progress_bar,
+    referenced_report, write_report,
+};
 use super::spec::{Arm, ExperimentSpec};
 use super::train::{SweepRunMarker, train_run_dir};
 
@@ -224,44 +225,19 @@ pub(super) fn run_mappo_sweep(
         write_atomic(&path, arm.config.to_toml_string().as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    // Every training first, `--jobs` at a time on plain threads (a rayon worker waiting in
-    // another pool's `install` would steal more jobs meanwhile); then the evaluations.
+    // Every training first, `--jobs` at a time; then the evaluations.
     let pairs: Vec<(usize, usize)> = (0..arms.len()).flat_map(|a| (0..n).map(move |k| (a, k))).collect();
-    let workers = match opts.jobs {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        j => j,
-    };
     let progress = progress_bar(pairs.len() as u64, opts.quiet, "training runs");
-    let (next, failed) = (AtomicUsize::new(0), AtomicBool::new(false));
-    let worker = || {
-        let mut mine = Vec::new();
-        while !failed.load(Ordering::Relaxed) {
-            let Some(&(a, k)) = pairs.get(next.fetch_add(1, Ordering::Relaxed)) else { break };
-            let cfg = run_config(&arms[a], spec.train_seed, k);
-            let result = train_run(out, &arms[a], &cfg, k, &progress, opts.quiet);
-            if result.is_err() {
-                failed.store(true, Ordering::Relaxed);
-            }
-            progress.inc(1);
-            mine.push(((a, k), result));
-        }
-        mine
-    };
-    let trained = std::thread::scope(|scope| -> anyhow::Result<Vec<_>> {
-        let mut handles = Vec::new();
-        for w in 0..workers.clamp(1, pairs.len().max(1)) {
-            let thread = std::thread::Builder::new().name(format!("rally-exp-{w}"));
-            handles.push(thread.spawn_scoped(scope, worker).context("cannot start the experiment threads")?);
-        }
-        Ok(handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-            .collect())
+    let trained = on_workers(opts.jobs, &pairs, |&(a, k)| {
+        let cfg = run_config(&arms[a], spec.train_seed, k);
+        let result = train_run(out, &arms[a], &cfg, k, &progress, opts.quiet);
+        progress.inc(1);
+        result
     })?;
     progress.finish_and_clear();
     let mut now: BTreeMap<(usize, usize), bool> = BTreeMap::new();
-    for (pair, result) in trained {
-        now.insert(pair, result?);
+    for (i, result) in trained {
+        now.insert(pairs[i], result?);
     }
     let pool = thread_pool(opts.jobs, "exp")?;
     let (mut ran, mut resumed) = (0, 0);
@@ -282,13 +258,8 @@ pub(super) fn run_mappo_sweep(
         }
         rows.push((arm.name.clone(), run_hash(&arm.config), arm_rows));
     }
-    let refs: Vec<_> = spec.arms.iter().map(|a| (a.name.clone(), a.reference.clone())).collect();
-    let report = ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows)
-        .with_references(&refs)?;
-    write_atomic(&out.join("results.json"), to_json(&report)?.as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
-    write_atomic(&out.join("report.md"), report.markdown().as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
+    let report = referenced_report(spec, rows)?;
+    write_report(out, &report)?;
     let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
     Ok(ExperimentRun { report, ran, resumed, figures, others: 0, continued: 0, wall_seconds: 0.0 })
 }

@@ -196,15 +196,69 @@ pub fn run_experiment(
             (arm.name.clone(), arm_hash(&arm.config), rows)
         })
         .collect();
-    let refs: Vec<_> = spec.arms.iter().map(|a| (a.name.clone(), a.reference.clone())).collect();
-    let report = ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows)
-        .with_references(&refs)?;
-    write_atomic(&out.join("results.json"), to_json(&report)?.as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
-    write_atomic(&out.join("report.md"), report.markdown().as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
+    let report = referenced_report(spec, rows)?;
+    write_report(out, &report)?;
     let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
     Ok(ExperimentRun { report, ran: count, resumed, figures, others, continued: 0, wall_seconds: 0.0 })
+}
+
+/// The report of `rows` with the arms' published values (`[arms.reference]`).
+pub(super) fn referenced_report(
+    spec: &ExperimentSpec,
+    rows: Vec<super::report::ArmRows>,
+) -> anyhow::Result<ExperimentReport> {
+    let refs: Vec<_> = spec.arms.iter().map(|a| (a.name.clone(), a.reference.clone())).collect();
+    ExperimentReport::build(&spec.name, &spec.description, spec.baseline(), &spec.metrics, rows)
+        .with_references(&refs)
+}
+
+/// Writes `results.json` and `report.md` of `report` into `out`, atomically.
+pub(super) fn write_report(out: &Path, report: &ExperimentReport) -> anyhow::Result<()> {
+    write_atomic(&out.join("results.json"), to_json(report)?.as_bytes())
+        .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
+    write_atomic(&out.join("report.md"), report.markdown().as_bytes())
+        .with_context(|| format!("cannot write {}", out.join("report.md").display()))
+}
+
+/// Runs `job` on every item, `jobs` at a time (0 = one per core) on plain threads (a rayon
+/// worker waiting in another pool's `install` would steal more items meanwhile and start every
+/// training at once); after the first error no new item starts. Returns each item's index and
+/// result, those run.
+pub(super) fn on_workers<T: Sync, R: Send>(
+    jobs: usize,
+    items: &[T],
+    job: impl Fn(&T) -> anyhow::Result<R> + Sync,
+) -> anyhow::Result<Vec<(usize, anyhow::Result<R>)>> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let workers = match jobs {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        j => j,
+    };
+    let (next, failed) = (AtomicUsize::new(0), AtomicBool::new(false));
+    let worker = || {
+        let mut mine = Vec::new();
+        while !failed.load(Ordering::Relaxed) {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(item) = items.get(i) else { break };
+            let result = job(item);
+            if result.is_err() {
+                failed.store(true, Ordering::Relaxed);
+            }
+            mine.push((i, result));
+        }
+        mine
+    };
+    std::thread::scope(|scope| {
+        let mut handles = Vec::new();
+        for w in 0..workers.clamp(1, items.len().max(1)) {
+            let thread = std::thread::Builder::new().name(format!("rally-exp-{w}"));
+            handles.push(thread.spawn_scoped(scope, worker).context("cannot start the experiment threads")?);
+        }
+        Ok(handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+            .collect())
+    })
 }
 
 /// Draws the declared figures as PNG and SVG; returns the files written.

@@ -11,7 +11,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
@@ -25,7 +24,9 @@ use crate::runner::{
 
 use super::learning::{draw_learning, learning_curves};
 use super::report::ExperimentReport;
-use super::run::{ExperimentOptions, ExperimentRun, arm_hash, draw_figures, progress_bar};
+use super::run::{
+    ExperimentOptions, ExperimentRun, arm_hash, draw_figures, on_workers, progress_bar, write_report,
+};
 use super::spec::{Arm, ExperimentSpec, TrainKind};
 
 /// The metrics of one training run, in table order, with what each one is.
@@ -218,55 +219,29 @@ pub(super) fn run_train_sweep(
     }
     let resumed = done.iter().flatten().filter(|s| s.is_some()).count();
     let continued = todo.iter().filter(|j| j.resume).count();
-    // Plain threads, not a rayon pool: a rayon worker waiting in another pool's `install` steals
-    // more jobs meanwhile, which would start every training at once.
-    let workers = match opts.jobs {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        j => j,
-    };
     let progress = progress_bar(todo.len() as u64, opts.quiet, "training runs");
-    let (next, failed) = (AtomicUsize::new(0), AtomicBool::new(false));
-    let worker = || {
-        let mut mine = Vec::new();
-        while !failed.load(Ordering::Relaxed) {
-            let Some(job) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else { break };
-            let what = format!("arm `{}`, training run {} (seed {})", job.marker.arm, job.run, job.cfg.seed);
-            let result = train_one(job, kind).with_context(|| what.clone());
-            match &result {
-                Err(_) => failed.store(true, Ordering::Relaxed),
-                Ok(s) => {
-                    progress.inc(1);
-                    if !opts.quiet {
-                        progress.suspend(|| {
-                            eprintln!(
-                                "{what}: final test return {:.1} ({:.0} s) in {}",
-                                s.final_return,
-                                s.wall_seconds,
-                                job.dir.display()
-                            )
-                        });
-                    }
-                }
+    let finished = on_workers(opts.jobs, &todo, |job| {
+        let what = format!("arm `{}`, training run {} (seed {})", job.marker.arm, job.run, job.cfg.seed);
+        let result = train_one(job, kind).with_context(|| what.clone());
+        if let Ok(s) = &result {
+            progress.inc(1);
+            if !opts.quiet {
+                progress.suspend(|| {
+                    eprintln!(
+                        "{what}: final test return {:.1} ({:.0} s) in {}",
+                        s.final_return,
+                        s.wall_seconds,
+                        job.dir.display()
+                    )
+                });
             }
-            mine.push((job.arm, job.run, result));
         }
-        mine
-    };
-    let finished = std::thread::scope(|scope| -> anyhow::Result<Vec<_>> {
-        let mut handles = Vec::new();
-        for w in 0..workers.clamp(1, todo.len().max(1)) {
-            let thread = std::thread::Builder::new().name(format!("rally-exp-{w}"));
-            handles.push(thread.spawn_scoped(scope, worker).context("cannot start the experiment threads")?);
-        }
-        Ok(handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-            .collect())
+        result
     });
     progress.finish_and_clear();
     let mut ran = Vec::new();
-    for (a, k, result) in finished? {
-        ran.push((a, k, result?));
+    for (i, result) in finished? {
+        ran.push((todo[i].arm, todo[i].run, result?));
     }
     let count = ran.len();
     for (a, k, s) in ran {
@@ -321,10 +296,7 @@ pub(super) fn run_train_sweep(
         })
         .collect();
     report.curves = learning_curves(arms, &done, kind);
-    write_atomic(&out.join("results.json"), to_json(&report)?.as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("results.json").display()))?;
-    write_atomic(&out.join("report.md"), report.markdown().as_bytes())
-        .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
+    write_report(out, &report)?;
     let dir = out.join("figures");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut figures = draw_learning(&spec.name, n, &report.curves, &dir)?;
