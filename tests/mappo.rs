@@ -7,7 +7,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use rally::config::{Config, Layers, resolve};
-use rally::env::SwarmEnv;
+use rally::env::{Navigation, SwarmEnv};
 use rally::nn::{Tensor, device};
 use rally::policy::{
     DecisionContext, HighLevelPolicy, MappoHeader, MappoMethod, MappoNet, MappoPolicy, PolicyFactory,
@@ -15,6 +15,8 @@ use rally::policy::{
 };
 use rally::rng::{Stream, substream};
 use rally::runner::{MappoOptions, MappoSummary, mappo_metrics_csv, train_mappo};
+
+use crate::support::reward_v1;
 
 fn cihrl() -> Config {
     resolve(&Layers { scenario: Some("cihrl".into()), ..Layers::default() }).unwrap()
@@ -115,8 +117,9 @@ fn consensus_messages_reach_exactly_the_agents_that_hear_them() {
 #[test]
 fn a_short_training_beats_random_goals_and_its_checkpoint_drives_eval() {
     // 25 updates of 8 CIHRL episodes (200 episodes): measured -3494 on the 8 test seeds against
-    // -6003 for uniformly random goals and -7825 untrained (greedy, all agents on one anchor).
-    let mut cfg = cihrl();
+    // -6003 for uniformly random goals and -7825 untrained (greedy, all agents on one anchor),
+    // under reward-v1's readings (navigation over all targets), whose signal 25 updates follow.
+    let mut cfg = reward_v1(cihrl(), Navigation::AllTargets);
     cfg.mappo.test_interval = 25;
     cfg.mappo.test_episodes = 8;
     let dir = tempfile::tempdir().unwrap();

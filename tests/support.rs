@@ -91,3 +91,19 @@ pub fn need_env(var: &str, how: &str) -> String {
         _ => panic!("{var} is not set: this test needs it. {how}"),
     }
 }
+
+/// `cfg` under the reward's readings before the calibration (configs/presets/reward-v1.toml:
+/// depth summed over the agents, E per UAV) with `navigation`: a reward whose gradient a short
+/// training follows within a test's budget (under the calibrated reward, uniformly random goals
+/// score near a short-trained network on RALLY's and CIHRL's tasks alike).
+pub fn reward_v1(
+    mut cfg: rally::config::Config,
+    navigation: rally::env::Navigation,
+) -> rally::config::Config {
+    use rally::env::{AgentSum, DangerTime, EnemyForm};
+    cfg.reward.navigation = navigation;
+    cfg.reward.enemy_form = EnemyForm::Depth;
+    cfg.reward.enemy_agents = AgentSum::Sum;
+    cfg.reward.danger_time = DangerTime::PerUav;
+    cfg
+}

@@ -39,8 +39,8 @@ pub struct SftConfig {
     /// the swarm reward R summed over the decision window after the call (the
     /// `episode.decision_interval` steps until the next decision), divided by the number of
     /// agents: the agent's equal share. At the defaults (8 UAVs, 50-step windows, rules backend)
-    /// the steps of an episode sum to about -2.9e5 (a window-mean return of about -5,800), i.e.
-    /// about -14,000 per window and -1,800 per agent, so -3000 drops the worst windows. Default
+    /// the steps of an episode sum to about -2.5e5 (a window-mean return of about -4,900), i.e.
+    /// about -12,500 per window and -1,600 per agent, so -3000 drops the worst windows. Default
     /// -3000 (the paper's table).
     pub reward_min: f64,
     /// L_min: fewest tokens in the reply I*. Tokens are the completion tokens the server reported

@@ -240,7 +240,7 @@ pub(super) fn run_mappo_sweep(
         now.insert(pairs[i], result?);
     }
     let pool = thread_pool(opts.jobs, "exp")?;
-    let (mut ran, mut resumed) = (0, 0);
+    let (mut ran, mut resumed, mut wall_seconds) = (0, 0, 0.0);
     let mut rows = Vec::new();
     for (a, arm) in arms.iter().enumerate() {
         let eval = arm.eval_config.as_ref().unwrap_or(&arm.config);
@@ -249,6 +249,10 @@ pub(super) fn run_mappo_sweep(
             let cfg = run_config(arm, spec.train_seed, k);
             let dir = train_run_dir(out, &arm.name, k);
             let (episodes, evaluated) = evaluate(eval, &cfg, &dir, &arm.name, &pool)?;
+            let summary = std::fs::read_to_string(dir.join("train_state.json")).ok();
+            wall_seconds += summary
+                .and_then(|t| serde_json::from_str::<MappoSummary>(&t).ok())
+                .map_or(0.0, |s| s.wall_seconds);
             if now.get(&(a, k)).copied().unwrap_or(false) || evaluated {
                 ran += 1;
             } else {
@@ -261,5 +265,5 @@ pub(super) fn run_mappo_sweep(
     let report = referenced_report(spec, rows)?;
     write_report(out, &report)?;
     let figures = draw_figures(spec, arms, &report, &out.join("figures"))?;
-    Ok(ExperimentRun { report, ran, resumed, figures, others: 0, continued: 0, wall_seconds: 0.0 })
+    Ok(ExperimentRun { report, ran, resumed, figures, others: 0, continued: 0, wall_seconds })
 }

@@ -445,12 +445,43 @@ set = ["safety.enabled=false"]
         assert_eq!(config_number(b, "safety.enabled"), Some(0.0));
     }
 
+    #[test]
+    fn a_mappo_sweep_reports_evaluation_metrics_and_evaluates_under_eval_set() {
+        let text = "name = \"m\"\ntrain = \"mappo\"\nseed = 70\ntrain_seed = 3\nset = [\"obstacles.density=0.03\"]\neval_set = [\"obstacles.density=0.05\"]\n[[arms]]\nname = \"a\"\n[[arms]]\nname = \"b\"";
+        let spec = ExperimentSpec::parse(text).unwrap();
+        assert_eq!((spec.train, spec.train_seeds(), spec.train_seed), (Some(TrainKind::Mappo), 3, Some(3)));
+        assert_eq!(spec.metrics.len(), METRICS.len(), "a MAPPO sweep reports what its networks score");
+        let cli = CliLayers { sets: vec!["uav.count=6".into()], ..CliLayers::default() };
+        let arms = spec.resolve_arms(Path::new("."), &cli, Some(4), None).unwrap();
+        let eval = arms[0].eval_config.as_ref().expect("a MAPPO sweep resolves an evaluation config");
+        assert_eq!((arms[0].config.obstacles.density, eval.obstacles.density), (0.03, 0.05));
+        // The command line still wins over eval_set's neighbours, and both share seed and episodes.
+        assert_eq!((eval.uav.count, eval.seed, eval.eval.episodes), (6, 70, 4));
+        let q = ExperimentSpec::parse(
+            &text
+                .replace("mappo", "rmix")
+                .replace("train_seed = 3\n", "")
+                .replace("eval_set = [\"obstacles.density=0.05\"]\n", ""),
+        )
+        .unwrap();
+        assert!(
+            q.resolve_arms(Path::new("."), &CliLayers::default(), None, None).unwrap()[0]
+                .eval_config
+                .is_none()
+        );
+    }
+
     /// Training sweeps: what a bad `train`, `train_seeds` or metric says.
-    const TRAIN_CASES: [(&str, &str); 4] = [
+    const TRAIN_CASES: [(&str, &str); 6] = [
         (
             "name = \"x\"\ntrain = \"ppo\"\n[[arms]]\nname = \"a\"",
-            "train = \"ppo\": expected \"rmix\" or \"cihrl\"",
+            "train = \"ppo\": expected \"rmix\", \"cihrl\" or \"mappo\"",
         ),
+        (
+            "name = \"x\"\ntrain = \"rmix\"\neval_set = [\"seed=1\"]\n[[arms]]\nname = \"a\"",
+            "eval_set and train_seed are for MAPPO training sweeps",
+        ),
+        ("name = \"x\"\ntrain_seed = 4\n[[arms]]\nname = \"a\"", "eval_set and train_seed are for MAPPO"),
         ("name = \"x\"\ntrain_seeds = 2\n[[arms]]\nname = \"a\"", "train_seeds is for training sweeps"),
         ("name = \"x\"\ntrain = \"rmix\"\ntrain_seeds = 0\n[[arms]]\nname = \"a\"", "train_seeds is 0"),
         (
