@@ -22,7 +22,8 @@ pub struct RewardTerms {
     pub navigation: Real,
     /// Completion C: sum over targets of urgency x the members of the formations covering it (Eq. 17-18).
     pub completion: Real,
-    /// Enemy E: sum over agents of max(enemy_radius - distance to pursuer, 0), in m.
+    /// Enemy E (Eq. 20) as `reward.enemy_form` / `enemy_agents` read it: by default the share of
+    /// the agents within the enemy radius; with depth, max(enemy_radius - distance, 0) in m.
     pub enemy: Real,
     /// Collision K: sum over agents of the piecewise clearance penalty.
     pub collision: Real,

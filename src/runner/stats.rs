@@ -25,7 +25,7 @@ pub const METRICS: &[(&str, &str)] = &[
     ("formation", "formation term F, summed as the return (>= 0)"),
     ("navigation", "navigation term N, in m, summed as the return"),
     ("completion", "completion term C, summed as the return"),
-    ("enemy", "enemy term E, in m, summed as the return"),
+    ("enemy", "enemy term E, summed as the return (by default the share of the agents in danger)"),
     ("collision", "collision term K, summed as the return"),
     ("r_formation", "the formation part of the return, -w_f F"),
     ("r_navigation", "the navigation part of the return, -w_n N (CIHRL's R_n)"),
