@@ -363,6 +363,20 @@ fn a_bad_train_value_or_episodes_for_a_training_sweep_is_one_line_and_exit_2() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("train_seeds"), "{}", streams(&out));
 }
 
+/// The training keys of the MAPPO sweep below, shared with the `train-mappo` and `eval` runs it is
+/// checked against (the last one, the training density, is replaced by `eval_set` in `eval`).
+const MAPPO_KEYS: [&str; 9] = [
+    "episode.steps=40",
+    "episode.decision_interval=10",
+    "uav.count=4",
+    "mappo.episodes_per_update=2",
+    "mappo.test_interval=1",
+    "mappo.test_episodes=1",
+    "mappo.epochs=1",
+    "mappo.jobs=1",
+    "obstacles.density=0.0",
+];
+
 const MAPPO_SWEEP: &str = r#"
 name = "table"
 train = "mappo"
@@ -372,7 +386,7 @@ episodes = 2
 seed = 500
 baseline = "plain"
 metrics = ["reward", "r_enemy", "danger_time"]
-set = ["episode.steps=40", "episode.decision_interval=10", "uav.count=4", "mappo.updates=2", "mappo.episodes_per_update=2", "mappo.test_interval=1", "mappo.test_episodes=1", "mappo.epochs=1", "mappo.jobs=1", "obstacles.density=0.0"]
+set = @KEYS@
 eval_set = ["obstacles.density=0.03"]
 
 [[arms]]
@@ -388,7 +402,10 @@ set = ['mappo.method="cihrl-consensus"']
 #[test]
 fn a_mappo_sweep_trains_as_train_mappo_does_evaluates_on_shared_seeds_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
-    fs::write(dir.path().join("t.toml"), MAPPO_SWEEP).unwrap();
+    let mut set: Vec<String> = MAPPO_KEYS.iter().map(|k| format!("{k:?}")).collect();
+    set.push("\"mappo.updates=2\"".into());
+    fs::write(dir.path().join("t.toml"), MAPPO_SWEEP.replace("@KEYS@", &format!("[{}]", set.join(", "))))
+        .unwrap();
     let out = rally(dir.path(), &["experiment", "t.toml", "--out", "run", "--jobs", "2", "-q"]);
     assert!(out.status.success(), "{}", streams(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("4 training runs run"), "{}", streams(&out));
@@ -401,17 +418,7 @@ fn a_mappo_sweep_trains_as_train_mappo_does_evaluates_on_shared_seeds_and_resume
 
     // Run 1 of `plain` is `rally train-mappo` with the same keys and seed 4 on one thread, bit for
     // bit (the sweep ran two trainings at a time, each on one thread).
-    let keys = [
-        "episode.steps=40",
-        "episode.decision_interval=10",
-        "uav.count=4",
-        "mappo.episodes_per_update=2",
-        "mappo.test_interval=1",
-        "mappo.test_episodes=1",
-        "mappo.epochs=1",
-        "mappo.jobs=1",
-        "obstacles.density=0.0",
-    ];
+    let keys = MAPPO_KEYS;
     let flags = |keys: &[&str]| -> Vec<String> {
         keys.iter().flat_map(|s| ["--set".to_string(), s.to_string()]).collect()
     };

@@ -2,9 +2,9 @@
 //! one [`train_mappo`] run with config seed `train_seed + k` (default `seed + k`) in
 //! `OUT/ARM/train-K/`, `--jobs` of them at a time, each on one thread (`mappo.jobs = 1` inside a
 //! one-thread rayon pool, so candle's products stay on it: the same run, bit for bit, as
-//! `RAYON_NUM_THREADS=1 rally train-mappo --seed S --set mappo.jobs=1` with the arm's keys; two
-//! threads of one training fighting another process for 2 cores were measured 20x slower per
-//! update here), then the trained network is evaluated
+//! `RAYON_NUM_THREADS=1 rally train-mappo --seed S --set mappo.jobs=1` with the arm's keys; a
+//! two-thread training beside a build on 2 cores ran ~23 s an update here, against the 1.1 s
+//! that models/README.md gives for an idle machine), then the trained network is evaluated
 //! greedily on the sweep's `episodes` evaluation seeds (`seed`, `seed + 1`, ...: the same seeds
 //! for every run of every arm) under the arm's keys plus `eval_set` (e.g. a test density).
 //!
