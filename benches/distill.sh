@@ -26,7 +26,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 NAME="benches/distill.sh"
-RALLY="${RALLY_BIN:-target/release/rally}"
+RALLY="${RALLY_BIN:-$(bash tests/target-dir.sh)/release/rally}"
 OUT="${DISTILL_OUT:-target/distill}"
 EPISODES="${DISTILL_EPISODES:-2}"
 AGENTS="${DISTILL_AGENTS:-8}"

@@ -117,15 +117,18 @@ fn table_names_every_metric_and_the_run() {
     for part in ["policy rules", "agents 11", "episodes 2", "seed 0", "config ", "run run"] {
         assert!(header.contains(part), "header lacks {part:?}: {header}");
     }
-    // Every metric but the llm_* ones, which a policy that asks no LLM leaves out of the table.
+    // Every metric but the llm_* ones, which a policy that asks no LLM leaves out of the table,
+    // and the quadrotor's, which the point mass leaves out.
     let has = |m: &str| table.lines().any(|l| l.starts_with(&format!("{m} ")));
     for (m, _) in rally::runner::METRICS {
-        assert_eq!(has(m), !m.starts_with("llm_"), "{m} in the table of the rules policy:\n{table}");
+        let applies = !m.starts_with("llm_") && !rally::runner::QUADROTOR_METRICS.contains(m);
+        assert_eq!(has(m), applies, "{m} in the table of the rules policy:\n{table}");
     }
     assert!(table.contains("ci95"), "{table}");
-    // An LLM policy's table has them.
+    // An LLM policy's table on the quadrotor has them all.
     let mut args = vec!["eval", "--agents", "4", "--episodes", "1", "--policy", "rally", "--out", "llm"];
     args.extend_from_slice(SHORT);
+    args.extend(["--set", "dynamics.kind=\"px4\""]);
     let table = ok(tmp.path(), &args);
     for (m, _) in rally::runner::METRICS {
         assert!(table.lines().any(|l| l.starts_with(&format!("{m} "))), "table lacks {m}:\n{table}");
@@ -264,4 +267,108 @@ fn the_readme_describes_every_metric_the_table_prints() {
         .filter(|m| !readme.contains(&format!("- `{m}`: ")))
         .collect();
     assert!(missing.is_empty(), "README.md (### Metrics) does not describe: {missing:?}");
+}
+
+/// issue 37: an eval run onto a directory holding an earlier run of another configuration used
+/// to replace its results silently.
+#[test]
+fn an_earlier_eval_run_is_replaced_only_by_the_same_run_or_with_force() {
+    let tmp = tempfile::tempdir().unwrap();
+    let first = eval_json(tmp.path(), "run", &["--episodes", "2"]);
+    let results = tmp.path().join("run/results.json");
+    let before = fs::read(&results).unwrap();
+    let hash = first["config_hash"].as_str().unwrap().to_string();
+
+    // Another configuration: refused in one line naming both hashes, nothing written.
+    let args = ["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=120"];
+    let out = rally(tmp.path(), &args);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    let other = eval_json(tmp.path(), "other", &["--episodes", "2", "--set", "episode.steps=120"]);
+    let other_hash = other["config_hash"].as_str().unwrap();
+    assert!(stderr.contains(&hash) && stderr.contains(other_hash) && stderr.contains("--force"), "{stderr}");
+    assert_eq!(fs::read(&results).unwrap(), before, "the earlier results were touched");
+    let cfg = read_config(&tmp.path().join("run/config.toml"));
+    assert_eq!(cfg.episode.steps, 100, "the earlier config.toml was replaced");
+
+    // Other episodes of the same configuration (a shard) are another run too.
+    let out = rally(
+        tmp.path(),
+        &["eval", "--episodes", "2", "--shard", "1/2", "--out", "run", "--set", "episode.steps=100"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("other episodes (2 there, 1 here)"), "{stderr}");
+
+    // The same run again is allowed, said, and writes the same bytes.
+    let out = rally(tmp.path(), &["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=100"]);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("holds this same run"), "{stderr}");
+    assert_eq!(fs::read(&results).unwrap(), before);
+
+    // --force replaces it.
+    let mut forced = args.to_vec();
+    forced.extend(["--force", "--quiet"]);
+    ok(tmp.path(), &forced);
+    assert_eq!(read_config(&tmp.path().join("run/config.toml")).episode.steps, 120);
+
+    // A results.json that is not an eval run's is refused, naming the file.
+    fs::write(&results, b"{\"x\": 1}").unwrap();
+    let out = rally(tmp.path(), &["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=100"]);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("results.json is not the results of an eval run"), "{stderr}");
+}
+
+/// issue 37: one rule for every file key. A file named for a component the run does not use is an
+/// error naming the key (it would be ignored); named for one it uses, it is read before the
+/// first episode, so a file that is not what the key wants is an error naming the file.
+#[test]
+fn every_file_key_is_refused_for_a_component_the_run_does_not_use() {
+    let tmp = tempfile::tempdir().unwrap();
+    fs::write(tmp.path().join("junk.bin"), b"not a checkpoint").unwrap();
+    // (key, the flags of a run that uses it)
+    let keys: [(&str, &[&str]); 8] = [
+        ("pursuer.checkpoint", &["--set", "pursuer.kind=\"ppo\""]),
+        ("policy.rmix_checkpoint", &["--policy", "rally", "--set", "policy.roles_from=\"rmix\""]),
+        ("policy.cihrl_checkpoint", &["--policy", "cihrl"]),
+        ("policy.mappo_checkpoint", &["--policy", "mappo"]),
+        ("policy.consensus_checkpoint", &["--policy", "cihrl-consensus"]),
+        (
+            "llm.local.lora",
+            &["--policy", "rally", "--set", "llm.backend=\"local\"", "--set", "llm.model=\"junk.bin\""],
+        ),
+        ("llm.replay", &["--policy", "rally", "--set", "llm.backend=\"replay\""]),
+        ("llm.prompt_dir", &["--policy", "rally"]),
+    ];
+    for (key, uses) in keys {
+        let set = format!("{key}=\"junk.bin\"");
+        // Unused: the default run (rules policy, rules backend), or the greedy pursuer.
+        let mut unused = vec!["eval", "--episodes", "1", "--out", "unused", "--set", set.as_str()];
+        if key == "pursuer.checkpoint" {
+            unused.extend(["--set", "pursuer.kind=\"greedy\""]);
+        }
+        let out = rally(tmp.path(), &unused);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{key} unused: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{key}: {stderr}");
+        assert!(stderr.contains(key) && stderr.contains("it would be ignored"), "{key}: {stderr}");
+        // Used: read before any episode, and the junk is refused naming the file (not the rule).
+        // (Without the embedded backend compiled in, `local` itself is what is refused.)
+        if key == "llm.local.lora" && !cfg!(feature = "local-llm") {
+            continue;
+        }
+        let mut used = vec!["eval", "--episodes", "1", "--out", "used", "--set", set.as_str()];
+        used.extend_from_slice(uses);
+        let out = rally(tmp.path(), &used);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{key} used: {stderr}");
+        assert!(
+            !stderr.contains("it would be ignored") && stderr.contains("junk.bin"),
+            "{key} used: {stderr}"
+        );
+        assert!(!tmp.path().join("used/results.json").exists(), "{key}: an episode ran");
+    }
 }

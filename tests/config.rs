@@ -397,3 +397,29 @@ fn every_scenario_fits_the_largest_formation_inside_the_walls() {
         }
     }
 }
+
+/// issue 37: the scenes that cannot be laid out are refused before any work, naming their keys
+/// (they used to abort on an allocation, panic on an empty range or spawn forever).
+#[test]
+fn a_scene_that_cannot_be_laid_out_is_refused_naming_its_keys() {
+    // arena.half_width = 1e9 asked for 1.2e17 obstacles.
+    let e = err(&sets(&["arena.half_width=1e9"]));
+    assert!(e.contains("arena.half_width") && e.contains("<= 1000 m"), "{e}");
+    // At the largest arena the default density asks for 120,000: over the bound, naming both.
+    let e = err(&sets(&["arena.half_width=1000.0"]));
+    assert!(e.contains("obstacles.density") && e.contains("120000") && e.contains("arena.half_width"), "{e}");
+    // The pursuer must fit inside the walls (its spawn range was empty).
+    let e = err(&sets(&["pursuer.radius=9.96"]));
+    assert!(e.contains("pursuer.radius") && e.contains("< 9.95"), "{e}");
+    assert!(resolve(&sets(&["pursuer.radius=9.9"])).is_ok());
+    // The swarm must fit at its spawn spacing: pitch 2 x 0.1 + 3 = 3.2 m, 7 x 7 points.
+    assert!(resolve(&sets(&["uav.spawn_gap=3.0", "uav.count=49"])).is_ok());
+    let e = err(&sets(&["uav.spawn_gap=3.0", "uav.count=50"]));
+    assert!(e.contains("uav.count") && e.contains("at most 49") && e.contains("uav.spawn_gap"), "{e}");
+    let e = err(&sets(&["uav.spawn_gap=1e9"]));
+    assert!(e.contains("uav.count") && e.contains("at most 1"), "{e}");
+    // The lattice fallback spawns what the check lets through.
+    let r = resolve(&sets(&["uav.spawn_gap=3.0", "uav.count=49"])).unwrap();
+    let env = SwarmEnv::new(r.env(), 7);
+    assert_eq!(env.world().num_uavs(), 49);
+}

@@ -18,7 +18,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 NAME="tests/distill-smoke.sh"
-RALLY="${RALLY_BIN:-target/release/rally}"
+RALLY="${RALLY_BIN:-$(bash tests/target-dir.sh)/release/rally}"
 fail() { echo "$NAME: FAILED: $*" >&2; exit 1; }
 skip() {
     [ "${RALLY_REQUIRE_DISTILL:-0}" = 1 ] && fail "$* (RALLY_REQUIRE_DISTILL=1)"

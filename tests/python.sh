@@ -16,4 +16,4 @@ PATH="$VENV/bin:$PATH" "$VENV/bin/pip" install --quiet --no-build-isolation --no
 # The CLI the episode test compares with (a no-op after tests/run.sh built it).
 cargo build --release --features local-llm --bin rally
 # RALLY_REQUIRE_RLLIB: the RLlib test fails, rather than skips, if ray cannot be imported.
-RALLY_REQUIRE_RLLIB=1 RALLY_BIN="$PWD/target/release/rally" "$VENV/bin/python" -m pytest -q python/tests "$@"
+RALLY_REQUIRE_RLLIB=1 RALLY_BIN="$(bash tests/target-dir.sh)/release/rally" "$VENV/bin/python" -m pytest -q python/tests "$@"

@@ -92,6 +92,16 @@ pub fn need_env(var: &str, how: &str) -> String {
     }
 }
 
+/// The llama.cpp threads of the embedded-backend tests: `RALLY_LLM_THREADS` (tests/run.sh gives
+/// them both cores once the real-LLM server is idle), else 1 (a server may share the cores).
+pub fn llm_threads() -> usize {
+    std::env::var("RALLY_LLM_THREADS")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or(1)
+}
+
 /// `cfg` under the reward's readings before the calibration (configs/presets/reward-v1.toml:
 /// depth summed over the agents, E per UAV) with `navigation`: a reward whose gradient a short
 /// training follows within a test's budget (under the calibrated reward, uniformly random goals

@@ -1,8 +1,10 @@
 //! The one integration-test binary: the library on small seeded scenes and the real `rally` binary.
 
+mod bounds;
 mod cli;
 mod collect;
 mod config;
+
 mod dynamics;
 mod env;
 mod experiment;

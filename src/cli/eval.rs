@@ -10,11 +10,12 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 
 use crate::config::resolve;
+use crate::dynamics::DynamicsKind;
 use crate::llm::LlmSummary;
 use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
 use crate::runner::{
-    EvalOptions, EvalReport, MetricSummary, RecordOptions, RunDir, Shard, default_run_dir, evaluate_shard,
-    run_metric_rows, to_json,
+    EvalOptions, EvalReport, MetricSummary, QUADROTOR_METRICS, RecordOptions, RunDir, RunIdentity, Shard,
+    default_run_dir, evaluate_shard, results_hash, run_metric_rows, to_json,
 };
 
 use super::{LayerArgs, LlmArgs};
@@ -117,6 +118,17 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let out = args.out.clone().unwrap_or_else(|| default_run_dir(Path::new("runs"), "eval"));
     let dir = RunDir::claim(out, "eval", args.force)?;
+    // An earlier run's results are replaced only by the same run, or with --force.
+    let seeds = shard.indices(cfg.eval.episodes).map(|k| cfg.seed.wrapping_add(k as u64)).collect();
+    let identity = RunIdentity { config_hash: results_hash(&cfg), seeds };
+    if identity.may_write_into(dir.path(), args.force)? && !args.quiet {
+        let _ = writeln!(
+            io::stderr(),
+            "eval: {} holds this same run (config hash {}); it runs again and rewrites it",
+            dir.path().display(),
+            identity.config_hash
+        );
+    }
     // The config goes first, so even an interrupted run leaves what it was running.
     dir.write_config(&cfg)?;
     let record = args.record.clone().map(|d| d.unwrap_or_else(|| dir.path().join("episodes")));
@@ -168,15 +180,20 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let text = match args.format {
         Format::Json => json,
-        Format::Table => render_table(&report, dir.path()) + &llm.map(|s| s.render()).unwrap_or_default(),
+        Format::Table => {
+            render_table(&report, dir.path(), cfg.dynamics.kind)
+                + &llm.map(|s| s.render()).unwrap_or_default()
+        }
     };
     let mut out = io::stdout().lock();
     out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("cannot write to stdout")?;
     Ok(())
 }
 
-/// The header line and the aligned table `--format table` prints.
-pub fn render_table(report: &EvalReport, dir: &Path) -> String {
+/// The header line and the aligned table `--format table` prints: every metric that applies
+/// to the run (no `llm_*` rows for a policy that asks no LLM, no quadrotor rows for the point
+/// mass: `dynamics`), then the run-dependent rows of an LLM run.
+pub fn render_table(report: &EvalReport, dir: &Path, dynamics: DynamicsKind) -> String {
     let mut s = format!(
         "policy {} | agents {} | episodes {} | steps {} | seed {} | config {} | run {}\n",
         report.policy,
@@ -197,6 +214,7 @@ pub fn render_table(report: &EvalReport, dir: &Path) -> String {
         .summary
         .iter()
         .filter(|m| asks_llm || !m.metric.starts_with("llm_"))
+        .filter(|m| dynamics == DynamicsKind::Px4 || !QUADROTOR_METRICS.contains(&m.metric.as_str()))
         .chain(&run_rows)
         .map(row)
         .collect();
@@ -264,7 +282,7 @@ mod tests {
 
     #[test]
     fn table_columns_line_up() {
-        let t = render_table(&report(3), Path::new("runs/x"));
+        let t = render_table(&report(3), Path::new("runs/x"), DynamicsKind::PointMass);
         let lines: Vec<&str> = t.lines().collect();
         assert!(lines[0].contains("policy rules") && lines[0].contains("run runs/x"), "{}", lines[0]);
         let width = lines[1].len();
@@ -275,13 +293,13 @@ mod tests {
     #[test]
     fn an_llm_run_prints_its_ait_rows_and_a_non_llm_run_none() {
         let mut r = report(2);
-        assert!(!render_table(&r, Path::new("r")).contains("llm_"));
+        assert!(!render_table(&r, Path::new("r"), DynamicsKind::PointMass).contains("llm_"));
         for e in &mut r.episodes {
             e.llm.calls = 4;
             e.llm.rounds_ms = vec![250.0, 750.0];
         }
         r.summary = summarize(&r.episodes);
-        let t = render_table(&r, Path::new("r"));
+        let t = render_table(&r, Path::new("r"), DynamicsKind::PointMass);
         let round = t.lines().find(|l| l.starts_with("llm_ait_round_s ")).unwrap_or_else(|| panic!("{t}"));
         assert!(round.contains(" 0.500 "), "{round}");
         // No inference call (rules answers) and no local model: no call AIT, no memory rows.
@@ -291,8 +309,19 @@ mod tests {
     }
 
     #[test]
+    fn the_quadrotor_rows_are_left_out_for_the_point_mass_only() {
+        let r = report(2);
+        let point = render_table(&r, Path::new("r"), DynamicsKind::PointMass);
+        let px4 = render_table(&r, Path::new("r"), DynamicsKind::Px4);
+        for m in QUADROTOR_METRICS {
+            assert!(!point.contains(m) && px4.contains(&format!("{m} ")), "{m}\n{point}\n{px4}");
+        }
+        assert_eq!(px4.lines().count(), point.lines().count() + QUADROTOR_METRICS.len());
+    }
+
+    #[test]
     fn one_episode_prints_na_for_the_spread() {
-        let t = render_table(&report(1), Path::new("r"));
+        let t = render_table(&report(1), Path::new("r"), DynamicsKind::PointMass);
         let reward = t.lines().find(|l| l.starts_with("reward")).unwrap();
         assert_eq!(reward.matches("n/a").count(), 3, "{reward}");
     }

@@ -11,7 +11,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 
 use crate::config::Config;
-use crate::runner::{EvalReport, RunDir, merge_reports, results_hash, to_json};
+use crate::runner::{EvalReport, RunDir, RunIdentity, merge_reports, results_hash, to_json};
 
 use super::Format;
 use super::eval::render_table;
@@ -77,12 +77,14 @@ pub fn run(args: MergeArgs) -> anyhow::Result<()> {
     let merged = merge_reports(&reports, total).context("cannot merge the shards")?;
     // A merged run is an eval run (its results.json is what one eval would write).
     let dir = RunDir::claim(&args.out, "eval", args.force)?;
+    let seeds = merged.episodes.iter().map(|e| e.seed).collect();
+    RunIdentity { config_hash: merged.config_hash.clone(), seeds }.may_write_into(dir.path(), args.force)?;
     dir.write(RunDir::CONFIG, first.config_text.as_bytes())?;
     let json = to_json(&merged)?;
     dir.write(RunDir::RESULTS, json.as_bytes())?;
     let text = match args.format {
         Format::Json => json,
-        Format::Table => render_table(&merged, dir.path()),
+        Format::Table => render_table(&merged, dir.path(), first.config.dynamics.kind),
     };
     let mut out = io::stdout().lock();
     out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("cannot write to stdout")?;

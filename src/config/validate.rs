@@ -16,6 +16,10 @@ use super::layers::to_table;
 
 pub use crate::world::MAX_AGENTS;
 
+/// The most random obstacles a scene may ask for (`obstacles.density` x the arena's area):
+/// `scale256` has 100.
+pub const MAX_OBSTACLES: usize = 1_000;
+
 impl From<Invalid> for ConfigError {
     fn from(e: Invalid) -> Self {
         ConfigError::Invalid { key: e.key, value: e.value, rule: e.rule, from: None }
@@ -52,6 +56,73 @@ fn grid_axis(key: &str, xs: &[f64], half_width: f64) -> Check {
 }
 
 impl Config {
+    /// The `[llm]` file keys follow the rule of every file key (pursuer.checkpoint, the
+    /// `policy.*_checkpoint` networks): a file named for a component the run does not use would
+    /// be ignored without a word, so it is an error naming the key and when it is read.
+    fn check_llm_files(&self) -> Check {
+        use crate::llm::BackendKind;
+        let (llm, asks) = (&self.llm, self.policy.kind.uses_llm());
+        let files = [
+            (
+                "llm.local.lora",
+                &llm.local.lora,
+                asks && llm.backend == BackendKind::Local,
+                "llm.backend = \"local\"",
+            ),
+            (
+                "llm.replay",
+                &llm.replay,
+                asks && llm.backend == BackendKind::Replay,
+                "llm.backend = \"replay\"",
+            ),
+            ("llm.prompt_dir", &llm.prompt_dir, asks, ""),
+        ];
+        for (key, file, used, when) in files {
+            if !file.is_empty() && !used {
+                let and = if when.is_empty() { String::new() } else { format!("{when} and ") };
+                let rule = format!(
+                    "\"\" unless {and}the policy asks an LLM (rally, one-stage, ditto, conavgpt): only then is \
+                     it read (it would be ignored)"
+                );
+                fail(key, format!("{file:?}"), rule)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The rules that decide whether a scene can be laid out at all, each naming its keys: the
+    /// swarm fits the arena at its spawn spacing (so spawning, which falls back to a lattice,
+    /// always ends), the pursuer fits inside the walls, and the obstacle field has a bounded
+    /// size (placement is rejection sampling: its work grows with the square of the count).
+    fn check_layout(&self) -> Check {
+        let w = self.env().world;
+        let (h, u) = (self.arena.half_width, &self.uav);
+        let capacity = crate::world::spawn_capacity(&w);
+        if u.count > capacity {
+            let rule = format!(
+                "at most {capacity}: the UAVs the arena (arena.half_width = {h}) holds at the spawn spacing \
+                 2 uav.radius + uav.spawn_gap = {} m",
+                2.0 * u.radius + u.spawn_gap
+            );
+            fail("uav.count", u.count, rule)?;
+        }
+        let p = &self.pursuer;
+        if p.radius + 0.05 >= h {
+            let rule =
+                format!("< {} (the pursuer plus a 0.05 m margin must fit inside arena.half_width)", h - 0.05);
+            fail("pursuer.radius", p.radius, rule)?;
+        }
+        let count = crate::world::obstacle_count(&w);
+        if count > MAX_OBSTACLES {
+            let rule = format!(
+                "at most {MAX_OBSTACLES} obstacles on the arena: density x (2 arena.half_width)^2 = {count} \
+                 (arena.half_width = {h})"
+            );
+            fail("obstacles.density", self.obstacles.density, rule)?;
+        }
+        Ok(())
+    }
+
     /// Checks every value against its allowed range; the first violation is the error.
     ///
     /// The error's `from` is `None` here; [`crate::config::resolve`] fills in the layer.
@@ -77,6 +148,7 @@ impl Config {
         }
         within("pursuer", self.pursuer.check())?;
         within("obstacles", self.obstacles.check())?;
+        self.check_layout()?;
         for (k, &[x, y, r]) in self.obstacles.extra.iter().enumerate() {
             let key = format!("obstacles.extra[{k}]");
             positive(&key, r)?;
@@ -108,6 +180,7 @@ impl Config {
         within("mappo", self.mappo.check())?;
         within("policy", self.policy.check())?;
         within("llm", self.llm.check())?;
+        self.check_llm_files()?;
         within("eval", self.eval.check())?;
         within("collect", self.collect.check())?;
         within("sft", self.sft.check())?;

@@ -140,6 +140,46 @@ impl Default for PolicyConfig {
 }
 
 impl PolicyConfig {
+    /// The network files of the section follow the rule every file key does (pursuer.checkpoint,
+    /// llm.local.lora): a file named for a component the run does not use would be ignored
+    /// without a word, so it is an error naming the key and the component.
+    fn check_files(&self) -> Check {
+        let rmix = self.kind.uses_role_seam() && self.roles_from == RoleSource::Rmix && self.roles > 1;
+        let files = [
+            (
+                "rmix_checkpoint",
+                &self.rmix_checkpoint,
+                rmix,
+                "policy.kind = \"rally\" or \"one-stage\" with policy.roles_from = \"rmix\" and policy.roles > 1",
+            ),
+            (
+                "cihrl_checkpoint",
+                &self.cihrl_checkpoint,
+                self.kind == PolicyKind::Cihrl,
+                "policy.kind = \"cihrl\"",
+            ),
+            (
+                "mappo_checkpoint",
+                &self.mappo_checkpoint,
+                self.kind == PolicyKind::Mappo,
+                "policy.kind = \"mappo\"",
+            ),
+            (
+                "consensus_checkpoint",
+                &self.consensus_checkpoint,
+                self.kind == PolicyKind::CihrlConsensus,
+                "policy.kind = \"cihrl-consensus\"",
+            ),
+        ];
+        for (key, file, used, when) in files {
+            if !file.is_empty() && !used {
+                let rule = format!("\"\" unless {when}: only then is the network read (it would be ignored)");
+                crate::check::fail(key, format!("{file:?}"), rule)?;
+            }
+        }
+        Ok(())
+    }
+
     /// The first value outside its range (keys inside `[policy]`).
     pub fn check(&self) -> Check {
         int_in("roles", self.roles, 1, 4)?;
@@ -150,6 +190,7 @@ impl PolicyConfig {
                 "\"rules\" or \"rmix\" for one-stage (it has no stage-1 role proposal)",
             );
         }
+        self.check_files()?;
         non_negative("rules.urgency_weight", self.rules.urgency_weight)?;
         non_negative("rules.distance_weight", self.rules.distance_weight)?;
         non_negative("rules.threat_weight", self.rules.threat_weight)?;

@@ -39,11 +39,11 @@ pub use gym::{ActionError, GymEnv, GymStep, Level};
 pub use policies::{load_replay_book, policy_factory};
 pub use pursuer_rollout::{RewardTracker, collect_rollout, training_episode};
 pub use recording::{RecordingObserver, episode_log_path, episode_meta, llm_call};
-pub use run_dir::{RunDir, default_run_dir, to_json, write_atomic};
+pub use run_dir::{RunDir, RunIdentity, default_run_dir, to_json, write_atomic};
 pub use run_metrics::{RUN_METRICS, run_metric_rows};
 pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};
-pub use stats::{METRICS, MetricSummary, metric_values, summarize, support};
+pub use stats::{METRICS, MetricSummary, QUADROTOR_METRICS, metric_values, summarize, support};
 pub use train_mappo::{
     MappoOptions, MappoRow, MappoSummary, mappo_checkpoint, mappo_metrics_csv, train_mappo,
 };

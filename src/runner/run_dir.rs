@@ -107,6 +107,73 @@ impl RunDir {
     }
 }
 
+/// What an earlier eval run in a directory computed: its `results.json`'s config hash and the
+/// seeds of its episodes (a shard's are a subset of the run's).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunIdentity {
+    /// `config_hash` of `results.json` ([`super::results_hash`]).
+    pub config_hash: String,
+    /// The episode seeds, in the file's order.
+    pub seeds: Vec<u64>,
+}
+
+impl RunIdentity {
+    /// Reads the identity of the eval run whose `results.json` is in `dir`: `Ok(None)` when there
+    /// is none, an error naming the file when it cannot be read as one.
+    pub fn of_dir(dir: &Path) -> anyhow::Result<Option<Self>> {
+        let file = dir.join(RunDir::RESULTS);
+        if !file.exists() {
+            return Ok(None);
+        }
+        let bad = || format!("{} is not the results of an eval run", file.display());
+        let text = fs::read_to_string(&file).with_context(bad)?;
+        let value: serde_json::Value = serde_json::from_str(&text).with_context(bad)?;
+        let config_hash = value.get("config_hash").and_then(|h| h.as_str()).with_context(bad)?.to_string();
+        let seeds = value
+            .get("episodes")
+            .and_then(|e| e.as_array())
+            .with_context(bad)?
+            .iter()
+            .map(|e| e.get("seed").and_then(serde_json::Value::as_u64))
+            .collect::<Option<Vec<u64>>>()
+            .with_context(bad)?;
+        Ok(Some(Self { config_hash, seeds }))
+    }
+
+    /// Whether a run of `self` may write into `dir`: yes when `dir` holds no results, or the
+    /// results of this same run (same config hash and episodes: then the run is simply repeated,
+    /// and `Ok(true)` says so); an earlier run of another configuration or other episodes is
+    /// refused with both hashes unless `force`, so no result is replaced silently.
+    pub fn may_write_into(&self, dir: &Path, force: bool) -> anyhow::Result<bool> {
+        let earlier = match Self::of_dir(dir) {
+            Ok(e) => e,
+            Err(_) if force => return Ok(false),
+            Err(e) => anyhow::bail!("{e:#}; choose another --out, or pass --force to replace it"),
+        };
+        match earlier {
+            None => Ok(false),
+            Some(e) if e == *self => Ok(true),
+            Some(_) if force => Ok(false),
+            Some(e) => {
+                let what = if e.config_hash == self.config_hash {
+                    format!(
+                        "the same configuration (config hash {}) but other episodes ({} there, {} here)",
+                        e.config_hash,
+                        e.seeds.len(),
+                        self.seeds.len()
+                    )
+                } else {
+                    format!("config hash {}, this run's is {}", e.config_hash, self.config_hash)
+                };
+                anyhow::bail!(
+                    "{} holds an earlier eval run ({what}); choose another --out, or pass --force to replace it",
+                    dir.display()
+                )
+            }
+        }
+    }
+}
+
 /// The command named by the marker of `dir`, if it has a readable one.
 fn marked_command(dir: &Path) -> Option<String> {
     let text = fs::read_to_string(dir.join(RunDir::MARKER)).ok()?;

@@ -57,15 +57,22 @@ pub const METRICS: &[(&str, &str)] = &[
         "safety_fallbacks",
         "agent-steps braked by the safety filter: failed or infeasible solves, non-finite commands",
     ),
-    ("max_tilt_deg", "largest quadrotor tilt, in deg (0 for the point mass)"),
-    ("max_altitude_error", "largest quadrotor altitude error, in m (0 for the point mass)"),
-    ("rms_accel_error", "RMS error tracking the commanded acceleration, in m/s^2 (0 for the point mass)"),
+    ("max_tilt_deg", "largest quadrotor tilt, in deg (0 for the point mass, whose table leaves it out)"),
+    ("max_altitude_error", "largest quadrotor altitude error, in m (0 for the point mass, left out there)"),
+    (
+        "rms_accel_error",
+        "RMS error tracking the commanded acceleration, in m/s^2 (0 for the point mass, left out there)",
+    ),
     ("llm_calls", "LLM calls (answered by any backend)"),
     ("llm_illegal", "LLM answers without a legal goal of G"),
     ("llm_failed", "LLM calls without an answer (timeouts, errors, empty choices)"),
     ("llm_fallbacks", "final goals set by a role fallback, plus unusable stage-1 intents"),
     ("llm_tokens", "LLM prompt plus completion tokens"),
 ];
+
+/// The metrics of [`METRICS`] that only the quadrotor model has (all 0 for the point mass):
+/// `rally eval`'s table leaves them out of a point-mass run (results.json keeps them).
+pub const QUADROTOR_METRICS: [&str; 3] = ["max_tilt_deg", "max_altitude_error", "rms_accel_error"];
 
 /// The range a metric's values (and so its mean) can take: [0, 1] for probabilities, [0, inf)
 /// for counts, times, distances and sizes, the whole line for returns, signed reward parts and

@@ -5,11 +5,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, float_in, int_in, non_negative, positive};
+use crate::check::{Check, fail, float_in, int_in, non_negative, positive, require};
 use crate::math::Real;
 
 /// Largest swarm accepted by `uav.count`.
 pub const MAX_AGENTS: usize = 4096;
+
+/// The largest arena, in m (half the side): a 2 km square, 100x the default.
+pub const MAX_HALF_WIDTH: Real = 1_000.0;
 
 /// The square arena, centred at the origin and closed by walls.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -268,6 +271,12 @@ impl ArenaConfig {
     /// The first value outside its range (keys inside `[arena]`).
     pub fn check(&self) -> Check {
         positive("half_width", self.half_width)?;
+        require(
+            self.half_width <= MAX_HALF_WIDTH,
+            "half_width",
+            self.half_width,
+            format!("<= {MAX_HALF_WIDTH} m"),
+        )?;
         positive("wall_thickness", self.wall_thickness)
     }
 }
@@ -290,7 +299,7 @@ impl PursuerConfig {
     pub fn check(&self) -> Check {
         let named = !(self.checkpoint.is_empty() || self.checkpoint == "builtin");
         if named && self.kind != PursuerKind::Ppo {
-            let rule = "\"builtin\" (or \"\") unless pursuer.kind = \"ppo\": only the PPO pursuer plays a checkpoint";
+            let rule = "\"builtin\" (or \"\") unless pursuer.kind = \"ppo\": only then is a checkpoint read (it would be ignored)";
             fail("checkpoint", format!("{:?}", self.checkpoint), rule)?;
         }
         positive("radius", self.radius)?;

@@ -60,14 +60,38 @@ pub fn place_obstacles(cfg: &WorldConfig, grid: &[Vec2], rng: &mut Rng) -> Vec<O
     out
 }
 
+/// The most UAVs the arena holds at the spawn spacing: the points of the square lattice of pitch
+/// `2 uav.radius + uav.spawn_gap` inside `[-(half_width - radius), half_width - radius]^2`, the
+/// fallback of [`spawn_uavs`] (the config check refuses a larger swarm, so spawning never fails).
+pub fn spawn_capacity(cfg: &WorldConfig) -> usize {
+    let (per_side, _) = lattice(cfg);
+    per_side.saturating_mul(per_side)
+}
+
+/// Points per side of the spawn lattice and its pitch, in m.
+fn lattice(cfg: &WorldConfig) -> (usize, Real) {
+    let u = &cfg.uav;
+    let pitch = 2.0 * u.radius + u.spawn_gap;
+    let side = 2.0 * (cfg.arena.half_width - u.radius);
+    if !(side >= 0.0 && pitch > 0.0) {
+        return (0, pitch);
+    }
+    // Bounded above by the arena's bound (the check), so the cast cannot saturate in practice.
+    let n = (side / pitch).floor().min(1e6) as usize + 1;
+    (n, pitch)
+}
+
 /// Spawns `cfg.uav.count` UAVs uniformly in the spawn box without overlap (surface gap at least
-/// `spawn_gap`). A box too small for the swarm grows by 10% whenever a body finds no room.
+/// `spawn_gap`). A box too small for the swarm grows by 10% whenever a body finds no room; when
+/// even the whole arena leaves a body no room after [`MAX_TRIES`], the swarm is placed on the
+/// spawn lattice instead (the lattice points nearest the centre, in an order the seed shuffles),
+/// which holds [`spawn_capacity`] UAVs: the number of tries is bounded either way.
 pub fn spawn_uavs(cfg: &WorldConfig, rng: &mut Rng) -> Vec<Vec2> {
     let u = &cfg.uav;
     let min_d = 2.0 * u.radius + u.spawn_gap;
     let max_half = cfg.arena.half_width - u.radius;
     let mut half = u.spawn_half_width.min(max_half);
-    let mut out: Vec<Vec2> = Vec::with_capacity(u.count);
+    let mut out: Vec<Vec2> = Vec::with_capacity(u.count.min(spawn_capacity(cfg)));
     while out.len() < u.count {
         let mut placed = false;
         for _ in 0..MAX_TRIES {
@@ -79,10 +103,34 @@ pub fn spawn_uavs(cfg: &WorldConfig, rng: &mut Rng) -> Vec<Vec2> {
             }
         }
         if !placed {
+            if half >= max_half {
+                return lattice_spawn(cfg, rng);
+            }
             half = (half * 1.1).min(max_half);
         }
     }
     out
+}
+
+/// The fallback of [`spawn_uavs`]: the `uav.count` lattice points nearest the centre (ties by
+/// position), shuffled by `rng`; fewer only when the config check was bypassed.
+fn lattice_spawn(cfg: &WorldConfig, rng: &mut Rng) -> Vec<Vec2> {
+    let (n, pitch) = lattice(cfg);
+    let start = -0.5 * (n.saturating_sub(1)) as Real * pitch;
+    let count = cfg.uav.count.min(n.saturating_mul(n));
+    // Rings around the centre: a square of k points per side holds the k^2 nearest enough.
+    let k = ((count as Real).sqrt().ceil() as usize + 2).min(n);
+    let first = (n - k) / 2;
+    let mut points: Vec<Vec2> = (first..first + k)
+        .flat_map(|iy| (first..first + k).map(move |ix| (ix, iy)))
+        .map(|(ix, iy)| vec2(start + ix as Real * pitch, start + iy as Real * pitch))
+        .collect();
+    points.sort_by(|a, b| a.norm().total_cmp(&b.norm()).then(a.x.total_cmp(&b.x)).then(a.y.total_cmp(&b.y)));
+    points.truncate(count);
+    for i in (1..points.len()).rev() {
+        points.swap(i, rng.random_range(0..=i));
+    }
+    points
 }
 
 /// Spawns the pursuer uniformly in the arena, at least `spawn_min_distance` from every UAV and
@@ -166,5 +214,29 @@ mod tests {
         cfg.uav.count = 256;
         let uavs = spawn_uavs(&cfg, &mut stream(1, Stream::Spawn));
         assert_eq!(uavs.len(), 256);
+    }
+
+    #[test]
+    fn a_swarm_the_arena_barely_holds_lands_on_the_lattice_with_its_spacing() {
+        let mut cfg = WorldConfig::default();
+        // Pitch 2 x 0.1 + 3.0 = 3.2 m over the 19.8 m the bodies may use: 7 x 7 = 49 points.
+        cfg.uav.spawn_gap = 3.0;
+        assert_eq!(spawn_capacity(&cfg), 49);
+        for count in [8, 30, 49] {
+            cfg.uav.count = count;
+            let a = spawn_uavs(&cfg, &mut stream(4, Stream::Spawn));
+            assert_eq!(a, spawn_uavs(&cfg, &mut stream(4, Stream::Spawn)), "not reproducible");
+            assert_eq!(a.len(), count);
+            let limit = cfg.arena.half_width - cfg.uav.radius;
+            for (i, p) in a.iter().enumerate() {
+                assert!(p.x.abs() <= limit + 1e-9 && p.y.abs() <= limit + 1e-9, "{p:?} outside the walls");
+                for q in &a[i + 1..] {
+                    assert!((p - q).norm() >= 3.2 - 1e-9, "{p:?} and {q:?} closer than the spacing");
+                }
+            }
+        }
+        // One more than the lattice holds: the config check refuses it (this is what it guards).
+        cfg.uav.count = 50;
+        assert_eq!(spawn_uavs(&cfg, &mut stream(4, Stream::Spawn)).len(), 49);
     }
 }

@@ -13,6 +13,6 @@ pub use config::{
     ArenaConfig, CommConfig, CoverRule, DecayPer, MAX_AGENTS, ObstacleConfig, PursuerConfig, PursuerKind,
     SensorConfig, TargetConfig, UavConfig, WorldConfig,
 };
-pub use layout::{Obstacle, obstacle_count, place_obstacles, spawn_pursuer, spawn_uavs};
+pub use layout::{Obstacle, obstacle_count, place_obstacles, spawn_capacity, spawn_pursuer, spawn_uavs};
 pub use targets::{GoalId, Target, TargetSet};
 pub use world::{BodyKind, Contact, World};
