@@ -27,7 +27,7 @@ use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
 use rally::rng::{Stream, substream};
 use rally::runner::{EpisodeObserver, run_episode};
 
-use crate::support::{command, json, need_env, rally, small_config, streams};
+use crate::support::{command, json, llm_threads, need_env, rally, small_config, streams};
 
 struct Quiet;
 impl EpisodeObserver for Quiet {}
@@ -52,8 +52,9 @@ fn engine(prefix_cache: bool) -> &'static LocalEngine {
     static WITHOUT: OnceLock<LocalEngine> = OnceLock::new();
     let cell = if prefix_cache { &WITH } else { &WITHOUT };
     cell.get_or_init(|| {
-        // One thread: the llama.cpp server of the real-LLM tests may share the cores.
-        let cfg = LocalConfig { prefix_cache, threads: 1, ..LocalConfig::default() };
+        // One thread unless RALLY_LLM_THREADS: the llama.cpp server of the real-LLM tests may
+        // share the cores.
+        let cfg = LocalConfig { prefix_cache, threads: llm_threads(), ..LocalConfig::default() };
         LocalEngine::load(&gguf(), &cfg).unwrap_or_else(|e| panic!("loading {}: {e}", gguf().display()))
     })
 }
@@ -281,10 +282,11 @@ fn llm_local_plays_a_short_rally_episode_with_only_legal_answers() {
 #[ignore = "needs RALLY_GGUF (a GGUF model; tests/run.sh sets it)"]
 fn llm_local_rally_eval_runs_with_the_flags() {
     let tmp = tempfile::tempdir().unwrap();
+    let threads = format!("llm.local.threads={}", llm_threads());
     let model = gguf().display().to_string();
     let out = command(tmp.path(), ["eval", "--policy", "rally", "--llm", "local", "--model", &model])
         .args(["--agents", "3", "--episodes", "1", "--out", "run", "--quiet", "--unconstrained"])
-        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=48", "--set", "llm.local.threads=1"])
+        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=48", "--set", &threads])
         .output()
         .unwrap();
     eprintln!("rally eval --llm local --unconstrained:\n{}", streams(&out));

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use crate::support::{command, json, need_env, streams};
+use crate::support::{command, json, llm_threads, need_env, streams};
 
 /// The shipped adapter (PEFT's layout, as LLaMA-Factory wrote it).
 fn adapter() -> String {
@@ -18,10 +18,11 @@ fn adapter() -> String {
 /// Two decision rounds of 4 UAVs (16 calls: stage 1 and 2 of each) without a grammar, with the
 /// room the student's chain of thought needs; the totals of llm.json.
 fn rounds(dir: &Path, gguf: &str, out: &str, extra: &[&str]) -> serde_json::Value {
+    let threads = format!("llm.local.threads={}", llm_threads());
     let run = command(dir, ["eval", "--policy", "rally", "--llm", "local", "--model", gguf])
         .args(["--agents", "4", "--episodes", "1", "--seed", "100", "--out", out])
         .args(["--quiet", "--unconstrained", "--set", "episode.steps=100", "--set", "llm.max_tokens=600"])
-        .args(["--set", "llm.local.context=2048", "--set", "llm.local.threads=1"])
+        .args(["--set", "llm.local.context=2048", "--set", &threads])
         .args(extra)
         .output()
         .unwrap();

@@ -8,7 +8,7 @@ use std::fs;
 use std::path::Path;
 
 use crate::lora::safetensors;
-use crate::support::{command, json, need_env, streams, text};
+use crate::support::{command, json, llm_threads, need_env, streams, text};
 
 /// SmolLM2-135M: 576 wide, 9 query heads and 3 KV heads of 64.
 const WIDTH: usize = 576;
@@ -50,9 +50,10 @@ fn write_adapter(dir: &Path, a_in: usize) {
 }
 
 fn eval(dir: &Path, model: &str, out: &str, extra: &[&str]) -> std::process::Output {
+    let threads = format!("llm.local.threads={}", llm_threads());
     command(dir, ["eval", "--policy", "rally", "--llm", "local", "--model", model])
         .args(["--agents", "3", "--episodes", "1", "--out", out, "--quiet", "--unconstrained"])
-        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=32", "--set", "llm.local.threads=1"])
+        .args(["--set", "episode.steps=50", "--set", "llm.max_tokens=32", "--set", &threads])
         .args(extra)
         .output()
         .unwrap()
