@@ -4,6 +4,7 @@ mod bounds;
 mod cli;
 mod collect;
 mod config;
+mod corrupt;
 
 mod dynamics;
 mod env;

@@ -1,0 +1,144 @@
+//! Corrupt files (issue 37): real episode logs and checkpoints truncated and bit-flipped at many
+//! offsets, then read by the commands that take them (`rally replay`, `rally eval` with a named
+//! network or pursuer). Each must end in exit 0 (a correct read of what is intact: a log cut
+//! short replays as far as it reads) or in exit 2 with one `rally:` line naming the file; never a
+//! panic, an abort or a hang.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use crate::support::{command, ok};
+
+/// A read that takes longer hangs (each command here takes well under a second).
+const LIMIT: Duration = Duration::from_secs(30);
+
+/// Offsets spread over `len` bytes: the first and last bytes, and `n` evenly in between.
+fn offsets(len: usize, n: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = (0..8).chain(len.saturating_sub(8)..len).collect();
+    v.extend((1..n).map(|k| k * len / n));
+    v.sort_unstable();
+    v.dedup();
+    v.retain(|&o| o < len);
+    v
+}
+
+/// How `rally ARGS` ended, or why that is not acceptable.
+fn outcome(dir: &Path, args: &[&str], file: &Path) -> Result<bool, String> {
+    let mut child = command(dir, args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start rally: {e}"))?;
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().map_err(|e| e.to_string())? {
+            break s;
+        }
+        if start.elapsed() > LIMIT {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!("{args:?}: a hang (> {} s)", LIMIT.as_secs()));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let mut stderr = String::new();
+    use std::io::Read;
+    child.stderr.take().map(|mut s| s.read_to_string(&mut stderr));
+    let lines: Vec<&str> = stderr.trim().lines().collect();
+    let name = file.file_name().unwrap().to_string_lossy().to_string();
+    match status.code() {
+        Some(0) => Ok(true),
+        Some(2) if lines.len() == 1 && lines[0].starts_with("rally: ") && lines[0].contains(&name) => {
+            Ok(false)
+        }
+        Some(2) => Err(format!("{args:?}: exit 2 without one `rally:` line naming {name}: {stderr:?}")),
+        code => Err(format!("{args:?}: exit {code:?} (a panic or a signal): {}", stderr.trim())),
+    }
+}
+
+/// Every truncation and bit flip of `original` at the offsets, written to `damaged` and read by
+/// `args`; returns (reads that succeeded, refusals) or the failures.
+fn damage(
+    dir: &Path,
+    original: &[u8],
+    damaged: &Path,
+    args: &[&str],
+    n: usize,
+) -> (usize, usize, Vec<String>) {
+    let (mut read, mut refused, mut failures) = (0, 0, Vec::new());
+    for o in offsets(original.len(), n) {
+        let mut flipped = original.to_vec();
+        flipped[o] ^= 0x5a;
+        for (what, bytes) in [("truncated", &original[..o]), ("flipped", &flipped[..])] {
+            fs::write(damaged, bytes).unwrap();
+            match outcome(dir, args, damaged) {
+                Ok(true) => read += 1,
+                Ok(false) => refused += 1,
+                Err(e) => failures.push(format!("{what} at {o} of {}: {e}", original.len())),
+            }
+        }
+    }
+    (read, refused, failures)
+}
+
+#[test]
+fn damaged_episode_logs_replay_what_is_intact_or_fail_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = ["eval", "--episodes", "1", "--agents", "3", "--set", "episode.steps=120", "--quiet"];
+    ok(tmp.path(), &[&run[..], &["--record", "logs", "--out", "run"]].concat());
+    let log: PathBuf = fs::read_dir(tmp.path().join("logs")).unwrap().next().unwrap().unwrap().path();
+    let original = fs::read(&log).unwrap();
+    let damaged = tmp.path().join("damaged.mcap");
+    let path = damaged.to_str().unwrap().to_string();
+    let (read, refused, failures) = damage(tmp.path(), &original, &damaged, &["replay", &path], 60);
+    eprintln!(
+        "{} damaged copies of a {}-byte log: {read} replayed, {refused} refused",
+        read + refused,
+        original.len()
+    );
+    assert!(failures.is_empty(), "{} failures:\n{}", failures.len(), failures.join("\n"));
+    // Both outcomes occur: a cut after the header replays as far as it reads, a broken header
+    // or chunk is refused.
+    assert!(read > 0 && refused > 0, "read {read}, refused {refused}");
+}
+
+#[test]
+fn damaged_checkpoints_are_refused_in_one_line_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    // (checkpoint, its policy flags) for each loader: the MAPPO network, the QMIX-style goal
+    // network, the PPO pursuer.
+    let cases: [(&str, &str, &[&str]); 3] = [
+        ("mappo", "policy.mappo_checkpoint", &["--policy", "mappo"]),
+        ("cihrl", "policy.cihrl_checkpoint", &["--policy", "cihrl"]),
+        ("pursuer", "pursuer.checkpoint", &[]),
+    ];
+    for (name, key, flags) in cases {
+        // The network file beside its config (the loaders read NAME.toml next to it).
+        let dir = tmp.path().join(name);
+        fs::create_dir_all(&dir).unwrap();
+        let toml = models.join(format!("{name}.toml"));
+        if toml.is_file() {
+            fs::copy(&toml, dir.join(format!("{name}.toml"))).unwrap();
+        }
+        let original = fs::read(models.join(format!("{name}.safetensors"))).unwrap();
+        let damaged = dir.join(format!("{name}.safetensors"));
+        let set = format!("{key}=\"{}\"", damaged.display());
+        let mut args = vec!["eval", "--episodes", "1", "--set", "episode.steps=10", "--quiet", "--force"];
+        args.extend_from_slice(&["--out", "ev", "--set", &set]);
+        args.extend_from_slice(flags);
+        let (read, refused, failures) = damage(tmp.path(), &original, &damaged, &args, 40);
+        eprintln!(
+            "{name}: {} damaged copies of {} bytes: {read} loaded, {refused} refused",
+            read + refused,
+            original.len()
+        );
+        assert!(failures.is_empty(), "{name}: {} failures:\n{}", failures.len(), failures.join("\n"));
+        assert!(refused > 0, "{name}: no damage was noticed");
+        // The undamaged file still loads.
+        fs::write(&damaged, &original).unwrap();
+        assert_eq!(outcome(tmp.path(), &args, &damaged), Ok(true), "{name}: the intact copy does not load");
+    }
+}
