@@ -2,7 +2,7 @@
 //! OpenAI-compatible client against well-behaved and hostile in-test servers on 127.0.0.1, the
 //! response cache, routing, constrained decoding, replay, and the role fallbacks' counts.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rally::config::Config;
@@ -459,4 +459,80 @@ fn observers_see_every_llm_call_with_prompt_reply_and_verdict() {
         );
     }
     assert_eq!(calls.0.iter().filter(|c| c.stage == Stage::Cons).count(), 6);
+}
+
+/// issue 37: 256 agents against a server that admits 16 requests at a time (50 ms each) and
+/// answers 429 with `Retry-After` beyond. With `llm.max_concurrency = 64` the client used to
+/// lose 61 of 1,024 calls to its retries; adapting its concurrency to the 429s, it answers every
+/// call (none lost, none sent twice once answered), within the rounds' deadline.
+#[test]
+fn a_client_asked_for_more_concurrency_than_the_server_admits_adapts_and_answers_every_call() {
+    let admitted = 16;
+    let in_flight = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let peak = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let (answered, refused) =
+        (Arc::new(Mutex::new(Vec::new())), Arc::new(std::sync::atomic::AtomicUsize::new(0)));
+    let server = {
+        let (in_flight, peak, answered, refused) =
+            (in_flight.clone(), peak.clone(), answered.clone(), refused.clone());
+        MockServer::start(move |_, req| {
+            use std::sync::atomic::Ordering::SeqCst;
+            let now = in_flight.fetch_add(1, SeqCst) + 1;
+            if now > admitted {
+                in_flight.fetch_sub(1, SeqCst);
+                refused.fetch_add(1, SeqCst);
+                return Behaviour::Status(429, Some("0.05".into()));
+            }
+            peak.fetch_max(now, SeqCst);
+            std::thread::sleep(Duration::from_millis(50));
+            answered.lock().unwrap().push(req.body.clone());
+            in_flight.fetch_sub(1, SeqCst);
+            Behaviour::Reply(smart_answer(&req.body))
+        })
+    };
+    let layers = rally::config::Layers {
+        scenario: Some("scale256".into()),
+        sets: vec!["episode.steps=100".into(), "policy.kind=\"rally\"".into()],
+        ..Default::default()
+    };
+    let cfg = rally::config::resolve(&layers).unwrap();
+    assert_eq!((cfg.uav.count, cfg.episode.steps / cfg.episode.decision_interval), (256, 2));
+    let llm = LlmConfig {
+        max_concurrency: 64,
+        backoff: 0.05,
+        backoff_max: 1.0,
+        round_timeout: 60.0,
+        ..openai(&server.url())
+    };
+    // The test process's peak resident memory (VmHWM), in MB: other tests share the process,
+    // so it is an upper bound.
+    let peak_rss = || {
+        let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+        status.lines().find_map(|l| l.strip_prefix("VmHWM:")).map(|v| v.trim().to_string())
+    };
+    let start = Instant::now();
+    let (r, _) = run(&cfg, &llm);
+    let took = start.elapsed();
+    let s = &r.llm;
+    let rounds: Vec<String> = s.rounds_ms.iter().map(|ms| format!("{:.1} s", ms / 1e3)).collect();
+    eprintln!(
+        "256 agents, 2 rounds, max_concurrency 64, server admits {admitted}: {} calls, {} answered, {} failed, \
+         {} requests, {} retries, {} 429s, server peak {} in flight, rounds {rounds:?}, {took:.1?} in all, \
+         peak RSS {:?}",
+        s.calls,
+        s.parsed + s.illegal,
+        s.failed,
+        s.requests,
+        s.retries,
+        refused.load(std::sync::atomic::Ordering::SeqCst),
+        peak.load(std::sync::atomic::Ordering::SeqCst),
+        peak_rss(),
+    );
+    assert_eq!(s.calls, 1024, "256 agents x 2 rounds x 2 stages");
+    assert_eq!((s.failed, s.late), (0, 0), "calls lost: {:?}", s.errors);
+    // Every call was answered exactly once (a 429 is a refusal, not an answer).
+    let answered = answered.lock().unwrap();
+    assert_eq!(answered.len(), 1024, "answers sent: {}", answered.len());
+    assert_eq!(s.requests as usize, answered.len() + refused.load(std::sync::atomic::Ordering::SeqCst));
+    assert!(peak.load(std::sync::atomic::Ordering::SeqCst) <= admitted);
 }

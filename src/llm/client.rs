@@ -2,8 +2,9 @@
 //! and its TLS stack, rustls with ring): per-agent endpoint routing, the API key from an
 //! environment variable (never printed), connect and request timeouts, bounded retries with
 //! exponential backoff and jitter on 429 / 5xx / timeouts / connection errors (honouring
-//! `Retry-After`), a concurrency limit and a rate limit shared by every caller, and token usage
-//! and latency per call.
+//! `Retry-After`), a concurrency limit that adapts to the server's 429s (halved on a refusal,
+//! grown back by one per window of answers, never above `llm.max_concurrency`) and a rate limit,
+//! both shared by every caller, and token usage and latency per call.
 //!
 //! ureq is synchronous: the calls of one stage run on worker threads (see `servers.rs`), which on
 //! a handful of agents costs less than an async runtime and keeps the client a plain struct.
@@ -26,6 +27,10 @@ use super::error::{CallError, LlmError};
 /// round, not the attempt's own timeout, decides what is late (a reply cut off by the attempt
 /// timeout would read as `timeout`), short enough to free the concurrency slot promptly.
 pub(crate) const LATE_GRACE: Duration = Duration::from_millis(250);
+
+/// The most attempts of one call: 429s within a round's deadline do not use up `llm.retries`,
+/// so this bounds a call whatever the server says.
+const THROTTLE_CAP: u32 = 64;
 
 /// An API key: shown as `***` by `Debug`, so it never reaches a log or a report.
 #[derive(Clone)]
@@ -85,33 +90,97 @@ pub struct CallOutcome {
     pub latency: Duration,
 }
 
-/// A counting semaphore: at most `max` requests in flight.
+/// A counting semaphore whose limit adapts to the server (additive increase, multiplicative
+/// decrease, as TCP does): it starts at `max` (`llm.max_concurrency`), halves when a request is
+/// refused with 429 (once per window: a refusal of a request admitted before the last cut does
+/// not cut again), and grows by one after a window's worth of answers, back up to `max`. So a
+/// client asked for more concurrency than the server admits settles near what it admits.
 #[derive(Debug)]
 struct Gate {
     max: usize,
-    used: Mutex<usize>,
+    state: Mutex<GateState>,
     freed: Condvar,
 }
 
-/// Releases its gate slot when dropped.
-struct Pass<'a>(&'a Gate);
+/// The gate's counters.
+#[derive(Debug)]
+struct GateState {
+    /// Requests in flight.
+    used: usize,
+    /// Requests allowed in flight now, in [1, max].
+    limit: usize,
+    /// Answers since the limit last changed.
+    calm: usize,
+    /// Cuts so far: a pass remembers the count it entered at.
+    cuts: u64,
+}
+
+/// Holds a gate slot until dropped; says how its request ended with [`Pass::answered`] or
+/// [`Pass::throttled`].
+struct Pass<'a> {
+    gate: &'a Gate,
+    cuts: u64,
+}
 
 impl Gate {
-    fn enter(&self) -> Pass<'_> {
-        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
-        while *used >= self.max {
-            used = self.freed.wait(used).unwrap_or_else(|e| e.into_inner());
+    fn new(max: usize) -> Self {
+        let max = max.max(1);
+        Self {
+            max,
+            state: Mutex::new(GateState { used: 0, limit: max, calm: 0, cuts: 0 }),
+            freed: Condvar::new(),
         }
-        *used += 1;
-        Pass(self)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, GateState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn enter(&self) -> Pass<'_> {
+        let mut st = self.lock();
+        while st.used >= st.limit {
+            st = self.freed.wait(st).unwrap_or_else(|e| e.into_inner());
+        }
+        st.used += 1;
+        Pass { gate: self, cuts: st.cuts }
+    }
+
+    /// The limit now (for tests and reports).
+    #[cfg(test)]
+    fn limit(&self) -> usize {
+        self.lock().limit
+    }
+}
+
+impl Pass<'_> {
+    /// The server answered: after a window's worth of answers the limit grows by one.
+    fn answered(&self) {
+        let mut st = self.gate.lock();
+        st.calm += 1;
+        if st.calm >= st.limit && st.limit < self.gate.max {
+            st.limit += 1;
+            st.calm = 0;
+            self.gate.freed.notify_one();
+        }
+    }
+
+    /// The server refused with 429: the limit halves, unless it was cut since this request
+    /// was admitted (the refusals of one burst cut once).
+    fn throttled(&self) {
+        let mut st = self.gate.lock();
+        if st.cuts == self.cuts {
+            st.limit = (st.limit / 2).max(1);
+            st.calm = 0;
+            st.cuts += 1;
+        }
     }
 }
 
 impl Drop for Pass<'_> {
     fn drop(&mut self) {
-        let mut used = self.0.used.lock().unwrap_or_else(|e| e.into_inner());
-        *used -= 1;
-        self.0.freed.notify_one();
+        let mut st = self.gate.lock();
+        st.used -= 1;
+        self.gate.freed.notify_one();
     }
 }
 
@@ -233,7 +302,7 @@ impl ChatClient {
             urls: cfg.endpoints.iter().map(|e| completions_url(e)).collect(),
             key,
             cfg: cfg.clone(),
-            gate: Gate { max: cfg.max_concurrency.max(1), used: Mutex::new(0), freed: Condvar::new() },
+            gate: Gate::new(cfg.max_concurrency),
             pacer: Pacer { interval, next: Mutex::new(Instant::now()) },
             jitter: AtomicU64::new(RandomState::new().hash_one(0u64)),
         })
@@ -286,6 +355,7 @@ impl ChatClient {
         };
         let past = || deadline.is_some_and(|d| Instant::now() >= d);
         let mut attempts = 0;
+        let mut throttled = 0;
         loop {
             // A call already late takes no rate slot (it would delay the next round's calls).
             if past() {
@@ -293,16 +363,30 @@ impl ChatClient {
             }
             self.pacer.wait();
             let (result, retry_after) = {
-                let _pass = self.gate.enter();
+                let pass = self.gate.enter();
                 // Waiting for the pacer or a free slot may have used up the round.
                 if past() {
                     return CallOutcome { result: Err(CallError::Late), attempts, latency: start.elapsed() };
                 }
                 attempts += 1;
-                self.once(url, &bytes, self.attempt_timeout(deadline))
+                let (result, retry_after) = self.once(url, &bytes, self.attempt_timeout(deadline));
+                match &result {
+                    Ok(_) => pass.answered(),
+                    Err(CallError::Status(429)) => {
+                        pass.throttled();
+                        throttled += 1;
+                    }
+                    Err(_) => {}
+                }
+                (result, retry_after)
             };
+            // A 429 is the server asking to wait, not a failure: within a round's deadline it does
+            // not use up `llm.retries` (the deadline and THROTTLE_CAP bound it instead).
+            let counted = if deadline.is_some() { attempts - throttled.min(attempts) } else { attempts };
             match result {
-                Err(e) if e.retryable() && attempts <= self.cfg.retries && !past() => {
+                Err(e)
+                    if e.retryable() && counted <= self.cfg.retries && attempts < THROTTLE_CAP && !past() =>
+                {
                     let pause = self.backoff(attempts - 1, retry_after);
                     let left = deadline.map_or(pause, |d| d.saturating_duration_since(Instant::now()));
                     std::thread::sleep(pause.min(left));
@@ -416,6 +500,40 @@ pub fn parse_reply(text: &str) -> Result<ChatReply, CallError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gate_halves_once_per_burst_of_429s_and_grows_back_by_one_per_window() {
+        let gate = Gate::new(64);
+        let burst: Vec<Pass<'_>> = (0..64).map(|_| gate.enter()).collect();
+        // The whole window refused: one cut, 64 -> 32, not 64 -> 1.
+        for p in &burst {
+            p.throttled();
+        }
+        assert_eq!(gate.limit(), 32);
+        drop(burst);
+        // A refusal of a request admitted after the cut cuts again.
+        gate.enter().throttled();
+        assert_eq!(gate.limit(), 16);
+        // 16 answers grow it to 17, then 17 more to 18.
+        for _ in 0..16 {
+            gate.enter().answered();
+        }
+        assert_eq!(gate.limit(), 17);
+        for _ in 0..17 {
+            gate.enter().answered();
+        }
+        assert_eq!(gate.limit(), 18);
+        // Never below 1, never above max.
+        for _ in 0..10 {
+            gate.enter().throttled();
+        }
+        assert_eq!(gate.limit(), 1);
+        let small = Gate::new(2);
+        for _ in 0..10 {
+            small.enter().answered();
+        }
+        assert_eq!(small.limit(), 2);
+    }
 
     #[test]
     fn replies_parse_and_bad_ones_say_why() {
