@@ -10,6 +10,7 @@ mod dynamics;
 mod env;
 mod experiment;
 mod first_hour;
+mod full_disk;
 mod gym;
 mod lazy;
 mod llm;

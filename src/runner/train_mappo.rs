@@ -308,6 +308,17 @@ fn row_of(
 
 /// Checkpoint, optimiser, metrics CSV, curve and summary (written last).
 fn save(cfg: &Config, trainer: &MappoTrainer, summary: &MappoSummary, out: &Path) -> anyhow::Result<()> {
+    crate::fsio::write_set(out, "train_state.json", |stage| save_files(cfg, trainer, summary, stage))
+        .with_context(|| format!("cannot save the checkpoint in {}", out.display()))
+}
+
+/// What [`save`] writes (as one set: a failed write leaves the previous set whole), into `out`.
+fn save_files(
+    cfg: &Config,
+    trainer: &MappoTrainer,
+    summary: &MappoSummary,
+    out: &Path,
+) -> anyhow::Result<()> {
     let ckpt = mappo_checkpoint(out, cfg.mappo.method);
     trainer.net.save(&ckpt).context("cannot write the checkpoint")?;
     trainer.adam.save(&out.join("adam.safetensors")).context("cannot write the optimiser state")?;

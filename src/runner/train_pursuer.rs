@@ -240,6 +240,22 @@ fn save_checkpoint(
     updates: usize,
     per_update: usize,
 ) -> anyhow::Result<()> {
+    // One set: a write that fails (a full disk) leaves the previous checkpoint whole.
+    crate::fsio::write_set(dir, "progress.json", |stage| {
+        save_files(stage, trainer, config_text, rows, updates, per_update)
+    })
+    .with_context(|| format!("cannot save the checkpoint in {}", dir.display()))
+}
+
+/// What [`save_checkpoint`] writes, into `dir`.
+fn save_files(
+    dir: &Path,
+    trainer: &PpoTrainer,
+    config_text: &str,
+    rows: &[String],
+    updates: usize,
+    per_update: usize,
+) -> anyhow::Result<()> {
     let ckpt = dir.join(PURSUER_CHECKPOINT);
     trainer.net.save(&ckpt)?;
     let beside = crate::nn::checkpoint_config_path(&ckpt);

@@ -385,8 +385,24 @@ pub fn train_q(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<TrainSummar
     Ok(summary)
 }
 
-/// Checkpoint, resume state, metrics CSV, curve PNG and summary.
+/// Checkpoint, resume state, metrics CSV, curve PNG and summary, written as one set
+/// ([`crate::fsio::write_set`]): a write that fails (a full disk) leaves the previous set whole.
 fn save(
+    cfg: &Config,
+    learner: &QLearner,
+    buffer: &ReplayBuffer,
+    summary: &TrainSummary,
+    out: &Path,
+    kind: ActionKind,
+) -> anyhow::Result<()> {
+    crate::fsio::write_set(out, "train_state.json", |stage| {
+        save_files(cfg, learner, buffer, summary, stage, kind)
+    })
+    .with_context(|| format!("cannot save the checkpoint in {}", out.display()))
+}
+
+/// What [`save`] writes, into `out`.
+fn save_files(
     cfg: &Config,
     learner: &QLearner,
     buffer: &ReplayBuffer,
