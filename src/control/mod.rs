@@ -1,7 +1,7 @@
 //! The mid layer pi_M: grouping of agents by goal, formation slots, and the nominal controller
 //! that turns each agent's slot into an acceleration command.
 //!
-//! Rank 3: uses `math`, `world` and `dynamics`. The CBF-QP safety filter sits after the nominal
+//! Rank 3: uses `check`, `math` and `world`. The CBF-QP safety filter sits after the nominal
 //! command (its own files, `qp.rs` the only clarabel user).
 
 mod assign;

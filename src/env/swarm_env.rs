@@ -2,9 +2,10 @@
 //! decision, `step(pursuer)` every simulation step; observations o_i, global state s, reward
 //! components and episode statistics.
 //!
-//! One step: nominal mid-layer commands from the current formation plan, the point-mass update of
-//! every body, a rapier step (contacts), then neighbours, the new formation plan, coverage and
-//! reward on the post-step state.
+//! One step: nominal mid-layer commands from the current formation plan, the low level's update
+//! of every body (`dynamics.kind`: the point mass or the PX4-style quadrotor), a rapier step
+//! (contacts), then neighbours, the new formation plan, coverage and reward on the post-step
+//! state.
 
 use crate::control::{FormationPlan, Planner, SafetyFilter, ideal_shape, nominal_command};
 use crate::dynamics::{LowLevel, LowLevelMetrics, PointMass, make_low_level};

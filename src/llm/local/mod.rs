@@ -5,8 +5,9 @@
 //! the grammar forces without decoding them one by one. What the loaded model holds in memory is
 //! in `footprint.rs`. No network access of any kind.
 //!
-//! The config ([`LocalConfig`]) is always compiled; the engine needs the `local-llm` feature (on
-//! by default). `model.rs` is the only file naming `llama_cpp_2`.
+//! The config ([`LocalConfig`]) is always compiled; the engine needs the `local-llm` feature (off
+//! by default: it builds llama.cpp, which needs cmake and libclang). `model.rs` is the only file
+//! naming `llama_cpp_2`.
 
 #[cfg(feature = "local-llm")]
 mod ask;
