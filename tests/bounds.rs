@@ -5,12 +5,11 @@
 //! panic, an abort, a signal or a hang (each run is killed after [`LIMIT`]).
 
 use std::path::Path;
-use std::process::Stdio;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use crate::support::{command, ok, text};
+use crate::support::{ok, run_limited};
 
 /// A run that takes longer hangs (a 60-step episode takes well under a second).
 const LIMIT: Duration = Duration::from_secs(20);
@@ -59,34 +58,14 @@ fn try_value(dir: &Path, key: &str, value: &str, list: bool, run: usize) -> Resu
         "--set",
         &set,
     ];
-    let mut child = command(dir, args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("{set}: cannot start rally: {e}"))?;
-    let start = Instant::now();
-    let status = loop {
-        match child.try_wait() {
-            Ok(Some(status)) => break status,
-            Ok(None) if start.elapsed() > LIMIT => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(format!("{set}: still running after {} s (a hang)", LIMIT.as_secs()));
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-            Err(e) => return Err(format!("{set}: cannot wait: {e}")),
-        }
-    };
-    let mut stderr = String::new();
-    use std::io::Read;
-    child.stderr.take().map(|mut s| s.read_to_string(&mut stderr));
+    let (code, stderr) = run_limited(dir, &args, LIMIT).map_err(|e| format!("{set}: {e}"))?;
     let lines: Vec<&str> = stderr.trim().lines().collect();
     let _ = std::fs::remove_dir_all(dir.join(&out));
-    match status.code() {
+    match code {
         Some(0) => Ok(true),
         Some(2) if lines.len() == 1 && lines[0].starts_with("rally: ") => Ok(false),
         Some(2) => Err(format!("{set}: exit 2 but not one `rally:` line: {stderr:?}")),
-        code => Err(format!("{set}: exit {code:?} (signal or panic): {}", text(stderr.as_bytes()).trim())),
+        code => Err(format!("{set}: exit {code:?} (signal or panic): {}", stderr.trim())),
     }
 }
 

@@ -9,7 +9,7 @@ use std::process::Stdio;
 use rally::config::Config;
 use serde_json::Value;
 
-use crate::support::{command, ok, rally};
+use crate::support::{command, ok, rally, text};
 
 /// Short episodes keep these tests fast in every profile.
 const SHORT: &[&str] = &["--set", "episode.steps=100"];
@@ -282,7 +282,7 @@ fn an_earlier_eval_run_is_replaced_only_by_the_same_run_or_with_force() {
     // Another configuration: refused in one line naming both hashes, nothing written.
     let args = ["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=120"];
     let out = rally(tmp.path(), &args);
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     let other = eval_json(tmp.path(), "other", &["--episodes", "2", "--set", "episode.steps=120"]);
@@ -297,13 +297,13 @@ fn an_earlier_eval_run_is_replaced_only_by_the_same_run_or_with_force() {
         tmp.path(),
         &["eval", "--episodes", "2", "--shard", "1/2", "--out", "run", "--set", "episode.steps=100"],
     );
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("other episodes (2 there, 1 here)"), "{stderr}");
 
     // The same run again is allowed, said, and writes the same bytes.
     let out = rally(tmp.path(), &["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=100"]);
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let stderr = text(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("holds this same run"), "{stderr}");
     assert_eq!(fs::read(&results).unwrap(), before);
@@ -317,7 +317,7 @@ fn an_earlier_eval_run_is_replaced_only_by_the_same_run_or_with_force() {
     // A results.json that is not an eval run's is refused, naming the file.
     fs::write(&results, b"{\"x\": 1}").unwrap();
     let out = rally(tmp.path(), &["eval", "--episodes", "2", "--out", "run", "--set", "episode.steps=100"]);
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("results.json is not the results of an eval run"), "{stderr}");
 }
@@ -351,7 +351,7 @@ fn every_file_key_is_refused_for_a_component_the_run_does_not_use() {
             unused.extend(["--set", "pursuer.kind=\"greedy\""]);
         }
         let out = rally(tmp.path(), &unused);
-        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{key} unused: {stderr}");
         assert_eq!(stderr.trim().lines().count(), 1, "{key}: {stderr}");
         assert!(stderr.contains(key) && stderr.contains("it would be ignored"), "{key}: {stderr}");
@@ -363,7 +363,7 @@ fn every_file_key_is_refused_for_a_component_the_run_does_not_use() {
         let mut used = vec!["eval", "--episodes", "1", "--out", "used", "--set", set.as_str()];
         used.extend_from_slice(uses);
         let out = rally(tmp.path(), &used);
-        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{key} used: {stderr}");
         assert!(
             !stderr.contains("it would be ignored") && stderr.contains("junk.bin"),

@@ -6,10 +6,9 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use crate::support::{command, ok};
+use crate::support::{ok, run_limited};
 
 /// A read that takes longer hangs (each command here takes well under a second).
 const LIMIT: Duration = Duration::from_secs(30);
@@ -26,29 +25,10 @@ fn offsets(len: usize, n: usize) -> Vec<usize> {
 
 /// How `rally ARGS` ended, or why that is not acceptable.
 fn outcome(dir: &Path, args: &[&str], file: &Path) -> Result<bool, String> {
-    let mut child = command(dir, args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot start rally: {e}"))?;
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().map_err(|e| e.to_string())? {
-            break s;
-        }
-        if start.elapsed() > LIMIT {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err(format!("{args:?}: a hang (> {} s)", LIMIT.as_secs()));
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    };
-    let mut stderr = String::new();
-    use std::io::Read;
-    child.stderr.take().map(|mut s| s.read_to_string(&mut stderr));
+    let (code, stderr) = run_limited(dir, args, LIMIT)?;
     let lines: Vec<&str> = stderr.trim().lines().collect();
     let name = file.file_name().unwrap().to_string_lossy().to_string();
-    match status.code() {
+    match code {
         Some(0) => Ok(true),
         Some(2) if lines.len() == 1 && lines[0].starts_with("rally: ") && lines[0].contains(&name) => {
             Ok(false)

@@ -49,6 +49,43 @@ pub fn success(out: &Output, what: &str) -> String {
     String::from_utf8(out.stdout.clone()).expect("stdout is not UTF-8")
 }
 
+/// Runs `rally ARGS` in `dir`, killed after `limit`: its exit code (`None` for a signal) and
+/// stderr, or `Err` naming a hang. Stderr is read while it runs, so a long panic message cannot
+/// fill the pipe and pass for a hang.
+pub fn run_limited(
+    dir: &Path,
+    args: &[&str],
+    limit: std::time::Duration,
+) -> Result<(Option<i32>, String), String> {
+    use std::io::Read;
+    let mut child = command(dir, args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("{args:?}: cannot start rally: {e}"))?;
+    let mut pipe = child.stderr.take().expect("stderr is piped");
+    let reader = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        let _ = pipe.read_to_end(&mut buf);
+        buf
+    });
+    let start = std::time::Instant::now();
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break status,
+            Ok(None) if start.elapsed() > limit => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!("{args:?}: still running after {} s (a hang)", limit.as_secs()));
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(5)),
+            Err(e) => return Err(format!("{args:?}: cannot wait: {e}")),
+        }
+    };
+    let stderr = text(&reader.join().unwrap_or_default());
+    Ok((status.code(), stderr))
+}
+
 /// Bytes as text (lossy: a test failure must still show what was there).
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()

@@ -382,7 +382,7 @@ impl ChatClient {
             };
             // A 429 is the server asking to wait, not a failure: within a round's deadline it does
             // not use up `llm.retries` (the deadline and THROTTLE_CAP bound it instead).
-            let counted = if deadline.is_some() { attempts - throttled.min(attempts) } else { attempts };
+            let counted = if deadline.is_some() { attempts - throttled } else { attempts };
             match result {
                 Err(e)
                     if e.retryable() && counted <= self.cfg.retries && attempts < THROTTLE_CAP && !past() =>
