@@ -26,7 +26,7 @@ pub type Check = Result<(), Invalid>;
 impl Invalid {
     /// `key = value` breaks `rule`.
     pub fn new(key: impl Into<String>, value: impl ToString, rule: impl Into<String>) -> Self {
-        Self { key: key.into(), value: value.to_string(), rule: rule.into() }
+        Self { key: key.into(), value: compact(value.to_string()), rule: rule.into() }
     }
 
     /// The same error with its key inside `section` (`steps` -> `episode.steps`).
@@ -35,6 +35,14 @@ impl Invalid {
             self.key = format!("{section}.{}", self.key);
         }
         self
+    }
+}
+
+/// A float printed in full (`1e308` as 309 digits) in exponent form; any other text as it is.
+fn compact(value: String) -> String {
+    match value.parse::<f64>() {
+        Ok(x) if value.len() > 17 && x.is_finite() => format!("{x:e}"),
+        _ => value,
     }
 }
 
@@ -83,6 +91,14 @@ mod tests {
         let e = within("episode", int_in("steps", 0, 1, 10)).unwrap_err();
         assert_eq!(e, Invalid::new("episode.steps", 0, "in [1, 10]"));
         assert_eq!(e.to_string(), "episode.steps = 0 must be in [1, 10]");
+    }
+
+    #[test]
+    fn a_huge_value_is_shown_in_exponent_form() {
+        assert_eq!(Invalid::new("x", 1e308, "r").value, "1e308");
+        assert_eq!(Invalid::new("x", -2.5e40, "r").value, "-2.5e40");
+        assert_eq!(Invalid::new("x", 0.1, "r").value, "0.1");
+        assert_eq!(Invalid::new("x", "\"builtin\"", "r").value, "\"builtin\"");
     }
 
     #[test]

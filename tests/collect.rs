@@ -395,6 +395,20 @@ fn export_sft_applies_each_check_term_to_recorded_calls() {
     let window: f64 = log.states.iter().filter(|s| s.step <= 50).map(|s| s.reward.total).sum();
     let r0 = all_on.iter().find(|s| s["round"] == 0).unwrap()["reward"].as_f64().unwrap();
     assert!((r0 - window / 4.0).abs() < 1e-9 * window.abs(), "{r0} vs {}", window / 4.0);
+
+    // The same export again is the same dataset; another one under the same name needs --force.
+    assert_eq!(export("a", &["sft.tokens_min=10", "sft.tokens_max=20", "sft.reward_min=-1e12"]), all_on);
+    let other: Vec<String> = ["export-sft", "col", "--out", "a", "--set", "sft.tokens_min=13"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let refused = run(tmp.path(), &other);
+    let stderr = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(stderr.trim_end().lines().count() == 1 && stderr.contains("holds another dataset"), "{stderr}");
+    assert_eq!(json(&tmp.path().join("a/rally_sft.json")), kept, "the earlier dataset is intact");
+    ok(&run(tmp.path(), &[other, vec!["--force".into()]].concat()));
+    assert_eq!(json(&tmp.path().join("a/rally_sft.json")).as_array().unwrap().len(), 0, "replaced");
 }
 
 #[test]

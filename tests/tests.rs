@@ -28,6 +28,7 @@ mod shipped;
 mod support;
 mod teacher;
 mod pursuer;
+mod ranges;
 mod record;
 mod rmix;
 mod role_sources;

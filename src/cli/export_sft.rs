@@ -21,8 +21,8 @@ pub struct ExportSftArgs {
     /// Output directory (e.g. LLaMA-Factory's data/; an existing dataset_info.json gets the entry added).
     #[arg(long, value_name = "DATA")]
     pub out: PathBuf,
-    /// Write into --out even when it is not empty and not a run of this command (files of the
-    /// same names are overwritten).
+    /// Write into --out even when it is not empty and not a run of this command, and replace an
+    /// earlier dataset of the same name that differs (without it, that is refused).
     #[arg(long)]
     pub force: bool,
     /// Dataset name: NAME.json, its dataset_info.json key, NAME.samples.jsonl, NAME.summary.json.
@@ -50,7 +50,7 @@ pub fn run(args: ExportSftArgs) -> anyhow::Result<()> {
         }
     }
     RunDir::claim(&args.out, "export-sft", args.force)?;
-    let files = write_dataset(&export.dataset, &args.out, &args.name)?;
+    let files = write_dataset(&export.dataset, &args.out, &args.name, args.force)?;
     let mut text = export.dataset.render();
     text.push_str(&format!(
         "wrote {}\n",

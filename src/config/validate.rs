@@ -139,6 +139,9 @@ impl Config {
         within("arena", self.arena.check())?;
         within("uav", self.uav.check())?;
         let (h, u) = (self.arena.half_width, &self.uav);
+        if u.radius >= h {
+            fail("uav.radius", u.radius, format!("in (0, {h}) (a UAV must fit inside arena.half_width)"))?;
+        }
         if !(u.spawn_half_width > 0.0 && u.spawn_half_width + u.radius < h) {
             let rule = format!(
                 "in (0, {}) (the spawn box plus a UAV radius must fit inside arena.half_width)",

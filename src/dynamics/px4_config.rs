@@ -131,7 +131,8 @@ impl Px4Config {
     pub fn check(&self) -> Check {
         let fin = |v: Real| v.is_finite();
         let nonneg = |v: Real| v.is_finite() && v >= 0.0;
-        require(fin(self.altitude), "altitude", self.altitude, "finite")?;
+        let a = self.altitude;
+        require(fin(a) && a > 0.0 && a <= 1000.0, "altitude", a, "in (0, 1000]")?;
         let t = self.mpc_tiltmax_air_deg;
         require(fin(t) && t > 0.0 && t < 90.0, "mpc_tiltmax_air_deg", t, "in (0, 90)")?;
         let h = self.mpc_thr_hover;

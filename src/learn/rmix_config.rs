@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail};
+use crate::check::{Check, fail, int_in};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
@@ -165,8 +165,21 @@ impl RmixConfig {
         if !unit(self.epsilon_finish) {
             return bad("epsilon_finish", self.epsilon_finish.to_string(), "in [0, 1]");
         }
-        if self.test_interval == 0 {
-            return bad("test_interval", "0".into(), ">= 1");
+        const TRILLION: u64 = 1_000_000_000_000;
+        let steps = [
+            ("epsilon_anneal_time", self.epsilon_anneal_time, 0),
+            ("t_max", self.t_max, 1),
+            ("test_interval", self.test_interval, 1),
+        ];
+        for (key, v, lo) in steps {
+            if !(lo..=TRILLION).contains(&v) {
+                return bad(key, v.to_string(), &format!("in [{lo}, {TRILLION}]"));
+            }
+        }
+        int_in("test_nepisode", self.test_nepisode, 1, 1_000_000)?;
+        int_in("updates_per_episode", self.updates_per_episode, 1, 10_000)?;
+        if self.offline_episodes > 1_000_000 {
+            return bad("offline_episodes", self.offline_episodes.to_string(), "in [0, 1000000]");
         }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
             return bad("reward_scale", self.reward_scale.to_string(), "finite and > 0");

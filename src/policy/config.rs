@@ -194,6 +194,8 @@ impl PolicyConfig {
         non_negative("rules.urgency_weight", self.rules.urgency_weight)?;
         non_negative("rules.distance_weight", self.rules.distance_weight)?;
         non_negative("rules.threat_weight", self.rules.threat_weight)?;
-        positive("rules.threat_radius", self.rules.threat_radius)
+        positive("rules.threat_radius", self.rules.threat_radius)?;
+        // A negative margin would act as 0 (the margin only ever keeps a goal).
+        non_negative("rules.switch_margin", self.rules.switch_margin)
     }
 }

@@ -35,7 +35,8 @@ impl Default for RecordConfig {
 impl RecordConfig {
     /// The first value outside its range (keys inside `[record]`).
     pub fn check(&self) -> Check {
-        require(self.scene_every >= 1, "scene_every", self.scene_every, "at least 1")?;
+        let every = self.scene_every;
+        require((1..=10_000_000).contains(&every), "scene_every", every, "in [1, 10000000]")?;
         require((1..=19).contains(&self.zstd_level), "zstd_level", self.zstd_level, "in [1, 19]")?;
         require((4..=65_536).contains(&self.chunk_kib), "chunk_kib", self.chunk_kib, "in [4, 65536]")
     }

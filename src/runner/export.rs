@@ -85,16 +85,26 @@ pub fn check_dataset_name(name: &str) -> anyhow::Result<()> {
 }
 
 /// Writes the dataset's four files into `out` (created if needed) and returns their paths.
-pub fn write_dataset(ds: &Dataset, out: &Path, name: &str) -> anyhow::Result<Vec<PathBuf>> {
+pub fn write_dataset(ds: &Dataset, out: &Path, name: &str, force: bool) -> anyhow::Result<Vec<PathBuf>> {
     check_dataset_name(name)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let data_file = format!("{name}.json");
+    let records = to_json(&ds.records)?;
+    let mut lines = String::new();
+    for m in &ds.meta {
+        lines.push_str(&serde_json::to_string(m).context("cannot serialise a sample")?);
+        lines.push('\n');
+    }
+    let samples_file = format!("{name}.samples.jsonl");
+    if !force {
+        refuse_other_dataset(out, &data_file, &samples_file, &records, &lines, ds.records.len())?;
+    }
     let write = |file: &str, bytes: &[u8]| -> anyhow::Result<PathBuf> {
         let path = out.join(file);
         write_atomic(&path, bytes).with_context(|| format!("cannot write {}", path.display()))?;
         Ok(path)
     };
-    let data_file = format!("{name}.json");
-    let mut written = vec![write(&data_file, to_json(&ds.records)?.as_bytes())?];
+    let mut written = vec![write(&data_file, records.as_bytes())?];
     // Merged into an existing dataset_info.json (LLaMA-Factory's data/ holds many datasets).
     let info_path = out.join("dataset_info.json");
     let mut info = match std::fs::read_to_string(&info_path) {
@@ -110,12 +120,36 @@ pub fn write_dataset(ds: &Dataset, out: &Path, name: &str) -> anyhow::Result<Vec
         map.extend(entry);
     }
     written.push(write("dataset_info.json", to_json(&info)?.as_bytes())?);
-    let mut lines = String::new();
-    for m in &ds.meta {
-        lines.push_str(&serde_json::to_string(m).context("cannot serialise a sample")?);
-        lines.push('\n');
-    }
-    written.push(write(&format!("{name}.samples.jsonl"), lines.as_bytes())?);
+    written.push(write(&samples_file, lines.as_bytes())?);
     written.push(write(&format!("{name}.summary.json"), to_json(&ds.summary)?.as_bytes())?);
     Ok(written)
+}
+
+/// An earlier export of another dataset under the same name (other logs or another `[sft]`:
+/// other records or other scored samples) is not replaced without `--force`; the same dataset
+/// is simply written again.
+fn refuse_other_dataset(
+    out: &Path,
+    data_file: &str,
+    samples_file: &str,
+    records: &str,
+    samples: &str,
+    count: usize,
+) -> anyhow::Result<()> {
+    for (file, bytes) in [(data_file, records), (samples_file, samples)] {
+        let path = out.join(file);
+        let Ok(old) = std::fs::read(&path) else { continue };
+        if old != bytes.as_bytes() {
+            let there = serde_json::from_slice::<Vec<serde_json::Value>>(
+                &std::fs::read(out.join(data_file)).unwrap_or_default(),
+            )
+            .map_or_else(|_| "not a dataset".to_string(), |v| format!("{} records", v.len()));
+            bail!(
+                "{} holds another dataset ({there} there, {count} here, or other scores); choose another \
+                 --name or --out, or pass --force to replace it",
+                path.display()
+            );
+        }
+    }
+    Ok(())
 }

@@ -92,6 +92,9 @@ impl SftConfig {
         if !self.reward_min.is_finite() {
             return bad("reward_min", self.reward_min.to_string(), "finite");
         }
+        if self.tokens_max > 1_000_000 {
+            return bad("tokens_max", self.tokens_max.to_string(), "in [sft.tokens_min, 1000000]");
+        }
         if self.tokens_min > self.tokens_max {
             return bad("tokens_min", self.tokens_min.to_string(), "<= sft.tokens_max");
         }
