@@ -1,7 +1,7 @@
 //! `rally`: simulate, train and evaluate LLM-driven UAV swarms (the RALLY paper's DS-CEFC task).
 //!
 //! Modules are ranked; a module only uses modules of lower rank (see docs/architecture.md, "Module ranks"):
-//! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `decision` -> `llm`/`nn` ->
+//! `check`/`math`/`rng`/`fsio` -> `world` -> `dynamics` -> `control` -> `env` -> `decision` -> `llm`/`nn`/`sitl` ->
 //! `policy`/`record` -> `sft` -> `learn` -> `runner` -> `cli`,
 //! with `config` gathering every `XxxConfig`.
 
@@ -16,6 +16,7 @@ pub mod env;
 pub mod decision;
 pub mod llm;
 pub mod nn;
+pub mod sitl;
 pub mod policy;
 pub mod record;
 pub mod sft;

@@ -1,6 +1,6 @@
 //! Corrupt files (issue 37): real episode logs and checkpoints truncated and bit-flipped at many
-//! offsets, then read by the commands that take them (`rally replay`, `rally eval` with a named
-//! network or pursuer). Each must end in exit 0 (a correct read of what is intact: a log cut
+//! offsets, then read by the commands that take them (`rally replay`, `rally train-rmix
+//! --offline`, `rally eval` with a named network or pursuer). Each must end in exit 0 (a correct read of what is intact: a log cut
 //! short replays as far as it reads) or in exit 2 with one `rally:` line naming the file; never a
 //! panic, an abort or a hang.
 
@@ -89,9 +89,10 @@ fn damaged_checkpoints_are_refused_in_one_line_naming_the_file() {
     let tmp = tempfile::tempdir().unwrap();
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     // (checkpoint, its policy flags) for each loader: the MAPPO network, the QMIX-style goal
-    // network, the PPO pursuer.
-    let cases: [(&str, &str, &[&str]); 3] = [
+    // network, the RMIX role network, the PPO pursuer.
+    let cases: [(&str, &str, &[&str]); 4] = [
         ("mappo", "policy.mappo_checkpoint", &["--policy", "mappo"]),
+        ("rmix", "policy.rmix_checkpoint", &["--policy", "rally", "--roles-from", "rmix"]),
         ("cihrl", "policy.cihrl_checkpoint", &["--policy", "cihrl"]),
         ("pursuer", "pursuer.checkpoint", &[]),
     ];
@@ -121,4 +122,32 @@ fn damaged_checkpoints_are_refused_in_one_line_naming_the_file() {
         fs::write(&damaged, &original).unwrap();
         assert_eq!(outcome(tmp.path(), &args, &damaged), Ok(true), "{name}: the intact copy does not load");
     }
+}
+
+#[test]
+fn damaged_logs_given_to_train_rmix_offline_are_read_or_refused_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let steps = "episode.steps=100";
+    let run = ["eval", "--policy", "rally", "--episodes", "1", "--set", steps, "--quiet"];
+    ok(tmp.path(), &[&run[..], &["--record", "logs", "--out", "run"]].concat());
+    let log: PathBuf = fs::read_dir(tmp.path().join("logs")).unwrap().next().unwrap().unwrap().path();
+    let original = fs::read(&log).unwrap();
+    // The damaged copy alone in its directory, given as the offline logs of a tiny training.
+    fs::create_dir_all(tmp.path().join("damaged")).unwrap();
+    let damaged = tmp.path().join("damaged/episode.mcap");
+    let mut args = vec!["train-rmix", "--offline", "damaged", "--out", "tr", "--force", "--quiet"];
+    for set in ["rmix.t_max=1", "rmix.test_interval=1", "rmix.test_nepisode=1", "rmix.batch_size=1"] {
+        args.extend(["--set", set]);
+    }
+    args.extend(["--set", steps]);
+    let (read, refused, failures) = damage(tmp.path(), &original, &damaged, &args, 24);
+    eprintln!(
+        "{} damaged copies of a {}-byte log given to train-rmix --offline: {read} trained, {refused} refused",
+        read + refused,
+        original.len()
+    );
+    assert!(failures.is_empty(), "{} failures:\n{}", failures.len(), failures.join("\n"));
+    assert!(refused > 0, "no damage was noticed");
+    fs::write(&damaged, &original).unwrap();
+    assert_eq!(outcome(tmp.path(), &args, &damaged), Ok(true), "the intact log does not train");
 }

@@ -165,3 +165,187 @@ fn a_training_that_fills_the_disk_keeps_a_whole_checkpoint_and_resumes_to_the_sa
         }
     }
 }
+
+/// A command that writes, as [`fills_the_disk_and_continues`] runs it.
+struct Writer {
+    /// The command, with `OUT` for its run directory.
+    args: &'static [&'static str],
+    /// The file that says a whole checkpoint is in the directory, for a trainer: then the run
+    /// continues with `resume` (the directory appended), else the command runs again as it was.
+    checkpoint: Option<&'static str>,
+    /// The continuation, with `OUT` for the directory.
+    resume: &'static [&'static str],
+    /// Files whose bytes hold wall-clock times or the run's own history (not compared).
+    volatile: &'static [&'static str],
+    /// Files the command reads, written into its working directory first.
+    inputs: &'static [(&'static str, &'static str)],
+}
+
+/// A two-arm sweep of short episodes with a figure.
+const SWEEP: &str = r#"
+name = "two"
+episodes = 2
+seed = 40
+baseline = "rules"
+metrics = ["reward", "threat_time"]
+set = ["episode.steps=100"]
+
+[[arms]]
+name = "rules"
+policy = "rules"
+
+[[arms]]
+name = "rally"
+policy = "rally"
+roles = 2
+
+[[figures]]
+kind = "box"
+metrics = ["reward"]
+"#;
+
+/// The space `dir`'s files take on a tmpfs (whole pages), in KiB.
+fn footprint_kib(dir: &Path) -> u64 {
+    files(dir).iter().map(|f| fs::metadata(dir.join(f)).unwrap().len().div_ceil(4096) * 4).sum()
+}
+
+/// The run of `w` on a tmpfs of 60% of what an uninterrupted run writes stops in one line naming
+/// the path, leaves every JSON file whole and no staged or temporary file, and once space is back
+/// ends (continued or re-run) with the same bytes as the uninterrupted run in every file but the
+/// volatile ones.
+fn fills_the_disk_and_continues(w: &Writer) -> Result<(), String> {
+    let cwd = tempfile::tempdir().unwrap();
+    let with = |args: &[&str], out: &Path| -> Vec<String> {
+        let o = out.display().to_string();
+        args.iter().map(|a| if *a == "OUT" { o.clone() } else { a.to_string() }).collect()
+    };
+    let run_ok = |args: Vec<String>| {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        ok(cwd.path(), &a);
+    };
+    for (name, text) in w.inputs {
+        fs::write(cwd.path().join(name), text).unwrap();
+    }
+    let reference = cwd.path().join("reference");
+    run_ok(with(w.args, &reference));
+    let kib = (footprint_kib(&reference) * 6 / 10).max(64) as usize;
+    let tiny = Tiny::mount(kib)?;
+    let out = tiny.path().join("run");
+    fails_on_full_disk(cwd.path(), w.args, &out);
+    for f in files(&out) {
+        let name = f.display().to_string();
+        // A recorder's `.mcap.partial` is an episode in progress, which a resume runs again.
+        let stray =
+            name.contains(".staging") || (name.ends_with(".partial") && !name.ends_with(".mcap.partial"));
+        assert!(!stray, "{kib} KiB: {name} left behind");
+        if f.extension().is_some_and(|e| e == "json") {
+            let text = fs::read_to_string(out.join(&f)).unwrap();
+            assert!(
+                serde_json::from_str::<serde_json::Value>(&text).is_ok(),
+                "{kib} KiB: {name} is half-written"
+            );
+        }
+    }
+    tiny.grow();
+    let whole = w.checkpoint.is_some_and(|c| out.join(c).is_file());
+    run_ok(with(if whole { w.resume } else { w.args }, &out));
+    let compared: Vec<PathBuf> =
+        files(&reference).into_iter().filter(|f| !w.volatile.iter().any(|v| f.ends_with(v))).collect();
+    for f in &compared {
+        let (a, b) = (fs::read(out.join(f)), fs::read(reference.join(f)).unwrap());
+        assert!(
+            a.is_ok_and(|a| a == b),
+            "{kib} KiB ({}): {} differs",
+            if whole { "resumed" } else { "re-run" },
+            f.display()
+        );
+    }
+    Ok(())
+}
+
+#[test]
+fn every_other_command_that_writes_survives_a_full_disk() {
+    let steps = "episode.steps=200";
+    let writers = [
+        Writer {
+            args: &[
+                "collect-gpt",
+                "--episodes",
+                "2",
+                "--llm",
+                "rules",
+                "--agents",
+                "4",
+                "--set",
+                steps,
+                "--quiet",
+                "--out",
+                "OUT",
+            ],
+            checkpoint: Some("config.toml"),
+            resume: &["collect-gpt", "--resume", "--quiet", "--out", "OUT"],
+            volatile: &["collect.json"],
+            inputs: &[],
+        },
+        Writer {
+            args: &["experiment", "two.toml", "-q", "--out", "OUT"],
+            checkpoint: None,
+            resume: &[],
+            volatile: &[],
+            inputs: &[("two.toml", SWEEP)],
+        },
+        Writer {
+            args: &[
+                "train-mappo",
+                "--quiet",
+                "--set",
+                "mappo.updates=4",
+                "--set",
+                "mappo.test_interval=2",
+                "--set",
+                "mappo.episodes_per_update=2",
+                "--set",
+                "mappo.test_episodes=2",
+                "--set",
+                steps,
+                "--set",
+                "mappo.jobs=1",
+                "--out",
+                "OUT",
+            ],
+            checkpoint: Some("train_state.json"),
+            resume: &["train-mappo", "--quiet", "--resume", "--out", "OUT"],
+            volatile: &["train_state.json"],
+            inputs: &[],
+        },
+        Writer {
+            args: &[
+                "train-pursuer",
+                "--quiet",
+                "--steps",
+                "800",
+                "--set",
+                "ppo.envs=2",
+                "--set",
+                "ppo.checkpoint_every=1",
+                "--set",
+                steps,
+                "--set",
+                "ppo.minibatch=200",
+                "--set",
+                "ppo.jobs=1",
+                "--out",
+                "OUT",
+            ],
+            checkpoint: Some("progress.json"),
+            resume: &["train-pursuer", "--quiet", "--resume", "OUT"],
+            volatile: &[],
+            inputs: &[],
+        },
+    ];
+    for w in &writers {
+        if let Err(why) = fills_the_disk_and_continues(w) {
+            return skip(&why);
+        }
+    }
+}

@@ -1,7 +1,7 @@
 //! The command line: the clap [`Cli`], the config-layer flags every subcommand shares
 //! ([`LayerArgs`]), and the dispatch to one file per subcommand (`eval.rs`, `config.rs`,
 //! `replay.rs`, `experiment.rs`, `collect_gpt.rs`, `export_sft.rs`, `merge.rs`, `merge_lora.rs`,
-//! `train_pursuer.rs`, `train_rmix.rs`, `train_mappo.rs`); `resume.rs` holds the one `--resume` rule for config flags.
+//! `train_pursuer.rs`, `train_rmix.rs`, `train_mappo.rs`, `sitl.rs`); `resume.rs` holds the one `--resume` rule for config flags.
 //!
 //! Rank 9: uses `runner` and `config`; no simulation logic lives here. Flags are turned into
 //! [`Layers`] before any work starts, and the work only ever sees the resolved [`Config`].
@@ -16,6 +16,7 @@ mod merge;
 mod merge_lora;
 mod replay;
 mod resume;
+mod sitl;
 mod train_mappo;
 mod train_pursuer;
 mod train_rmix;
@@ -29,6 +30,7 @@ pub use llm_args::LlmArgs;
 pub use merge::{MergeArgs, run as run_merge};
 pub use merge_lora::{MergeLoraArgs, run as run_merge_lora};
 pub use replay::{ReplayArgs, Size, run as run_replay};
+pub use sitl::{SitlArgs, run as run_sitl};
 pub use train_mappo::{TrainMappoArgs, run as run_train_mappo};
 pub use train_pursuer::{TrainPursuerArgs, run as run_train_pursuer};
 pub use train_rmix::{TrainArgs, run as run_train};
@@ -108,6 +110,10 @@ pub enum Command {
         mut_arg("policy", |a| a.hide(true))
     )]
     TrainMappo(TrainMappoArgs),
+    /// Fly one episode in real time through MAVLink offboard control (PX4 SITL or real
+    /// vehicles): rally's high and mid layers, the bodies out there; recorded like any episode.
+    #[command(mut_arg("jobs", |a| a.hide(true)), mut_arg("episodes", |a| a.hide(true)))]
+    Sitl(SitlArgs),
 }
 
 /// Runs the parsed command line.
@@ -125,6 +131,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::TrainRmix(args) => train_rmix::run(args, crate::policy::ActionKind::Roles),
         Command::TrainCihrl(args) => train_rmix::run(args, crate::policy::ActionKind::Goals),
         Command::TrainMappo(args) => train_mappo::run(args),
+        Command::Sitl(args) => sitl::run(args),
     }
 }
 

@@ -38,6 +38,7 @@ use crate::llm::LlmConfig;
 use crate::policy::{PolicyConfig, QNetConfig};
 use crate::record::RecordConfig;
 use crate::sft::SftConfig;
+use crate::sitl::SitlConfig;
 use crate::world::{
     ArenaConfig, CommConfig, ObstacleConfig, PursuerConfig, SensorConfig, TargetConfig, UavConfig,
     WorldConfig,
@@ -93,6 +94,8 @@ pub struct Config {
     pub cihrl: RmixConfig,
     /// The MAPPO goal-policy trainer (`rally train-mappo`: `mappo`, `cihrl-consensus`).
     pub mappo: MappoConfig,
+    /// `rally sitl`: the MAVLink vehicles and PX4's offboard timings.
+    pub sitl: SitlConfig,
 }
 
 impl Default for Config {
@@ -123,6 +126,7 @@ impl Default for Config {
             rmix: RmixConfig { agent: QNetConfig::roles_default(), ..RmixConfig::default() },
             cihrl: RmixConfig::default(),
             mappo: MappoConfig::default(),
+            sitl: SitlConfig::default(),
         }
     }
 }

@@ -165,6 +165,7 @@ impl Config {
         // A formation must fit in one ring: C_min <= C_max.
         int_in("targets.min_members", t.min_members, 1, self.control.max_group)?;
         within("record", self.record.check())?;
+        within("sitl", self.sitl.check())?;
         within("dynamics", self.dynamics.check())?;
         within("sensors", self.sensors.check())?;
         within("comm", self.comm.check())?;

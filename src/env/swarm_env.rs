@@ -45,6 +45,11 @@ pub struct SwarmEnv {
     seed: u64,
     goals: Vec<GoalId>,
     neighbours: Vec<Vec<usize>>,
+    /// Agents taken out of the swarm (a lost SITL vehicle): nobody's neighbour in the high and
+    /// mid layers, still a body the others sense and avoid.
+    out: Vec<bool>,
+    /// `neighbours` without the agents taken out; kept only once one is.
+    linked: Vec<Vec<usize>>,
     info: EpisodeInfo,
     // Scratch, kept between steps.
     commands: Vec<Vec2>,
@@ -79,6 +84,8 @@ impl SwarmEnv {
             seed,
             goals: Vec::new(),
             neighbours: Vec::new(),
+            out: Vec::new(),
+            linked: Vec::new(),
             info: EpisodeInfo::default(),
             commands: Vec::new(),
             nominal: Vec::new(),
@@ -118,6 +125,8 @@ impl SwarmEnv {
             })
             .collect();
         self.neighbours = vec![Vec::new(); n];
+        self.out = vec![false; n];
+        self.linked.clear();
         self.last_formation = 0.0;
         self.collided = vec![false; n];
         self.safety.reset_stats();
@@ -208,6 +217,28 @@ impl SwarmEnv {
         &self.neighbours
     }
 
+    /// The neighbour lists the high and mid layers use: [`SwarmEnv::neighbours`] without the
+    /// agents taken out of the swarm.
+    pub fn linked(&self) -> &[Vec<usize>] {
+        if self.linked.is_empty() { &self.neighbours } else { &self.linked }
+    }
+
+    /// Takes agent `i` out of the swarm (a SITL vehicle that was lost and holds where it is): from
+    /// now on it hears nobody and nobody hears it, so it joins no formation; the safety filter
+    /// and the collision figures still see its body. Until the next reset.
+    pub fn take_out(&mut self, i: usize) {
+        if let Some(o) = self.out.get_mut(i) {
+            *o = true;
+            self.refresh_neighbours();
+            self.replan();
+        }
+    }
+
+    /// Whether agent `i` was taken out of the swarm.
+    pub fn is_out(&self, i: usize) -> bool {
+        self.out.get(i).copied().unwrap_or(false)
+    }
+
     /// The agents whose messages reach agent `i` within `hops` neighbour hops (excluding `i`),
     /// in increasing index order.
     pub fn reachable(&self, i: usize, hops: usize) -> Vec<usize> {
@@ -221,7 +252,7 @@ impl SwarmEnv {
         for d in 1..=hops {
             let mut next = Vec::new();
             for &a in &frontier {
-                for &b in &self.neighbours[a] {
+                for &b in &self.linked()[a] {
                     if depth[b] == usize::MAX {
                         depth[b] = d;
                         next.push(b);
@@ -273,7 +304,7 @@ impl SwarmEnv {
         self.world.ray_scan(out.position, s.ray_range, &mut out.rays);
         out.goal = self.goals[i];
         out.neighbours.clear();
-        out.neighbours.extend_from_slice(&self.neighbours[i]);
+        out.neighbours.extend_from_slice(&self.linked()[i]);
     }
 
     /// Every agent's observation.
@@ -358,7 +389,61 @@ impl SwarmEnv {
     }
 
     fn step_with(&mut self, pursuer: &mut dyn PursuerPolicy, accelerations: Option<&[Vec2]>) -> StepOutcome {
+        self.mid_layer(accelerations);
         let dt = self.cfg.episode.dt;
+        for i in 0..self.num_agents() {
+            let v = self.uav_model.advance(i, self.world.velocities()[i], self.commands[i], dt);
+            self.world.set_uav_velocity(i, v);
+        }
+        self.finish_step(pursuer, None)
+    }
+
+    /// The mid layer's commands for the present state, in m/s^2, world frame: the formation
+    /// controller's (after the safety filter when `safety.enabled`), what [`SwarmEnv::step`] would
+    /// fly. For bodies flown elsewhere (`rally sitl`), followed by [`SwarmEnv::step_reported`].
+    pub fn plan_commands(&mut self) -> &[Vec2] {
+        self.mid_layer(None);
+        &self.commands
+    }
+
+    /// Advances one step with the UAV bodies where they were reported, `(position, velocity)` per
+    /// UAV in the world frame (the state a real autopilot sent after flying
+    /// [`SwarmEnv::plan_commands`]): the pursuer moves, then every UAV body is placed at its report,
+    /// and the step is scored as a simulated one. Panics if there is not one per UAV (callers check).
+    pub fn step_reported(&mut self, pursuer: &mut dyn PursuerPolicy, bodies: &[(Vec2, Vec2)]) -> StepOutcome {
+        assert_eq!(bodies.len(), self.num_agents(), "one reported body per UAV");
+        self.finish_step(pursuer, Some(bodies))
+    }
+
+    /// The setpoints an autopilot flying accelerations (a double integrator, as PX4's offboard
+    /// acceleration setpoints are) needs in order to answer the last [`SwarmEnv::plan_commands`]
+    /// as the point mass would, in m/s^2, world frame: with `dynamics.px4.mpe_reference` the
+    /// acceleration the point mass realises from each command at the UAV's present velocity (its
+    /// damping and speed limit included), as the in-process `px4` low layer flies it; without, the
+    /// command clamped to `uav.max_accel`. Either is then clamped to what PX4's tilt limit lets
+    /// it fly, g tan(`dynamics.px4.mpc_tiltmax_air_deg`).
+    pub fn autopilot_setpoints(&self) -> Vec<Vec2> {
+        let u = &self.cfg.world.uav;
+        let dt = self.cfg.episode.dt;
+        let pm = PointMass::new(self.cfg.dynamics.point_mass.damping, u.max_speed, u.max_accel);
+        let v = self.world.velocities();
+        // PX4 flies a horizontal acceleration only up to the tilt limit: g tan(MPC_TILTMAX_AIR).
+        let tilt_limit = 9.80665 * self.cfg.dynamics.px4.mpc_tiltmax_air_deg.to_radians().tan();
+        self.commands
+            .iter()
+            .zip(v)
+            .map(|(&a, &v0)| {
+                let sp = if self.cfg.dynamics.px4.mpe_reference {
+                    (pm.next_velocity(v0, a, dt) - v0) / dt
+                } else {
+                    crate::math::clamp_norm(a, u.max_accel)
+                };
+                crate::math::clamp_norm(sp, tilt_limit)
+            })
+            .collect()
+    }
+
+    fn mid_layer(&mut self, accelerations: Option<&[Vec2]>) {
         let n = self.num_agents();
         self.commands.clear();
         self.nominal.clear();
@@ -368,7 +453,7 @@ impl SwarmEnv {
                 Some(a) => a[i],
                 None => {
                     let slot = self.planner.current().slot[i];
-                    nominal_command(&self.cfg.control, &self.world, i, slot, &self.neighbours[i], seen)
+                    nominal_command(&self.cfg.control, &self.world, i, slot, &self.linked()[i], seen)
                 }
             };
             self.nominal.push(u);
@@ -379,19 +464,36 @@ impl SwarmEnv {
             };
             self.commands.push(u);
         }
-        for i in 0..n {
-            let v = self.uav_model.advance(i, self.world.velocities()[i], self.commands[i], dt);
-            self.world.set_uav_velocity(i, v);
-        }
+    }
+
+    /// The rest of a step once the UAVs' velocities are set: the pursuer, the physics, the UAVs
+    /// synced to their model (or placed at `reported`), the plan, the score.
+    fn finish_step(
+        &mut self,
+        pursuer: &mut dyn PursuerPolicy,
+        reported: Option<&[(Vec2, Vec2)]>,
+    ) -> StepOutcome {
+        let dt = self.cfg.episode.dt;
+        let n = self.num_agents();
         if self.cfg.world.pursuer.kind != PursuerKind::None {
             let a = pursuer.act(&self.pursuer_view());
             let v = self.pursuer_model.next_velocity(self.world.pursuer_velocity(), a, dt);
             self.world.set_pursuer_velocity(v);
         }
         self.world.step();
-        for i in 0..n {
-            let v = self.uav_model.sync(i, self.world.positions()[i], self.world.velocities()[i]);
-            self.world.sync_uav_velocity(i, v);
+        match reported {
+            None => {
+                for i in 0..n {
+                    let v = self.uav_model.sync(i, self.world.positions()[i], self.world.velocities()[i]);
+                    self.world.sync_uav_velocity(i, v);
+                }
+            }
+            Some(bodies) => {
+                for (i, &(p, v)) in bodies.iter().enumerate() {
+                    self.world.set_uav_state(i, p, v);
+                    self.uav_model.place(i, p, v);
+                }
+            }
         }
         self.refresh_neighbours();
         self.replan();
@@ -407,10 +509,21 @@ impl SwarmEnv {
         for i in 0..self.num_agents() {
             self.world.neighbours(i, r, &mut self.neighbours[i]);
         }
+        if self.out.iter().any(|&o| o) {
+            self.linked.clone_from(&self.neighbours);
+            for (i, l) in self.linked.iter_mut().enumerate() {
+                if self.out[i] {
+                    l.clear();
+                } else {
+                    l.retain(|&j| !self.out[j]);
+                }
+            }
+        }
     }
 
     fn replan(&mut self) {
-        self.planner.plan(self.world.positions(), &self.goals, self.world.targets().grid(), &self.neighbours);
+        let linked = if self.linked.is_empty() { &self.neighbours } else { &self.linked };
+        self.planner.plan(self.world.positions(), &self.goals, self.world.targets().grid(), linked);
     }
 
     /// Reward terms, coverage and statistics of the post-step state.

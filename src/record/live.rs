@@ -120,7 +120,7 @@ impl LiveFeed {
                 self.pace(log_time);
                 self.state.log_with_meta(data, meta);
             }
-            Topic::Decision | Topic::Episode => {}
+            Topic::Decision | Topic::Episode | Topic::Link => {}
         }
     }
 

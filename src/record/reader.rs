@@ -248,7 +248,7 @@ impl EpisodeLog {
         let mut states = Vec::new();
         let mut decisions = Vec::new();
         let mut scenes = 0;
-        let mut counts = [0usize; 4];
+        let mut counts = [0usize; 5];
         for m in &raw.messages {
             let Some(topic) = Topic::from_name(&m.topic) else { continue };
             let index = counts[topic as usize];
@@ -256,6 +256,7 @@ impl EpisodeLog {
             let bad = |e: serde_json::Error| ReadError::malformed(path, topic.name(), index, e);
             match topic {
                 Topic::Scene => scenes += 1,
+                Topic::Link => {}
                 Topic::State => states.push(serde_json::from_slice::<StateMessage>(&m.data).map_err(bad)?),
                 Topic::Decision => {
                     decisions.push(serde_json::from_slice::<DecisionMessage>(&m.data).map_err(bad)?)

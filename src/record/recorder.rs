@@ -141,6 +141,15 @@ impl Recorder {
         }
     }
 
+    /// After a step of a `rally sitl` run: the `/sitl/link` message, `link` as JSON.
+    pub fn link<T: serde::Serialize>(&mut self, env: &SwarmEnv, link: &T) {
+        let t = sim_nanos(env.step_index(), self.dt);
+        match serde_json::to_vec(link) {
+            Ok(data) => self.out.emit(Topic::Link, t, Ok(&data)),
+            Err(e) => self.out.emit(Topic::Link, t, Err(RecordError::Json(e))),
+        }
+    }
+
     /// After the last step: the `/episode` end message with the totals.
     pub fn end(&mut self, env: &SwarmEnv, totals: &EpisodeTotals) {
         self.flush_decisions();

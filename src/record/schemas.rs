@@ -18,6 +18,9 @@ pub enum Topic {
     Decision,
     /// `/episode`: parameters and scene first, totals last (JSON).
     Episode,
+    /// `/sitl/link`: every vehicle's MAVLink figures after each step of a `rally sitl` run
+    /// (JSON). Not in [`Topic::ALL`]: its channel is added to a log when first written.
+    Link,
 }
 
 /// The JSON Schema of `/state`.
@@ -26,6 +29,8 @@ pub const STATE_SCHEMA: &str = include_str!("schemas/state.json");
 pub const DECISION_SCHEMA: &str = include_str!("schemas/decision.json");
 /// The JSON Schema of `/episode`.
 pub const EPISODE_SCHEMA: &str = include_str!("schemas/episode.json");
+/// The JSON Schema of `/sitl/link`.
+pub const LINK_SCHEMA: &str = include_str!("schemas/link.json");
 
 impl Topic {
     /// Every topic, in channel order.
@@ -38,6 +43,7 @@ impl Topic {
             Topic::State => "/state",
             Topic::Decision => "/decision",
             Topic::Episode => "/episode",
+            Topic::Link => "/sitl/link",
         }
     }
 
@@ -53,6 +59,7 @@ impl Topic {
             Topic::State => "rally.State",
             Topic::Decision => "rally.Decision",
             Topic::Episode => "rally.Episode",
+            Topic::Link => "rally.Link",
         }
     }
 
@@ -79,6 +86,7 @@ impl Topic {
             Topic::State => Cow::Borrowed(STATE_SCHEMA.as_bytes()),
             Topic::Decision => Cow::Borrowed(DECISION_SCHEMA.as_bytes()),
             Topic::Episode => Cow::Borrowed(EPISODE_SCHEMA.as_bytes()),
+            Topic::Link => Cow::Borrowed(LINK_SCHEMA.as_bytes()),
         }
     }
 

@@ -35,14 +35,24 @@ pub fn partial_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
+/// Registers `topic`'s schema and channel; returns the channel id.
+fn add_channel<W: std::io::Write + std::io::Seek>(
+    writer: &mut Writer<W>,
+    topic: Topic,
+) -> mcap::McapResult<u16> {
+    let schema = writer.add_schema(topic.schema_name(), topic.schema_encoding(), &topic.schema_data())?;
+    writer.add_channel(schema, topic.name(), topic.message_encoding(), &Default::default())
+}
+
 /// An episode log being written.
 pub struct McapSink {
     path: PathBuf,
     partial: PathBuf,
     fsync: bool,
     writer: Option<Writer<BufWriter<File>>>,
-    channels: [u16; 4],
-    sequence: [u32; 4],
+    /// Channel ids by [`slot`]; `/sitl/link` (slot 4) is added when first written.
+    channels: [Option<u16>; 5],
+    sequence: [u32; 5],
     messages: u64,
 }
 
@@ -58,6 +68,7 @@ fn slot(topic: Topic) -> usize {
         Topic::Scene => 1,
         Topic::State => 2,
         Topic::Decision => 3,
+        Topic::Link => 4,
     }
 }
 
@@ -77,14 +88,9 @@ impl McapSink {
             .library(LIBRARY);
         let mcap_err = |error| RecordError::Mcap { path: partial.clone(), error };
         let mut writer = opts.create(BufWriter::with_capacity(64 * 1024, file)).map_err(mcap_err)?;
-        let mut channels = [0u16; 4];
+        let mut channels = [None; 5];
         for topic in Topic::ALL {
-            let schema = writer
-                .add_schema(topic.schema_name(), topic.schema_encoding(), &topic.schema_data())
-                .map_err(mcap_err)?;
-            channels[slot(topic)] = writer
-                .add_channel(schema, topic.name(), topic.message_encoding(), &Default::default())
-                .map_err(mcap_err)?;
+            channels[slot(topic)] = Some(add_channel(&mut writer, topic).map_err(mcap_err)?);
         }
         Ok(Self {
             path: path.to_path_buf(),
@@ -92,7 +98,7 @@ impl McapSink {
             fsync: cfg.fsync,
             writer: Some(writer),
             channels,
-            sequence: [0; 4],
+            sequence: [0; 5],
             messages: 0,
         })
     }
@@ -121,12 +127,17 @@ impl McapSink {
             });
         };
         let k = slot(topic);
-        let header = MessageHeader {
-            channel_id: self.channels[k],
-            sequence: self.sequence[k],
-            log_time,
-            publish_time: log_time,
+        let mcap_err = |error| RecordError::Mcap { path: self.partial.clone(), error };
+        let channel_id = match self.channels[k] {
+            Some(id) => id,
+            None => {
+                let id = add_channel(writer, topic).map_err(mcap_err)?;
+                self.channels[k] = Some(id);
+                id
+            }
         };
+        let header =
+            MessageHeader { channel_id, sequence: self.sequence[k], log_time, publish_time: log_time };
         self.sequence[k] = self.sequence[k].wrapping_add(1);
         self.messages += 1;
         writer

@@ -8,6 +8,7 @@ use crate::env::{
 use crate::llm::{CallTrace, LlmStats};
 use crate::math::Real;
 use crate::policy::{Decision, DecisionContext, HighLevelPolicy};
+use crate::world::GoalId;
 
 /// Sees an episode as it runs (recorders, progress, tests). Every method has an empty default.
 pub trait EpisodeObserver {
@@ -66,7 +67,7 @@ pub struct EpisodeResult {
 
 impl EpisodeResult {
     /// The return, its components and their weighted parts from the steps `ret` has added up.
-    fn set_return(&mut self, ret: &ReturnAccumulator, cfg: &EnvConfig) {
+    pub(crate) fn set_return(&mut self, ret: &ReturnAccumulator, cfg: &EnvConfig) {
         (self.reward, self.terms) = ret.totals();
         self.weighted = self.terms.weighted(&cfg.reward.weights);
     }
@@ -79,6 +80,16 @@ pub(crate) fn decide_round(
     policy: &mut dyn HighLevelPolicy,
     state: &mut Vec<f32>,
 ) -> Vec<Decision> {
+    decide_round_with(env, state, |ctx| policy.decide(ctx))
+}
+
+/// [`decide_round`] with `decide` in place of the policy's `decide` (`rally sitl` runs it on
+/// another thread while the vehicles' setpoints keep streaming).
+pub(crate) fn decide_round_with<R>(
+    env: &SwarmEnv,
+    state: &mut Vec<f32>,
+    decide: impl FnOnce(&DecisionContext<'_>) -> R,
+) -> R {
     let cfg = env.config();
     let observations = env.observations();
     let reach: Vec<Vec<usize>> =
@@ -94,7 +105,33 @@ pub(crate) fn decide_round(
         half_width: cfg.world.arena.half_width,
         state,
     };
-    policy.decide(&ctx)
+    decide(&ctx)
+}
+
+/// After a decision round: the goals it sets (an agent taken out of the swarm keeps its own),
+/// the result's counts, the observer's calls.
+pub(crate) fn apply_round(
+    env: &mut SwarmEnv,
+    decisions: &[Decision],
+    calls: &[CallTrace],
+    goals: &mut Vec<GoalId>,
+    result: &mut EpisodeResult,
+    observer: &mut dyn EpisodeObserver,
+) {
+    goals.clear();
+    goals.extend(env.goals().iter().enumerate().map(|(i, &g)| match decisions.get(i) {
+        Some(d) if !env.is_out(i) => d.goal,
+        _ => g,
+    }));
+    result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
+    if result.decisions > 0 {
+        let before = env.goals();
+        result.goal_switches += goals.iter().zip(before).filter(|(g, b)| g != b).count();
+    }
+    result.decisions += 1;
+    observer.on_decision(env, decisions);
+    observer.on_llm_calls(env, calls);
+    env.set_goals(goals);
 }
 
 /// Runs one episode of `seed` to its step limit, or until the observer stops it (then the
@@ -121,18 +158,7 @@ pub fn run_episode(
         }
         if env.decision_due() {
             let decisions = decide_round(&env, policy, &mut state);
-            goals.clear();
-            goals
-                .extend(env.goals().iter().enumerate().map(|(i, &g)| decisions.get(i).map_or(g, |d| d.goal)));
-            result.goal_changes += decisions.iter().filter(|d| d.goal != d.intent).count();
-            if result.decisions > 0 {
-                let before = env.goals();
-                result.goal_switches += goals.iter().zip(before).filter(|(g, b)| g != b).count();
-            }
-            result.decisions += 1;
-            observer.on_decision(&env, &decisions);
-            observer.on_llm_calls(&env, policy.last_calls());
-            env.set_goals(&goals);
+            apply_round(&mut env, &decisions, policy.last_calls(), &mut goals, &mut result, observer);
         }
         let out = env.step(pursuer);
         ret.push(out.reward, &out.terms);

@@ -97,6 +97,8 @@ pub fn results_hash(cfg: &Config) -> String {
     // Collection prices and the export's Check do not change what an episode computes either.
     c.collect = crate::config::CollectConfig::default();
     c.sft = crate::sft::SftConfig::default();
+    // Nor does where the SITL vehicles are.
+    c.sitl = crate::sitl::SitlConfig::default();
     c.hash()
 }
 

@@ -18,6 +18,7 @@ mod run_dir;
 mod run_metrics;
 mod setup;
 mod shard;
+mod sitl;
 mod stats;
 mod train_pursuer;
 mod train_mappo;
@@ -43,6 +44,7 @@ pub use run_dir::{RunDir, RunIdentity, default_run_dir, to_json, write_atomic};
 pub use run_metrics::{RUN_METRICS, run_metric_rows};
 pub use setup::{RunSetup, thread_pool};
 pub use shard::{Shard, ShardError, merge_reports};
+pub use sitl::{LostVehicle, SitlReport, run_sitl};
 pub use stats::{METRICS, MetricSummary, QUADROTOR_METRICS, metric_values, summarize, support};
 pub use train_mappo::{
     MappoOptions, MappoRow, MappoSummary, mappo_checkpoint, mappo_metrics_csv, train_mappo,

@@ -73,6 +73,11 @@ impl RecordingObserver {
         Self { recorder, meta }
     }
 
+    /// A `/sitl/link` message (the MAVLink figures of a `rally sitl` step).
+    pub fn link<T: serde::Serialize>(&mut self, env: &SwarmEnv, link: &T) {
+        self.recorder.link(env, link);
+    }
+
     /// Finishes the log (renaming it from `.partial`, on `finisher`'s thread if given) and
     /// returns its path, if it had a file.
     pub fn finish(self, finisher: Option<&Finisher>) -> anyhow::Result<Option<PathBuf>> {

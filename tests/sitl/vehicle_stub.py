@@ -74,7 +74,9 @@ def parse_args(argv=None):
     p.add_argument("--stall-after", type=float, help="go silent after S s of OFFBOARD flight")
     p.add_argument("--leave-offboard-after", type=float, help="switch to POSCTL after S s")
     p.add_argument("--reject", type=int, action="append", default=[], help="deny this command id")
-    p.add_argument("--max-accel", type=float, default=5.0)
+    # PX4 limits a horizontal acceleration setpoint by the tilt it needs: g tan(MPC_TILTMAX_AIR),
+    # 9.81 m/s^2 at its default 45 degrees.
+    p.add_argument("--max-accel", type=float, default=9.80665)
     return p.parse_args(argv)
 
 
