@@ -265,7 +265,7 @@ fn fills_the_disk_and_continues(w: &Writer) -> Result<(), String> {
 
 #[test]
 fn every_other_command_that_writes_survives_a_full_disk() {
-    let steps = "episode.steps=200";
+    const STEPS: &str = "episode.steps=200";
     let writers = [
         Writer {
             args: &[
@@ -277,7 +277,7 @@ fn every_other_command_that_writes_survives_a_full_disk() {
                 "--agents",
                 "4",
                 "--set",
-                steps,
+                STEPS,
                 "--quiet",
                 "--out",
                 "OUT",
@@ -307,7 +307,7 @@ fn every_other_command_that_writes_survives_a_full_disk() {
                 "--set",
                 "mappo.test_episodes=2",
                 "--set",
-                steps,
+                STEPS,
                 "--set",
                 "mappo.jobs=1",
                 "--out",
@@ -329,7 +329,7 @@ fn every_other_command_that_writes_survives_a_full_disk() {
                 "--set",
                 "ppo.checkpoint_every=1",
                 "--set",
-                steps,
+                STEPS,
                 "--set",
                 "ppo.minibatch=200",
                 "--set",

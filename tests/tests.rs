@@ -25,6 +25,7 @@ mod perf;
 mod safety;
 mod shard;
 mod shipped;
+mod sitl;
 mod support;
 mod teacher;
 mod pursuer;

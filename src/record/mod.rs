@@ -54,7 +54,7 @@ pub use recorder::Recorder;
 pub use render::{FrameOptions, SIZE_RANGE, check_size, render_env, render_frames, render_gif};
 pub use report::{Replay, TopicCount, Truncation};
 pub use scene::{FRAME, dynamic_entities, role_rgb, scene_update, static_entities, urgency_rgb};
-pub use schemas::{DECISION_SCHEMA, EPISODE_SCHEMA, STATE_SCHEMA, Topic};
+pub use schemas::{DECISION_SCHEMA, EPISODE_SCHEMA, LINK_SCHEMA, STATE_SCHEMA, Topic};
 pub use timeline::{Move, Round, Window, render_timeline, timeline};
 pub use writer::{ClosedLog, Finisher, LIBRARY, McapSink, partial_path};
 

@@ -44,6 +44,8 @@ pub struct VehicleStats {
     pub state_age_ms: f64,
     /// Mean time from a command to its COMMAND_ACK, ms (0 before the first).
     pub ack_ms: f64,
+    /// The last horizontal acceleration setpoint sent, NED (north, east), m/s^2, as sent (f32).
+    pub setpoint: [f32; 2],
     /// Why it was dropped ("" while it flies).
     pub lost: String,
 }
@@ -58,6 +60,8 @@ struct Vehicle {
     lost: Option<String>,
     ack_total: Duration,
     acks: u32,
+    /// The last acceleration setpoint sent (north, east).
+    last: [f32; 2],
 }
 
 impl Vehicle {
@@ -111,11 +115,24 @@ impl Swarm {
                 offset: Vec2::zeros(),
                 lost: None,
                 ack_total: Duration::ZERO,
+                last: [0.0; 2],
                 acks: 0,
             });
         }
         let mut swarm = Self { cfg: cfg.clone(), vehicles };
         swarm.wait_alive()?;
+        if let Err(e) = swarm.fly_up(spawn) {
+            // Whatever was armed comes down again.
+            swarm.land();
+            return Err(e);
+        }
+        Ok(swarm)
+    }
+
+    /// The handshake after every vehicle has spoken: frames, warm-up, OFFBOARD, arm, take-off.
+    fn fly_up(&mut self, spawn: &[Vec2]) -> Result<(), SitlError> {
+        let cfg = self.cfg.clone();
+        let swarm = self;
         for (v, &p) in swarm.vehicles.iter_mut().zip(spawn) {
             let t = v.link.telemetry();
             v.start = t.position;
@@ -142,8 +159,7 @@ impl Swarm {
             "arm",
             false,
         )?;
-        swarm.take_off()?;
-        Ok(swarm)
+        swarm.take_off()
     }
 
     fn wait_alive(&mut self) -> Result<(), SitlError> {
@@ -348,6 +364,7 @@ impl Swarm {
             let [n, e] = world_to_ned(a);
             let down = v.flight_down(cfg);
             v.link.setpoint(accel_mask(), [0.0, 0.0, down], [n, e, 0.0])?;
+            v.last = [n, e];
         }
         Ok(())
     }
@@ -399,6 +416,7 @@ impl Swarm {
                     } else {
                         v.ack_total.as_secs_f64() * 1e3 / f64::from(v.acks)
                     },
+                    setpoint: v.last,
                     lost: v.lost.clone().unwrap_or_default(),
                 }
             })
