@@ -40,12 +40,18 @@ fn outcome(dir: &Path, args: &[&str], file: &Path) -> Result<bool, String> {
 
 /// Every truncation and bit flip of `original` at the offsets, written to `damaged` and read by
 /// `args`; returns (reads that succeeded, refusals) or the failures.
-fn damage(
+fn damage(dir: &Path, original: &[u8], damaged: &Path, args: &[&str], n: usize) -> (usize, usize, Vec<String>) {
+    damage_fresh(dir, original, damaged, args, n, None)
+}
+
+/// [`damage`], removing the directory `fresh` (a command's output) before every run.
+fn damage_fresh(
     dir: &Path,
     original: &[u8],
     damaged: &Path,
     args: &[&str],
     n: usize,
+    fresh: Option<&Path>,
 ) -> (usize, usize, Vec<String>) {
     let (mut read, mut refused, mut failures) = (0, 0, Vec::new());
     for o in offsets(original.len(), n) {
@@ -53,6 +59,9 @@ fn damage(
         flipped[o] ^= 0x5a;
         for (what, bytes) in [("truncated", &original[..o]), ("flipped", &flipped[..])] {
             fs::write(damaged, bytes).unwrap();
+            if let Some(f) = fresh {
+                let _ = fs::remove_dir_all(f);
+            }
             match outcome(dir, args, damaged) {
                 Ok(true) => read += 1,
                 Ok(false) => refused += 1,
@@ -135,12 +144,13 @@ fn damaged_logs_given_to_train_rmix_offline_are_read_or_refused_in_one_line() {
     // The damaged copy alone in its directory, given as the offline logs of a tiny training.
     fs::create_dir_all(tmp.path().join("damaged")).unwrap();
     let damaged = tmp.path().join("damaged/episode.mcap");
-    let mut args = vec!["train-rmix", "--offline", "damaged", "--out", "tr", "--force", "--quiet"];
+    let mut args = vec!["train-rmix", "--offline", "damaged", "--out", "tr", "--quiet"];
     for set in ["rmix.t_max=1", "rmix.test_interval=1", "rmix.test_nepisode=1", "rmix.batch_size=1"] {
         args.extend(["--set", set]);
     }
     args.extend(["--set", steps]);
-    let (read, refused, failures) = damage(tmp.path(), &original, &damaged, &args, 24);
+    let tr = tmp.path().join("tr");
+    let (read, refused, failures) = damage_fresh(tmp.path(), &original, &damaged, &args, 24, Some(&tr));
     eprintln!(
         "{} damaged copies of a {}-byte log given to train-rmix --offline: {read} trained, {refused} refused",
         read + refused,
@@ -149,5 +159,6 @@ fn damaged_logs_given_to_train_rmix_offline_are_read_or_refused_in_one_line() {
     assert!(failures.is_empty(), "{} failures:\n{}", failures.len(), failures.join("\n"));
     assert!(refused > 0, "no damage was noticed");
     fs::write(&damaged, &original).unwrap();
+    let _ = fs::remove_dir_all(&tr);
     assert_eq!(outcome(tmp.path(), &args, &damaged), Ok(true), "the intact log does not train");
 }

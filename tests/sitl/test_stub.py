@@ -225,7 +225,7 @@ def test_malformed_setpoints_are_violations(vehicle):
         dict(x=math.nan),
         dict(mask=0b110111111100),  # x and y position only: z has no setpoint
         dict(target=7),
-        dict(mask=XY_ACC_Z_POS_MASK, afx=9.0),
+        dict(mask=XY_ACC_Z_POS_MASK, afx=12.0),  # past g tan 45 = 9.81
     ]
     for fields in bad:
         gcs.stream(**{"mask": POS_MASK, **fields})
@@ -236,7 +236,7 @@ def test_malformed_setpoints_are_violations(vehicle):
     problems = [e["problems"] for e in events(log, "violation")]
     assert len(problems) == len(bad)
     for want, got in zip(["coordinate_frame 4", "x is not finite", "not a supported combination",
-                          "target_system 7", "acceleration norm 9.000"], problems):
+                          "target_system 7", "acceleration norm 12.000"], problems):
         assert any(want in p for p in got), (want, got)
     summary = events(log, "summary")[-1]
     assert (summary["setpoints"], summary["violations"]) == (5, 5)
