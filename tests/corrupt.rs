@@ -40,7 +40,13 @@ fn outcome(dir: &Path, args: &[&str], file: &Path) -> Result<bool, String> {
 
 /// Every truncation and bit flip of `original` at the offsets, written to `damaged` and read by
 /// `args`; returns (reads that succeeded, refusals) or the failures.
-fn damage(dir: &Path, original: &[u8], damaged: &Path, args: &[&str], n: usize) -> (usize, usize, Vec<String>) {
+fn damage(
+    dir: &Path,
+    original: &[u8],
+    damaged: &Path,
+    args: &[&str],
+    n: usize,
+) -> (usize, usize, Vec<String>) {
     damage_fresh(dir, original, damaged, args, n, None)
 }
 

@@ -12,11 +12,14 @@
 #      `cargo test --release` lists them as ignored), so every run here passes `--include-ignored`;
 #      the last one skips exactly the two modules the first two ran, so no test runs twice and
 #      none is left out;
-#   4. builds the Python package (python/, the rally_swarm wheel) and runs its pytest suite
+#   4. `rally sitl` against the pymavlink vehicle stubs (tests/sitl-venv.sh, cached under
+#      ~/.cache/rally-sitl-venv/): the stub's own pytest checks, then the `sitl::` tests with
+#      RALLY_SITL_PYTHON set (one at a time: each flies in real time);
+#   5. builds the Python package (python/, the rally_swarm wheel) and runs its pytest suite
 #      (tests/python.sh: PettingZoo's API and seed tests, the CLI's episode, Ray RLlib);
-#   5. the distillation loop's smoke test (tests/distill-smoke.sh: LLaMA-Factory trains 2 LoRA
+#   6. the distillation loop's smoke test (tests/distill-smoke.sh: LLaMA-Factory trains 2 LoRA
 #      steps on an export, rally loads the adapter);
-#   6. stops the server by its PID, whatever happened.
+#   7. stops the server by its PID, whatever happened.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -65,7 +68,11 @@ echo "tests/run.sh: LLM server (PID $SERVER_PID) at $URL with $(basename "$MODEL
 RALLY_LLM_URL="$URL" cargo test --release --features local-llm --test tests llm_real:: -- --include-ignored --nocapture --test-threads 1
 RALLY_GGUF="$MODEL" RAYON_NUM_THREADS=1 RALLY_LLM_THREADS="$(nproc)" \
     cargo test --release --features local-llm --test tests llm_local:: -- --include-ignored --nocapture --test-threads 1
-cargo test --release --features local-llm -- --include-ignored --skip llm_real:: --skip llm_local::
+# The SITL tests fly in real time against one stub process per vehicle (pymavlink).
+SITL_PY="$(bash tests/sitl-venv.sh | tail -1)"
+"$SITL_PY" -m pytest tests/sitl -q -p no:cacheprovider
+RALLY_SITL_PYTHON="$SITL_PY" cargo test --release --features local-llm --test tests sitl:: -- --include-ignored --test-threads 1
+cargo test --release --features local-llm -- --include-ignored --skip llm_real:: --skip llm_local:: --skip sitl::
 
 # The Python face: the rally_swarm wheel built and tested against PettingZoo, the CLI and RLlib
 # (tests/python.sh; its torch venv is cached under ~/.cache/rally-py/).

@@ -235,7 +235,11 @@ fn a_vehicle_that_stalls_and_one_that_leaves_offboard_are_held_and_dropped_while
         // `step` is the steps taken when it was dropped: at the end of step `step` + 1.
         let at = |step: i64, what: &str| link[step as usize - 1]["vehicles"][i][what].as_u64().unwrap();
         let end = link.len() as i64;
-        assert_eq!(at(end, "setpoints"), at(step(k) + 1, "setpoints"), "vehicle {i}: setpoints after its drop");
+        assert_eq!(
+            at(end, "setpoints"),
+            at(step(k) + 1, "setpoints"),
+            "vehicle {i}: setpoints after its drop"
+        );
         assert_eq!(at(end, "commands"), at(step(k), "commands") + 1, "vehicle {i}: not one Hold");
     }
     // The stalled stub hears nothing; the one that left OFFBOARD logged the Hold (DO_SET_MODE,

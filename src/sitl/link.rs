@@ -138,7 +138,7 @@ impl VehicleLink {
             let (conn, telemetry, stop) = (conn.clone(), telemetry.clone(), stop.clone());
             std::thread::Builder::new()
                 .name(format!("rally-mavlink-{address}"))
-                .spawn(move || read_loop(&*conn, &telemetry, &stop))
+                .spawn(move || read_loop(&conn, &telemetry, &stop))
                 .map_err(|e| SitlError::Endpoint(endpoint.into(), e.to_string()))?
         };
         Ok(Self {
