@@ -21,6 +21,8 @@ const OWN_SYSTEM: u8 = 255;
 const OWN_COMPONENT: u8 = 191;
 /// The autopilot's component id.
 const AUTOPILOT: u8 = 1;
+/// ACKs kept until taken; older ones are dropped first.
+const MAX_QUEUED_ACKS: usize = 64;
 /// How long the reader blocks before it looks at its stop flag.
 const READ_TIMEOUT: Duration = Duration::from_millis(50);
 
@@ -293,7 +295,13 @@ fn on_message(telemetry: &Mutex<Telemetry>, header: MavHeader, msg: MavMessage) 
             t.position_at = Some(now);
             t.states += 1;
         }
-        MavMessage::COMMAND_ACK(a) => t.acks.push((a.command, a.result, now)),
+        MavMessage::COMMAND_ACK(a) => {
+            // ACKs nobody waits for (a Hold sent to a lost vehicle) must not pile up.
+            if t.acks.len() >= MAX_QUEUED_ACKS {
+                t.acks.remove(0);
+            }
+            t.acks.push((a.command, a.result, now));
+        }
         _ => {}
     }
 }
