@@ -256,17 +256,17 @@ fn help_and_version_exit_0() {
     assert!(ok(tmp.path(), &["--version"]).starts_with("rally "));
 }
 
-/// The README's metric list once missed eight of the metrics the table prints.
+/// The documented metric list (docs/metrics.md) once missed eight of the metrics the table prints.
 #[test]
-fn the_readme_describes_every_metric_the_table_prints() {
-    let readme = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+fn the_docs_describe_every_metric_the_table_prints() {
+    let readme = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/metrics.md")).unwrap();
     let missing: Vec<&str> = rally::runner::METRICS
         .iter()
         .chain(rally::runner::RUN_METRICS)
         .map(|(m, _)| *m)
         .filter(|m| !readme.contains(&format!("- `{m}`: ")))
         .collect();
-    assert!(missing.is_empty(), "README.md (### Metrics) does not describe: {missing:?}");
+    assert!(missing.is_empty(), "docs/metrics.md does not describe: {missing:?}");
 }
 
 /// issue 37: an eval run onto a directory holding an earlier run of another configuration used

@@ -58,7 +58,7 @@ fn a_short_run_lowers_td_loss_and_the_goal_network_beats_random_goals() {
         s.initial_return
     );
     // Roles as actions (RMIX): the TD loss falls and the run writes its files. Its greedy roles
-    // are not asserted to beat random roles: on the rules backend they do not, reliably (README,
+    // are not asserted to beat random roles: on the rules backend they do not, reliably (docs/rmix.md,
     // "RMIX role network"); the learner's ability to find a coordinated joint action from random
     // data is tested on a hand-built problem in learn::tests.
     let dir = tempfile::tempdir().unwrap();

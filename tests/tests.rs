@@ -6,6 +6,7 @@ mod collect;
 mod config;
 mod corrupt;
 
+mod docs;
 mod dynamics;
 mod env;
 mod experiment;

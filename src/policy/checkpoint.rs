@@ -21,11 +21,11 @@ use crate::world::{SensorConfig, TargetConfig, UavConfig};
 use super::PolicyConfig;
 use super::qnet::{ActionKind, FeatureScale, FeatureSpec, QNet, QNetConfig};
 
-/// The shipped RMIX role network (trained by the README's `rally train-rmix` command).
+/// The shipped RMIX role network (trained by the `rally train-rmix` command in models/README.md).
 pub const SHIPPED_RMIX: (&[u8], &str) =
     (include_bytes!("../../models/rmix.safetensors"), include_str!("../../models/rmix.toml"));
 
-/// The shipped CIHRL goal network (trained by the README's `rally train-cihrl` command).
+/// The shipped CIHRL goal network (trained by the `rally train-cihrl` command in models/README.md).
 pub const SHIPPED_CIHRL: (&[u8], &str) =
     (include_bytes!("../../models/cihrl.safetensors"), include_str!("../../models/cihrl.toml"));
 

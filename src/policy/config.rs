@@ -44,7 +44,7 @@ pub enum RoleSource {
     Rmix,
     /// The rules reasoner's role rule (rank of the intent's score among the agents in reach).
     /// The default: it fits every setting, and the shipped network is not significantly better
-    /// on the rules backend (README, "RMIX role network").
+    /// on the rules backend (docs/rmix.md).
     #[default]
     Rules,
 }

@@ -37,7 +37,7 @@ pub struct LocalConfig {
     /// of F16 for SmolLM2-135M at the defaults). In [1, 64]. Default 8.
     pub sequences: usize,
     /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
-    /// (its one-token kernel; see the README's speed table); a stage is mostly prompt, hence on.
+    /// (its one-token kernel; see the speed table in docs/llm.md); a stage is mostly prompt, hence on.
     /// Default `true`.
     pub flash_attention: bool,
     /// A LoRA adapter in PEFT's layout (the directory LLaMA-Factory writes, with
