@@ -22,8 +22,7 @@ pub struct ConfigArgs {
 /// Runs `rally config`.
 pub fn run(args: ConfigArgs) -> anyhow::Result<()> {
     let cfg = args.layers.resolve()?;
-    let text =
-        if args.hash { format!("{}\n", crate::runner::results_hash(&cfg)) } else { cfg.to_toml_string() };
+    let text = if args.hash { format!("{}\n", cfg.results_hash()) } else { cfg.to_toml_string() };
     let mut out = io::stdout().lock();
     out.write_all(text.as_bytes()).and_then(|()| out.flush()).context("cannot write to stdout")?;
     Ok(())

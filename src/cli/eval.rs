@@ -15,7 +15,7 @@ use crate::llm::LlmSummary;
 use crate::record::{DEFAULT_LIVE_ADDR, LiveServer};
 use crate::runner::{
     EvalOptions, EvalReport, MetricSummary, QUADROTOR_METRICS, RecordOptions, RunDir, RunIdentity, Shard,
-    default_run_dir, evaluate_shard, results_hash, run_metric_rows, to_json,
+    default_run_dir, evaluate_shard, run_metric_rows, to_json,
 };
 
 use super::{LayerArgs, LlmArgs};
@@ -120,7 +120,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let dir = RunDir::claim(out, "eval", args.force)?;
     // An earlier run's results are replaced only by the same run, or with --force.
     let seeds = shard.indices(cfg.eval.episodes).map(|k| cfg.seed.wrapping_add(k as u64)).collect();
-    let identity = RunIdentity { config_hash: results_hash(&cfg), seeds };
+    let identity = RunIdentity { config_hash: cfg.results_hash(), seeds };
     if identity.may_write_into(dir.path(), args.force)? && !args.quiet {
         let _ = writeln!(
             io::stderr(),

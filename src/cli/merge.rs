@@ -11,7 +11,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 
 use crate::config::Config;
-use crate::runner::{EvalReport, RunDir, RunIdentity, merge_reports, results_hash, to_json};
+use crate::runner::{EvalReport, RunDir, RunIdentity, merge_reports, to_json};
 
 use super::Format;
 use super::eval::render_table;
@@ -58,9 +58,9 @@ fn read_shard(dir: &Path) -> anyhow::Result<ShardDir> {
 pub fn run(args: MergeArgs) -> anyhow::Result<()> {
     let shards: Vec<ShardDir> = args.dirs.iter().map(|d| read_shard(d)).collect::<anyhow::Result<_>>()?;
     let first = &shards[0];
-    let hash = results_hash(&first.config);
+    let hash = first.config.results_hash();
     for (s, dir) in shards.iter().zip(&args.dirs) {
-        let h = results_hash(&s.config);
+        let h = s.config.results_hash();
         if h != hash {
             bail!(
                 "{} ran another configuration than {} (config hash {h} vs {hash})",

@@ -19,7 +19,7 @@ use toml::{Table, Value};
 use crate::config::{Config, DEFAULT_LAYER, Layers, Resolved, resolve};
 
 /// Keys free in every resume: thread counts, collection prices and the export's Check (the same
-/// keys `results_hash` leaves out, less `record`, which shapes a collection's episode logs).
+/// keys `Config::results_hash` leaves out, less `record`, which shapes a collection's episode logs).
 pub(super) const RUN_ONLY: &[&str] = &["eval.jobs", "ppo.jobs", "collect", "sft"];
 
 /// Whether `layers` hold any config flag (scenario, file, `--set` or sugar flag).

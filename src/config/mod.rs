@@ -174,6 +174,21 @@ impl Config {
         digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
     }
 
+    /// The hash that identifies what an evaluation computes (`results.json`'s `config_hash`):
+    /// [`Config::hash`] with `eval.jobs` = 0 and the `[record]`, `[collect]`, `[sft]` and `[sitl]`
+    /// sections at their defaults (none changes a result).
+    pub fn results_hash(&self) -> String {
+        let mut c = self.clone();
+        c.eval.jobs = 0;
+        c.record = RecordConfig::default();
+        // Collection prices and the export's Check do not change what an episode computes either,
+        c.collect = CollectConfig::default();
+        c.sft = SftConfig::default();
+        // nor does where the SITL vehicles are.
+        c.sitl = SitlConfig::default();
+        c.hash()
+    }
+
     /// The first key (dotted path, e.g. `episode.steps`) whose value differs between `self` and
     /// `other`, with `self`'s value and `other`'s, each rendered as TOML; `None` when they are equal.
     pub fn first_difference(&self, other: &Config) -> Option<(String, String, String)> {

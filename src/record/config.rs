@@ -1,7 +1,7 @@
 //! The `[record]` section: how often the scene is logged and how the MCAP chunks are packed.
 //!
 //! None of these change what an episode computes, only what its log holds, so
-//! `runner::results_hash` leaves the section out.
+//! `Config::results_hash` leaves the section out.
 
 use serde::{Deserialize, Serialize};
 

@@ -18,16 +18,16 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
 use super::episode::EpisodeResult;
+use super::eval_report::EvalReport;
 use super::recording::{RecordingObserver, episode_log_path, episode_meta};
 use super::setup::RunSetup;
 use super::shard::Shard;
-use super::stats::{MetricSummary, summarize};
+use super::stats::summarize;
 
 /// How to run an evaluation (what does not change its results).
 #[derive(Clone, Copy, Debug, Default)]
@@ -48,58 +48,6 @@ pub struct RecordOptions {
     pub live: Option<Arc<LiveServer>>,
     /// Pace of the live view, in multiples of real time; 0 = as fast as the episodes run.
     pub live_speed: f64,
-}
-
-/// The outcome of an evaluation: what `results.json` holds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EvalReport {
-    /// High-level policy name (`policy.kind`).
-    pub policy: String,
-    /// Swarm size (`uav.count`).
-    pub agents: usize,
-    /// Number of episodes run (`eval.episodes`); the list itself is [`EvalReport::episodes`].
-    pub episode_count: usize,
-    /// Base seed; episode k ran with seed `seed + k`.
-    pub seed: u64,
-    /// Steps per episode (`episode.steps`).
-    pub steps: usize,
-    /// [`Config::hash`] of the resolved config with `eval.jobs` cleared: the thread count never
-    /// changes results, so runs that differ only in it share a hash.
-    pub config_hash: String,
-    /// Wall-clock duration, in s; not serialised, so reruns stay byte-identical.
-    #[serde(skip)]
-    pub wall_seconds: f64,
-    /// Worker threads used; not serialised, for the same reason.
-    #[serde(skip)]
-    pub threads: usize,
-    /// The episode logs written, in episode order (empty without [`RecordOptions::dir`]).
-    #[serde(skip)]
-    pub logs: Vec<PathBuf>,
-    /// One row per metric of [`super::METRICS`], in that order.
-    pub summary: Vec<MetricSummary>,
-    /// Every episode's result, in episode (= seed) order.
-    pub episodes: Vec<EpisodeResult>,
-}
-
-impl EvalReport {
-    /// The summary row of `metric`, if it is one of [`super::METRICS`].
-    pub fn metric(&self, metric: &str) -> Option<&MetricSummary> {
-        self.summary.iter().find(|s| s.metric == metric)
-    }
-}
-
-/// The hash that identifies what an evaluation computes: [`Config::hash`] with `eval.jobs` = 0
-/// and the `[record]`, `[collect]` and `[sft]` sections at their defaults (none changes a result).
-pub fn results_hash(cfg: &Config) -> String {
-    let mut c = cfg.clone();
-    c.eval.jobs = 0;
-    c.record = RecordConfig::default();
-    // Collection prices and the export's Check do not change what an episode computes either.
-    c.collect = crate::config::CollectConfig::default();
-    c.sft = crate::sft::SftConfig::default();
-    // Nor does where the SITL vehicles are.
-    c.sitl = crate::sitl::SitlConfig::default();
-    c.hash()
 }
 
 /// One episode with its log and/or live feed, as `opts` asks.
@@ -204,7 +152,7 @@ pub fn evaluate_shard(
         episode_count: n,
         seed: cfg.seed,
         steps: cfg.episode.steps,
-        config_hash: results_hash(cfg),
+        config_hash: cfg.results_hash(),
         wall_seconds: start.elapsed().as_secs_f64(),
         threads: if rec.live.is_some() { 1 } else { setup.pool().current_num_threads() },
         logs: logs.into_iter().flatten().collect(),

@@ -17,7 +17,6 @@ use crate::policy::Decision;
 use crate::record::{AgentDecision, EpisodeMeta, EpisodeTotals, Finisher, LlmCall, PromptMessage, Recorder};
 
 use super::episode::{EpisodeObserver, EpisodeResult};
-use super::eval::results_hash;
 
 /// The log of episode `k` (seed `seed`) in `dir`: `episode-0003-seed-3.mcap`.
 pub fn episode_log_path(dir: &Path, k: usize, seed: u64) -> PathBuf {
@@ -33,7 +32,7 @@ pub fn episode_meta(cfg: &Config, seed: u64) -> EpisodeMeta {
     EpisodeMeta {
         seed,
         policy: cfg.policy.kind.name().to_string(),
-        config_hash: results_hash(cfg),
+        config_hash: cfg.results_hash(),
         // A `Config` always serialises (it is plain data); Null only if that ever changed.
         config: serde_json::to_value(&logged).unwrap_or(serde_json::Value::Null),
     }

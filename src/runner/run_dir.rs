@@ -111,7 +111,7 @@ impl RunDir {
 /// seeds of its episodes (a shard's are a subset of the run's).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RunIdentity {
-    /// `config_hash` of `results.json` ([`super::results_hash`]).
+    /// `config_hash` of `results.json` ([`Config::results_hash`]).
     pub config_hash: String,
     /// The episode seeds, in the file's order.
     pub seeds: Vec<u64>,

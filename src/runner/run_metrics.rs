@@ -5,27 +5,7 @@
 //! `results.json`, whose summary stays identical between a run and its cached re-run.
 
 use super::episode::EpisodeResult;
-use super::stats::{MetricSummary, support};
-
-/// The run-dependent rows, in table order, with what each one is.
-pub const RUN_METRICS: &[(&str, &str)] = &[
-    (
-        "llm_ait_call_s",
-        "AIT per call: mean wall time of an LLM call answered by an inference (network or local), in s; cache hits, rules and replay answers and failed calls are not inferences (per episode, over the episodes with one; llm.json's ait_call_s pools the calls)",
-    ),
-    (
-        "llm_ait_round_s",
-        "AIT per decision round: mean wall time of a decision round, every call included, in s",
-    ),
-    (
-        "llm_model_mb",
-        "the local model in memory: its weights as llama.cpp holds them plus its KV cache of (llm.local.sequences + 4) x llm.local.context cells, in MB (one value per run; --llm local only)",
-    ),
-    (
-        "llm_rss_growth_mb",
-        "the process's resident-set growth across the local model's load, in MB (one value per run; --llm local on Linux only)",
-    ),
-];
+use super::stats::{MetricSummary, RUN_METRICS, support};
 
 fn mean_s(ms: &[f64]) -> Option<f64> {
     (!ms.is_empty()).then(|| ms.iter().sum::<f64>() / ms.len() as f64 / 1e3)

@@ -13,7 +13,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use super::episode::EpisodeResult;
-use super::eval::EvalReport;
+use super::eval_report::EvalReport;
 use super::stats::summarize;
 
 /// Shard `index` of `count` (0-based: `--shard 0/4` .. `--shard 3/4`).

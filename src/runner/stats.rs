@@ -13,7 +13,6 @@ use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use super::episode::EpisodeResult;
-use super::run_metrics::RUN_METRICS;
 
 /// The metrics summarised for every evaluation, in table order, with what each one is.
 pub const METRICS: &[(&str, &str)] = &[
@@ -68,6 +67,28 @@ pub const METRICS: &[(&str, &str)] = &[
     ("llm_failed", "LLM calls without an answer (timeouts, errors, empty choices)"),
     ("llm_fallbacks", "final goals set by a role fallback, plus unusable stage-1 intents"),
     ("llm_tokens", "LLM prompt plus completion tokens"),
+];
+
+/// The run-dependent rows of an LLM evaluation (`runner/run_metrics.rs` computes them), in table
+/// order, with what each one is: printed under the table and kept in `llm.json`, never in
+/// `results.json`.
+pub const RUN_METRICS: &[(&str, &str)] = &[
+    (
+        "llm_ait_call_s",
+        "AIT per call: mean wall time of an LLM call answered by an inference (network or local), in s; cache hits, rules and replay answers and failed calls are not inferences (per episode, over the episodes with one; llm.json's ait_call_s pools the calls)",
+    ),
+    (
+        "llm_ait_round_s",
+        "AIT per decision round: mean wall time of a decision round, every call included, in s",
+    ),
+    (
+        "llm_model_mb",
+        "the local model in memory: its weights as llama.cpp holds them plus its KV cache of (llm.local.sequences + 4) x llm.local.context cells, in MB (one value per run; --llm local only)",
+    ),
+    (
+        "llm_rss_growth_mb",
+        "the process's resident-set growth across the local model's load, in MB (one value per run; --llm local on Linux only)",
+    ),
 ];
 
 /// The metrics of [`METRICS`] that only the quadrotor model has (all 0 for the point mass):

@@ -55,7 +55,7 @@ pub struct MappoRow {
     /// Mean episode return of this update's rollout (unscaled).
     pub train_return: f64,
     /// Mean return of the greedy policy on the test seeds (`null` between tests).
-    #[serde(with = "super::train_q::nan_as_null")]
+    #[serde(with = "super::q_summary::nan_as_null")]
     pub test_return: f64,
     /// Surrogate loss.
     pub policy_loss: f64,
@@ -70,7 +70,7 @@ pub struct MappoRow {
     /// Fraction of clipped ratios.
     pub clip_frac: f64,
     /// Explained variance of the critic.
-    #[serde(with = "super::train_q::nan_as_null")]
+    #[serde(with = "super::q_summary::nan_as_null")]
     pub explained_variance: f64,
     /// Gradient norm before clipping.
     pub grad_norm: f64,

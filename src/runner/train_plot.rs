@@ -1,18 +1,14 @@
 //! Learning curves of value-decomposition runs: `curve.png` of one run (test return and TD loss
-//! over decision steps, with the random-action baseline), and the RMIX vs VDN comparison of
-//! `rally train-rmix --compare` (`curves.csv` + `curves.png`).
+//! over decision steps, with the random-action baseline), and of several side by side (the RMIX
+//! vs VDN comparison of `rally train-rmix --compare`, [`super::compare_mixers`]).
 
 use std::path::Path;
 
 use anyhow::Context;
 
-use crate::config::Config;
-use crate::fsio::write_atomic;
-use crate::learn::MixerKind;
-use crate::policy::ActionKind;
 use crate::record::{Curve, plot_curves};
 
-use super::train_q::{QTrainOptions, TrainSummary, train_q};
+use super::q_summary::TrainSummary;
 
 /// Draws the test return and the TD loss of `runs` over t_env into `path`.
 pub fn plot_run(path: &Path, runs: &[TrainSummary]) -> anyhow::Result<()> {
@@ -48,29 +44,4 @@ pub fn plot_run(path: &Path, runs: &[TrainSummary]) -> anyhow::Result<()> {
         ("TD loss (scaled rewards)".to_string(), "loss".to_string(), loss),
     ];
     plot_curves(path, "t_env (decision steps)", &panels, (900, 700)).context("cannot draw the learning curve")
-}
-
-/// Trains one RMIX and one VDN network with the same config and seed into `out/rmix` and
-/// `out/vdn`, then writes `out/curves.csv` (t_env, mixer, test return, TD loss, Q_tot) and
-/// `out/curves.png`.
-pub fn compare_mixers(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<Vec<TrainSummary>> {
-    let mut runs = Vec::new();
-    for mixer in [MixerKind::Rmix, MixerKind::Vdn] {
-        let mut c = cfg.clone();
-        match opts.kind {
-            Some(ActionKind::Goals) => c.cihrl.mixer = mixer,
-            _ => c.rmix.mixer = mixer,
-        }
-        let o = QTrainOptions { out: opts.out.join(mixer.name()), ..opts.clone() };
-        runs.push(train_q(&c, &o)?);
-    }
-    let mut csv = String::from("t_env,mixer,test_return,td_loss,q_tot\n");
-    for r in &runs {
-        for m in &r.rows {
-            csv.push_str(&format!("{},{},{},{},{}\n", m.t_env, r.mixer, m.test_return, m.td_loss, m.q_tot));
-        }
-    }
-    write_atomic(&opts.out.join("curves.csv"), csv.as_bytes()).context("cannot write curves.csv")?;
-    plot_run(&opts.out.join("curves.png"), &runs)?;
-    Ok(runs)
 }

@@ -18,12 +18,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::env::SwarmEnv;
 use crate::fsio::write_atomic;
-use crate::learn::{QLearner, QStats, ReplayBuffer, RmixConfig, side_path};
+use crate::learn::{MixerKind, QLearner, QStats, ReplayBuffer, RmixConfig, side_path};
 use crate::nn::{load_tensors, save_tensors};
 use crate::policy::{
     ActionKind, CihrlPolicy, HighLevelPolicy, LlmPolicy, PolicyConfig, PolicyKind, QCheckpointHeader,
@@ -32,7 +31,9 @@ use crate::policy::{
 use crate::rng::{Rng, Stream, substream};
 
 use super::episode::run_episode;
+use super::q_summary::{QMetricsRow, TrainSummary, metrics_csv};
 use super::setup::RunSetup;
+use super::train_plot::plot_run;
 use super::transitions::{TransitionCollector, expand_logs, offline_transitions};
 
 /// Training episodes use seeds `seed + TRAIN_SEEDS + e`, offline (LLM-role) episodes
@@ -57,82 +58,6 @@ pub struct QTrainOptions {
     pub resume: bool,
     /// Print a line per test on stderr.
     pub verbose: bool,
-}
-
-/// One row of `metrics.csv`, written at every test.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct QMetricsRow {
-    /// `offline` for the first row (written when the buffer holds the offline experience, before
-    /// any update), `online` after.
-    #[serde(default)]
-    pub phase: String,
-    /// Online decision steps so far (pymarl's t_env).
-    pub t_env: u64,
-    /// Training episodes so far.
-    pub episode: u64,
-    /// Updates so far.
-    pub updates: u64,
-    /// Exploration rate at this point.
-    pub epsilon: f64,
-    /// Mean TD loss of the updates since the last row (NaN before the first update; `null` in
-    /// `train_state.json`).
-    #[serde(with = "nan_as_null")]
-    pub td_loss: f64,
-    /// Mean Q_tot of those updates.
-    #[serde(with = "nan_as_null")]
-    pub q_tot: f64,
-    /// Mean gradient norm of those updates.
-    #[serde(with = "nan_as_null")]
-    pub grad_norm: f64,
-    /// Mean episode reward of the training episodes since the last row.
-    #[serde(with = "nan_as_null")]
-    pub train_return: f64,
-    /// Mean episode reward of the greedy policy on the test seeds.
-    pub test_return: f64,
-}
-
-fn nan() -> f64 {
-    f64::NAN
-}
-
-/// JSON has no NaN: a metric that does not exist yet is written as `null` and read back as NaN.
-pub(super) mod nan_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-    }
-}
-
-/// The run's summary (`train_state.json`) and the trainer's counters (for `--resume`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrainSummary {
-    /// "rmix" or "cihrl".
-    pub trainer: String,
-    /// The mixer ("rmix" or "vdn").
-    pub mixer: String,
-    /// Transitions of the offline experience (episode logs and LLM-role episodes).
-    pub offline_transitions: u64,
-    /// Episodes run with the LLM's proposed roles in the offline phase.
-    #[serde(default)]
-    pub offline_episodes: u64,
-    /// Mean return of those episodes (NaN without any; `null` in `train_state.json`).
-    #[serde(default = "nan", with = "nan_as_null")]
-    pub offline_return: f64,
-    /// Test return of uniformly random actions (the baseline a learned policy must beat).
-    pub random_return: f64,
-    /// Test return of the untrained greedy network.
-    pub initial_return: f64,
-    /// Test return at the end.
-    pub final_return: f64,
-    /// Every metrics row.
-    pub rows: Vec<QMetricsRow>,
-    /// Wall-clock seconds of training (not a result: differs run to run).
-    pub wall_seconds: f64,
 }
 
 /// The file names of a run directory.
@@ -428,29 +353,31 @@ fn save_files(
     write_atomic(&out.join("train_state.json"), json.as_bytes()).context("cannot write train_state.json")?;
     write_atomic(&out.join("metrics.csv"), metrics_csv(&summary.rows).as_bytes())
         .context("cannot write metrics.csv")?;
-    super::train_plot::plot_run(&out.join("curve.png"), std::slice::from_ref(summary))?;
+    plot_run(&out.join("curve.png"), std::slice::from_ref(summary))?;
     Ok(())
 }
 
-/// The metrics rows as CSV with a header line.
-pub fn metrics_csv(rows: &[QMetricsRow]) -> String {
-    let mut s = String::from(
-        "phase,t_env,episode,updates,epsilon,td_loss,q_tot,grad_norm,train_return,test_return\n",
-    );
-    for r in rows {
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{}\n",
-            if r.phase.is_empty() { "online" } else { &r.phase },
-            r.t_env,
-            r.episode,
-            r.updates,
-            r.epsilon,
-            r.td_loss,
-            r.q_tot,
-            r.grad_norm,
-            r.train_return,
-            r.test_return
-        ));
+/// Trains one RMIX and one VDN network with the same config and seed into `out/rmix` and
+/// `out/vdn`, then writes `out/curves.csv` (t_env, mixer, test return, TD loss, Q_tot) and
+/// `out/curves.png`.
+pub fn compare_mixers(cfg: &Config, opts: &QTrainOptions) -> anyhow::Result<Vec<TrainSummary>> {
+    let mut runs = Vec::new();
+    for mixer in [MixerKind::Rmix, MixerKind::Vdn] {
+        let mut c = cfg.clone();
+        match opts.kind {
+            Some(ActionKind::Goals) => c.cihrl.mixer = mixer,
+            _ => c.rmix.mixer = mixer,
+        }
+        let o = QTrainOptions { out: opts.out.join(mixer.name()), ..opts.clone() };
+        runs.push(train_q(&c, &o)?);
     }
-    s
+    let mut csv = String::from("t_env,mixer,test_return,td_loss,q_tot\n");
+    for r in &runs {
+        for m in &r.rows {
+            csv.push_str(&format!("{},{},{},{},{}\n", m.t_env, r.mixer, m.test_return, m.td_loss, m.q_tot));
+        }
+    }
+    write_atomic(&opts.out.join("curves.csv"), csv.as_bytes()).context("cannot write curves.csv")?;
+    plot_run(&opts.out.join("curves.png"), &runs)?;
+    Ok(runs)
 }

@@ -1,7 +1,7 @@
 //! The `[sitl]` section: where the vehicles are on the network and PX4's offboard timings.
 //!
 //! Only `rally sitl` reads it; it changes nothing a simulated episode computes, so
-//! `runner::results_hash` leaves it out.
+//! `Config::results_hash` leaves it out.
 
 use serde::{Deserialize, Serialize};
 

@@ -19,7 +19,7 @@ use crate::fsio::write_atomic;
 use crate::record::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};
 use crate::runner::setup::{RunSetup, thread_pool};
 use crate::runner::stats::metric_values;
-use crate::runner::{METRICS, Shard, results_hash, to_json};
+use crate::runner::{METRICS, Shard, to_json};
 
 use super::report::ExperimentReport;
 use super::spec::{Arm, ExperimentSpec, FigureKind, TrainKind, config_number};
@@ -81,7 +81,7 @@ pub fn arm_hash(cfg: &Config) -> String {
     let mut c = cfg.clone();
     c.seed = 0;
     c.eval.episodes = 0;
-    results_hash(&c)
+    c.results_hash()
 }
 
 /// The file of one finished pair.
