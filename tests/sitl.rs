@@ -182,9 +182,10 @@ fn four_stub_vehicles_fly_a_whole_episode_through_the_handshake_and_cover_a_targ
                 [f32_of(&s[0]), f32_of(&s[1])]
             })
             .collect();
-        // The first decision round streams zeros: nothing has been commanded yet.
-        logged.push([0.0, 0.0]);
+        // A first decision round that outlasts the stream period streams zeros (nothing has been
+        // commanded yet): zeros are left out of both.
         for v in [&mut decoded, &mut logged] {
+            v.retain(|a| *a != [0.0, 0.0]);
             v.sort_by(|a, b| a.partial_cmp(b).unwrap());
             v.dedup();
         }

@@ -52,9 +52,10 @@ pub struct SitlReport {
     pub vehicles: Vec<VehicleStats>,
     /// The vehicles dropped, in order.
     pub lost: Vec<LostVehicle>,
-    /// Steps that ran past their dt, and the longest overrun, in s.
+    /// Steps whose commands went out more than half a step late (a long decision round): each
+    /// was then given a whole dt from its commands.
     pub overruns: usize,
-    /// The longest overrun, s.
+    /// The latest a step's commands went out after the step's start, s.
     pub max_overrun: f64,
     /// Vehicles that did not acknowledge the landing, with what they answered.
     pub land_failed: Vec<(usize, String)>,
@@ -133,6 +134,10 @@ fn fly(
         r.on_start(env);
     }
     let t0 = Instant::now();
+    // The end of the present step. A step whose commands go out more than half a step late (a
+    // long decision round) is given a whole dt from then: the schedule restarts instead of
+    // running late steps back to back to catch up.
+    let mut due = t0 + Duration::from_secs_f64(dt);
     let mut stopped = String::new();
     while !env.done() {
         if stop.load(Ordering::Relaxed) {
@@ -146,10 +151,15 @@ fn fly(
                 std::thread::scope(|s| {
                     let round = s.spawn(|| policy.decide(ctx));
                     // PX4 leaves OFFBOARD when the stream pauses (COM_OF_LOSS_T), so the last
-                    // commands keep going out while the round runs.
+                    // commands keep going out, every `stream`, while the round runs; the round is
+                    // polled every millisecond so a quick one costs the step nothing.
+                    let mut sent = Instant::now();
                     while !round.is_finished() {
-                        swarm.command(&last)?;
-                        std::thread::sleep(stream);
+                        if sent.elapsed() >= stream {
+                            swarm.command(&last)?;
+                            sent = Instant::now();
+                        }
+                        std::thread::sleep(Duration::from_millis(1));
                     }
                     round.join().map_err(|_| anyhow!("the decision round panicked"))
                 })
@@ -164,16 +174,17 @@ fn fly(
         let commands = env.autopilot_setpoints();
         swarm.command(&commands)?;
         last_sent.clone_from(&commands);
+        let sent = Instant::now();
+        let late = sent.saturating_duration_since(due - Duration::from_secs_f64(dt)).as_secs_f64();
+        max_overrun = max_overrun.max(late);
+        if late > 0.5 * dt {
+            overruns += 1;
+            due = sent + Duration::from_secs_f64(dt);
+        }
         // Wait out the step, streaming at least every `stream`.
-        let due = t0 + Duration::from_secs_f64(dt * (env.step_index() + 1) as f64);
         loop {
             let now = Instant::now();
             if now >= due {
-                let over = (now - due).as_secs_f64();
-                if over > 0.5 * dt {
-                    overruns += 1;
-                }
-                max_overrun = max_overrun.max(over);
                 break;
             }
             std::thread::sleep((due - now).min(stream));
@@ -181,6 +192,7 @@ fn fly(
                 swarm.command(&commands)?;
             }
         }
+        due += Duration::from_secs_f64(dt);
         let (states, dropped) = swarm.read(&mut ages);
         for (i, reason) in dropped {
             say(&format!(

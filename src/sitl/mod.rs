@@ -59,9 +59,9 @@ pub enum SitlError {
         /// The result, e.g. "MAV_RESULT_DENIED", or "no COMMAND_ACK after 10 attempts".
         result: String,
     },
-    /// Vehicles that did not reach the altitude in time.
+    /// Vehicles that were not up, armed and in OFFBOARD in time.
     #[error(
-        "vehicles {vehicles:?} did not reach sitl.altitude = {altitude} m within sitl.takeoff_timeout = {seconds} s"
+        "vehicles {vehicles:?} were not at sitl.altitude = {altitude} m, armed in OFFBOARD by their heartbeat, within sitl.takeoff_timeout = {seconds} s"
     )]
     Takeoff {
         /// UAV indices.

@@ -265,6 +265,8 @@ impl Swarm {
         Ok(())
     }
 
+    /// Climbs to the altitude; done when every vehicle is there and its heartbeat confirms
+    /// OFFBOARD and armed (heartbeats come at 1 Hz, so the ACKs alone may be ahead of them).
     fn take_off(&mut self) -> Result<(), SitlError> {
         let t0 = Instant::now();
         let period = secs(1.0 / self.cfg.stream_hz);
@@ -273,8 +275,9 @@ impl Swarm {
             let low: Vec<usize> = (0..self.vehicles.len())
                 .filter(|&i| {
                     let v = &self.vehicles[i];
-                    let z = v.link.telemetry().position[2];
-                    (z - v.flight_down(&self.cfg)).abs() as f64 > self.cfg.altitude_tolerance
+                    let t = v.link.telemetry();
+                    let off = (t.position[2] - v.flight_down(&self.cfg)).abs() as f64;
+                    off > self.cfg.altitude_tolerance || t.custom_mode != OFFBOARD || !t.armed
                 })
                 .collect();
             if low.is_empty() {
