@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 
+use crate::mock_server::{Behaviour, MockServer, smart_answer};
 use crate::support::{command, json, jsonl, need_env, text};
 
 /// The stub swarm of one test.
@@ -340,6 +341,35 @@ fn ctrl_c_lands_every_vehicle_and_keeps_the_log() {
     }
     let link = link_messages(&tmp.path().join("run"));
     assert_eq!(link.len() as u64, steps);
+}
+
+#[test]
+#[ignore = "needs RALLY_SITL_PYTHON (the pymavlink venv: tests/sitl-venv.sh; tests/run.sh sets it)"]
+fn a_decision_round_longer_than_px4s_offboard_loss_keeps_the_stream_and_restarts_the_step_clock() {
+    // Every LLM call takes 0.7 s: a round of two stages holds the loop 1.4 s, longer than the
+    // stubs' offboard-loss timeout (1 s, PX4's COM_OF_LOSS_T).
+    let server = MockServer::start(|_, req| Behaviour::Stall(Duration::from_millis(700), smart_answer(&req.body)));
+    let url = server.url();
+    let tmp = tempfile::tempdir().unwrap();
+    let fleet = Fleet::start(tmp.path(), 2, 14680, &[]);
+    let llm = ["--policy", "rally", "--llm", "openai", "--endpoint", &url, "--llm-cache", "off"];
+    let out = command(tmp.path(), sitl_args(2, 14680, 60, &llm)).output().unwrap();
+    let logs = fleet.stop();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report = json(&tmp.path().join("run/results.json"));
+    assert_eq!(report["finished"], true);
+    assert_eq!(report["lost"].as_array().unwrap().len(), 0, "a vehicle fell out of OFFBOARD: {report}");
+    // Two rounds (steps 0 and 50), each late by more than half a step; nothing else late.
+    assert_eq!(report["overruns"], 2, "{report}");
+    assert!(report["max_overrun"].as_f64().unwrap() >= 1.4, "{report}");
+    assert_eq!(report["result"]["decisions"], 2);
+    for (i, log) in logs.iter().enumerate() {
+        // The stream never paused for PX4's 0.5 s, and no offboard loss happened.
+        let t: Vec<f64> = setpoints(log).iter().map(|s| s.0).collect();
+        let gap = t.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+        assert!(gap < 0.5, "vehicle {i}: a {gap:.2} s gap in the setpoint stream");
+        assert!(!events(log, "mode").any(|m| m["why"] == "offboard_loss"), "vehicle {i} lost offboard");
+    }
 }
 
 #[test]
