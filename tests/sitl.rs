@@ -348,7 +348,8 @@ fn ctrl_c_lands_every_vehicle_and_keeps_the_log() {
 fn a_decision_round_longer_than_px4s_offboard_loss_keeps_the_stream_and_restarts_the_step_clock() {
     // Every LLM call takes 0.7 s: a round of two stages holds the loop 1.4 s, longer than the
     // stubs' offboard-loss timeout (1 s, PX4's COM_OF_LOSS_T).
-    let server = MockServer::start(|_, req| Behaviour::Stall(Duration::from_millis(700), smart_answer(&req.body)));
+    let server =
+        MockServer::start(|_, req| Behaviour::Stall(Duration::from_millis(700), smart_answer(&req.body)));
     let url = server.url();
     let tmp = tempfile::tempdir().unwrap();
     let fleet = Fleet::start(tmp.path(), 2, 14680, &[]);
