@@ -15,7 +15,7 @@ use crate::record::{McapSink, Recorder};
 use crate::runner::{
     RecordingObserver, RunDir, RunSetup, default_run_dir, episode_log_path, episode_meta, run_sitl, to_json,
 };
-use crate::sitl::config::endpoint_port;
+use crate::sitl::config::endpoint_host_port;
 
 use super::{LayerArgs, LlmArgs};
 
@@ -47,27 +47,20 @@ pub struct SitlArgs {
 /// The `--mavlink` flags as config sugar.
 fn mavlink_sugar(endpoints: &[String]) -> anyhow::Result<Vec<Sugar>> {
     let flag = "--mavlink".to_string();
+    let mut parsed = Vec::with_capacity(endpoints.len());
     for e in endpoints {
-        if endpoint_port(e).is_none() {
-            bail!("--mavlink {e}: not udpin:HOST:PORT (or udpout:HOST:PORT)");
+        match endpoint_host_port(e) {
+            Some(hp) => parsed.push(hp),
+            None => bail!("--mavlink {e}: not udpin:HOST:PORT (or udpout:HOST:PORT)"),
         }
     }
-    Ok(match endpoints {
-        [] => Vec::new(),
-        [one] if one.starts_with("udpin:") => {
-            let rest = &one["udpin:".len()..];
-            let (host, port) = rest.rsplit_once(':').unwrap_or((rest, "14540"));
-            let port: i64 = port.parse().unwrap_or(14540);
-            vec![
-                Sugar {
-                    flag: flag.clone(),
-                    key: "sitl.host".into(),
-                    value: toml::Value::String(host.into()),
-                },
-                Sugar { flag, key: "sitl.base_port".into(), value: toml::Value::Integer(port) },
-            ]
-        }
-        many => {
+    Ok(match (endpoints, parsed.as_slice()) {
+        ([], _) => Vec::new(),
+        ([one], &[(host, port)]) if one.starts_with("udpin:") => vec![
+            Sugar { flag: flag.clone(), key: "sitl.host".into(), value: toml::Value::String(host.into()) },
+            Sugar { flag, key: "sitl.base_port".into(), value: toml::Value::Integer(port.into()) },
+        ],
+        (many, _) => {
             let list = many.iter().map(|e| toml::Value::String(e.clone())).collect();
             vec![Sugar { flag, key: "sitl.endpoints".into(), value: toml::Value::Array(list) }]
         }

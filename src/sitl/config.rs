@@ -82,7 +82,7 @@ impl SitlConfig {
         require(!self.host.trim().is_empty(), "host", &self.host, "a host name or address")?;
         require((1..=65535).contains(&self.base_port), "base_port", self.base_port, "in [1, 65535]")?;
         for e in &self.endpoints {
-            if endpoint_port(e).is_none() {
+            if endpoint_host_port(e).is_none() {
                 return fail("endpoints", e, "each of the form udpin:HOST:PORT (or udpout:HOST:PORT)");
             }
         }
@@ -129,14 +129,12 @@ impl SitlConfig {
     }
 }
 
-/// The port of a `udpin:HOST:PORT` / `udpout:HOST:PORT` endpoint, if it is one.
-pub fn endpoint_port(endpoint: &str) -> Option<u16> {
+/// The host and port of a `udpin:HOST:PORT` / `udpout:HOST:PORT` endpoint, if it is one.
+pub fn endpoint_host_port(endpoint: &str) -> Option<(&str, u16)> {
     let rest = endpoint.strip_prefix("udpin:").or_else(|| endpoint.strip_prefix("udpout:"))?;
     let (host, port) = rest.rsplit_once(':')?;
-    if host.is_empty() {
-        return None;
-    }
-    port.parse().ok().filter(|&p| p > 0)
+    let port = port.parse().ok().filter(|&p| p > 0)?;
+    (!host.is_empty()).then_some((host, port))
 }
 
 #[cfg(test)]
@@ -172,8 +170,8 @@ mod tests {
         assert_eq!(bad.check().unwrap_err().key, "altitude_tolerance");
         let bad = SitlConfig { position_timeout: f64::NAN, ..SitlConfig::default() };
         assert_eq!(bad.check().unwrap_err().key, "position_timeout");
-        assert_eq!(endpoint_port("udpin::14540"), None);
-        assert_eq!(endpoint_port("udpin:127.0.0.1:0"), None);
-        assert_eq!(endpoint_port("udpout:10.0.0.2:14541"), Some(14541));
+        assert_eq!(endpoint_host_port("udpin::14540"), None);
+        assert_eq!(endpoint_host_port("udpin:127.0.0.1:0"), None);
+        assert_eq!(endpoint_host_port("udpout:10.0.0.2:14541"), Some(("10.0.0.2", 14541)));
     }
 }

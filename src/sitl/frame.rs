@@ -21,11 +21,6 @@ pub fn altitude_to_down(altitude: f64) -> f32 {
     -(altitude as f32)
 }
 
-/// The altitude (up, m) of a NED z (down, m).
-pub fn down_to_altitude(down: f32) -> f64 {
-    -f64::from(down)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -45,8 +40,8 @@ mod tests {
 
     #[test]
     fn altitude_is_minus_down() {
+        // A 5 m take-off is z = -5 (MAVLink's LOCAL_NED: z down).
         assert_eq!(altitude_to_down(5.0), -5.0);
-        assert_eq!(down_to_altitude(-5.0), 5.0);
-        assert_eq!(down_to_altitude(altitude_to_down(12.5)), 12.5);
+        assert_eq!(altitude_to_down(0.0), 0.0);
     }
 }

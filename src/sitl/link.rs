@@ -2,6 +2,7 @@
 //! common dialect): a reader thread that keeps the vehicle's latest [`Telemetry`], and the
 //! messages rally sends (setpoints and commands), counted.
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
@@ -26,14 +27,23 @@ const MAX_QUEUED_ACKS: usize = 64;
 /// How long the reader blocks before it looks at its stop flag.
 const READ_TIMEOUT: Duration = Duration::from_millis(50);
 
-/// PX4's custom mode word: main mode in bits 16-23, sub mode in bits 24-31 (px4_custom_mode.h).
-pub const fn px4_mode(main: u32, sub: u32) -> u32 {
+/// A PX4 mode: (main, sub) as px4_custom_mode.h numbers them.
+pub type Px4Mode = (u32, u32);
+/// PX4 OFFBOARD (main 6).
+pub const OFFBOARD: Px4Mode = (6, 0);
+/// PX4 AUTO.LOITER (main 4, sub 3): Hold.
+pub const HOLD: Px4Mode = (4, 3);
+
+/// PX4's custom mode word of `mode`, as a HEARTBEAT carries it: main mode in bits 16-23, sub
+/// mode in bits 24-31.
+pub const fn custom_mode((main, sub): Px4Mode) -> u32 {
     (main << 16) | (sub << 24)
 }
-/// PX4 OFFBOARD (main 6).
-pub const OFFBOARD: u32 = px4_mode(6, 0);
-/// PX4 AUTO.LOITER (main 4, sub 3): Hold.
-pub const HOLD: u32 = px4_mode(4, 3);
+
+/// MAV_CMD_DO_SET_MODE's parameters for `mode`: base mode CUSTOM_MODE_ENABLED, then main and sub.
+pub fn set_mode_params((main, sub): Px4Mode) -> [f32; 7] {
+    [1.0, main as f32, sub as f32, 0.0, 0.0, 0.0, 0.0]
+}
 
 /// `type_mask` of a step: afx, afy and z used; x, y, vx, vy, vz, afz, yaw and yaw rate ignored
 /// (0xD3B): the horizontal acceleration flown, the altitude held by PX4's position loop.
@@ -63,7 +73,7 @@ pub fn position_mask() -> PositionTargetTypemask {
 }
 
 /// What a vehicle last said, kept by the reader thread.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct Telemetry {
     /// The system id of its heartbeats (the target of every message rally sends).
     pub system_id: Option<u8>,
@@ -87,11 +97,18 @@ pub struct Telemetry {
     pub messages: u64,
     /// Frames that did not decode (bad CRC, unknown id).
     pub bad_frames: u64,
-    /// COMMAND_ACKs not yet taken by [`VehicleLink::take_ack`]: (command, result, when).
-    pub acks: Vec<(MavCmd, MavResult, Instant)>,
 }
 
-fn lock(m: &Mutex<Telemetry>) -> MutexGuard<'_, Telemetry> {
+/// What the reader thread shares with the link: the telemetry and the COMMAND_ACKs not yet
+/// taken by [`VehicleLink::take_ack`] (command, result, when; the oldest dropped past
+/// `MAX_QUEUED_ACKS`).
+#[derive(Debug, Default)]
+struct Shared {
+    telemetry: Telemetry,
+    acks: VecDeque<(MavCmd, MavResult, Instant)>,
+}
+
+fn lock(m: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
@@ -99,7 +116,7 @@ fn lock(m: &Mutex<Telemetry>) -> MutexGuard<'_, Telemetry> {
 pub struct VehicleLink {
     endpoint: String,
     conn: Arc<Connection<MavMessage>>,
-    telemetry: Arc<Mutex<Telemetry>>,
+    shared: Arc<Mutex<Shared>>,
     stop: Arc<AtomicBool>,
     reader: Option<JoinHandle<()>>,
     started: Instant,
@@ -134,19 +151,19 @@ impl VehicleLink {
             .connect::<MavMessage>()
             .map_err(|e| SitlError::Endpoint(endpoint.into(), e.to_string()))?;
         let conn = Arc::new(conn);
-        let telemetry = Arc::new(Mutex::new(Telemetry::default()));
+        let shared = Arc::new(Mutex::new(Shared::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let reader = {
-            let (conn, telemetry, stop) = (conn.clone(), telemetry.clone(), stop.clone());
+            let (conn, shared, stop) = (conn.clone(), shared.clone(), stop.clone());
             std::thread::Builder::new()
                 .name(format!("rally-mavlink-{address}"))
-                .spawn(move || read_loop(&conn, &telemetry, &stop))
+                .spawn(move || read_loop(&conn, &shared, &stop))
                 .map_err(|e| SitlError::Endpoint(endpoint.into(), e.to_string()))?
         };
         Ok(Self {
             endpoint: endpoint.into(),
             conn,
-            telemetry,
+            shared,
             stop,
             reader: Some(reader),
             started: Instant::now(),
@@ -160,17 +177,16 @@ impl VehicleLink {
         &self.endpoint
     }
 
-    /// A copy of the latest telemetry (the acks stay queued).
+    /// A copy of the latest telemetry.
     pub fn telemetry(&self) -> Telemetry {
-        let t = lock(&self.telemetry);
-        Telemetry { acks: Vec::new(), ..t.clone() }
+        lock(&self.shared).telemetry
     }
 
     /// The first queued ACK of `command`, if one has come (earlier ones of it are dropped).
     pub fn take_ack(&self, command: MavCmd) -> Option<(MavResult, Instant)> {
-        let mut t = lock(&self.telemetry);
+        let mut t = lock(&self.shared);
         let k = t.acks.iter().position(|a| a.0 == command)?;
-        let (_, result, at) = t.acks.remove(k);
+        let (_, result, at) = t.acks.remove(k)?;
         t.acks.retain(|a| a.0 != command);
         Some((result, at))
     }
@@ -180,7 +196,7 @@ impl VehicleLink {
     }
 
     fn target(&self) -> u8 {
-        lock(&self.telemetry).system_id.unwrap_or(0)
+        lock(&self.shared).telemetry.system_id.unwrap_or(0)
     }
 
     fn send(&self, msg: &MavMessage) -> Result<(), SitlError> {
@@ -251,21 +267,22 @@ impl Drop for VehicleLink {
     }
 }
 
-fn read_loop(conn: &Connection<MavMessage>, telemetry: &Mutex<Telemetry>, stop: &AtomicBool) {
+fn read_loop(conn: &Connection<MavMessage>, shared: &Mutex<Shared>, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
         match conn.recv() {
-            Ok((header, msg)) => on_message(telemetry, header, msg),
+            Ok((header, msg)) => on_message(shared, header, msg),
             Err(MessageReadError::Io(e))
                 if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
             Err(MessageReadError::Io(_)) => std::thread::sleep(READ_TIMEOUT),
-            Err(_) => lock(telemetry).bad_frames += 1,
+            Err(_) => lock(shared).telemetry.bad_frames += 1,
         }
     }
 }
 
-fn on_message(telemetry: &Mutex<Telemetry>, header: MavHeader, msg: MavMessage) {
+fn on_message(shared: &Mutex<Shared>, header: MavHeader, msg: MavMessage) {
     let now = Instant::now();
-    let mut t = lock(telemetry);
+    let mut guard = lock(shared);
+    let Shared { telemetry: t, acks } = &mut *guard;
     t.messages += 1;
     // Only the autopilot component speaks for the vehicle (a camera or gimbal may share its link).
     if header.component_id != AUTOPILOT {
@@ -297,11 +314,27 @@ fn on_message(telemetry: &Mutex<Telemetry>, header: MavHeader, msg: MavMessage) 
         }
         MavMessage::COMMAND_ACK(a) => {
             // ACKs nobody waits for (a Hold sent to a lost vehicle) must not pile up.
-            if t.acks.len() >= MAX_QUEUED_ACKS {
-                t.acks.remove(0);
+            if acks.len() >= MAX_QUEUED_ACKS {
+                acks.pop_front();
             }
-            t.acks.push((a.command, a.result, now));
+            acks.push_back((a.command, a.result, now));
         }
         _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn px4_modes_encode_as_px4_custom_mode_h_says() {
+        // main << 16 | sub << 24: OFFBOARD 0x00060000, AUTO.LOITER 0x03040000.
+        assert_eq!(custom_mode(OFFBOARD), 0x0006_0000);
+        assert_eq!(custom_mode(HOLD), 0x0304_0000);
+        assert_eq!(set_mode_params(HOLD), [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+        // The step mask: afx, afy and z used (0xD3B); the hold mask: x, y, z used (0xDF8).
+        assert_eq!(accel_mask().bits(), 0x0D3B);
+        assert_eq!(position_mask().bits(), 0x0DF8);
     }
 }

@@ -22,8 +22,8 @@ use crate::math::Vec2;
 
 use super::SitlError;
 use super::config::{OriginMode, SitlConfig};
-use super::frame::{altitude_to_down, down_to_altitude, ned_to_world, world_to_ned};
-use super::link::{OFFBOARD, VehicleLink, accel_mask, position_mask};
+use super::frame::{altitude_to_down, ned_to_world, world_to_ned};
+use super::link::{HOLD, OFFBOARD, VehicleLink, accel_mask, custom_mode, position_mask, set_mode_params};
 
 /// One vehicle's link figures, as the log's `/sitl/link` holds them.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -82,8 +82,6 @@ pub struct BodyState {
     pub position: Vec2,
     /// World velocity, m/s.
     pub velocity: Vec2,
-    /// Altitude above its start, m.
-    pub altitude: f64,
 }
 
 /// The swarm's links.
@@ -131,35 +129,24 @@ impl Swarm {
 
     /// The handshake after every vehicle has spoken: frames, warm-up, OFFBOARD, arm, take-off.
     fn fly_up(&mut self, spawn: &[Vec2]) -> Result<(), SitlError> {
-        let cfg = self.cfg.clone();
-        let swarm = self;
-        for (v, &p) in swarm.vehicles.iter_mut().zip(spawn) {
+        for (v, &p) in self.vehicles.iter_mut().zip(spawn) {
             let t = v.link.telemetry();
             v.start = t.position;
-            v.offset = match cfg.origin {
+            v.offset = match self.cfg.origin {
                 OriginMode::Spawn => p - ned_to_world(t.position[0], t.position[1]),
                 OriginMode::Shared => Vec2::zeros(),
             };
         }
-        let period = secs(1.0 / cfg.stream_hz);
+        let period = secs(1.0 / self.cfg.stream_hz);
         let warm = Instant::now();
-        while warm.elapsed() < secs(cfg.warmup) {
-            swarm.stream_hold(false)?;
+        while warm.elapsed() < secs(self.cfg.warmup) {
+            self.stream_hold(false)?;
             std::thread::sleep(period);
         }
-        swarm.command_all(
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            "OFFBOARD",
-            false,
-        )?;
-        swarm.command_all(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            "arm",
-            false,
-        )?;
-        swarm.take_off()
+        self.command_all(MavCmd::MAV_CMD_DO_SET_MODE, set_mode_params(OFFBOARD), "OFFBOARD")?;
+        let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        self.command_all(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm, "arm")?;
+        self.take_off()
     }
 
     fn wait_alive(&mut self) -> Result<(), SitlError> {
@@ -199,14 +186,9 @@ impl Swarm {
         Ok(())
     }
 
-    /// Sends `command` to every vehicle and waits for each ACCEPTED, streaming the hold setpoint.
-    fn command_all(
-        &mut self,
-        command: MavCmd,
-        params: [f32; 7],
-        what: &str,
-        up: bool,
-    ) -> Result<(), SitlError> {
+    /// Sends `command` to every vehicle and waits for each ACCEPTED, streaming the ground hold
+    /// setpoint.
+    fn command_all(&mut self, command: MavCmd, params: [f32; 7], what: &str) -> Result<(), SitlError> {
         let n = self.vehicles.len();
         let mut done = vec![false; n];
         let mut attempts = vec![0u32; n];
@@ -259,7 +241,7 @@ impl Swarm {
                     sent_at[i] = Some(Instant::now());
                 }
             }
-            self.stream_hold(up)?;
+            self.stream_hold(false)?;
             std::thread::sleep(period);
         }
         Ok(())
@@ -277,7 +259,7 @@ impl Swarm {
                     let v = &self.vehicles[i];
                     let t = v.link.telemetry();
                     let off = (t.position[2] - v.flight_down(&self.cfg)).abs() as f64;
-                    off > self.cfg.altitude_tolerance || t.custom_mode != OFFBOARD || !t.armed
+                    off > self.cfg.altitude_tolerance || t.custom_mode != custom_mode(OFFBOARD) || !t.armed
                 })
                 .collect();
             if low.is_empty() {
@@ -333,7 +315,7 @@ impl Swarm {
                         "no position for {pos:.2} s (sitl.position_timeout = {} s)",
                         cfg.position_timeout
                     ))
-                } else if t.custom_mode != OFFBOARD {
+                } else if t.custom_mode != custom_mode(OFFBOARD) {
                     Some(format!("left OFFBOARD (custom mode {:#010x})", t.custom_mode))
                 } else {
                     None
@@ -341,8 +323,7 @@ impl Swarm {
                 if let Some(r) = reason {
                     // Hold where it is; a vehicle that no longer listens is past help, so a send
                     // error changes nothing here.
-                    let _ =
-                        v.link.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0], 0);
+                    let _ = v.link.command(MavCmd::MAV_CMD_DO_SET_MODE, set_mode_params(HOLD), 0);
                     v.lost = Some(r.clone());
                     dropped.push((i, r));
                 }
@@ -350,7 +331,6 @@ impl Swarm {
             states.push(BodyState {
                 position: v.offset + ned_to_world(t.position[0], t.position[1]),
                 velocity: ned_to_world(t.velocity[0], t.velocity[1]),
-                altitude: down_to_altitude(t.position[2] - v.start[2]),
             });
         }
         (states, dropped)
