@@ -71,7 +71,8 @@ RALLY_GGUF="$MODEL" RAYON_NUM_THREADS=1 RALLY_LLM_THREADS="$(nproc)" \
 # The SITL tests fly in real time against one stub process per vehicle (pymavlink).
 SITL_PY="$(bash tests/sitl-venv.sh | tail -1)"
 "$SITL_PY" -m pytest tests/sitl -q -p no:cacheprovider
-RALLY_SITL_PYTHON="$SITL_PY" cargo test --release --features local-llm --test tests sitl:: -- --include-ignored --test-threads 1
+# (No --test: the library's own sitl:: unit tests run here too, since the last run skips sitl::.)
+RALLY_SITL_PYTHON="$SITL_PY" cargo test --release --features local-llm sitl:: -- --include-ignored --test-threads 1
 cargo test --release --features local-llm -- --include-ignored --skip llm_real:: --skip llm_local:: --skip sitl::
 
 # The Python face: the rally_swarm wheel built and tested against PettingZoo, the CLI and RLlib
