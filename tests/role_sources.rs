@@ -8,8 +8,8 @@ use rally::decision::Role;
 use rally::env::SwarmEnv;
 use rally::llm::{LlmConfig, RulesReasoner};
 use rally::policy::{
-    ActionKind, Decision, DecisionContext, PolicyFactory, PolicyKind, RmixRoles, RoleSelector, RoleSource,
-    RuleRoles, load_agent_net, make_pursuer, run_scale,
+    ActionKind, Decision, DecisionContext, PolicyFactory, PolicyKind, RandomRoles, RmixRoles, RoleSelector,
+    RoleSource, RuleRoles, load_agent_net, make_pursuer, run_scale,
 };
 use rally::runner::{EpisodeObserver, run_episode};
 
@@ -114,6 +114,44 @@ fn with_source_rmix_the_network_picks_from_the_observation_and_intent() {
     for (d, second) in &got {
         assert_eq!(&roles(d), second, "the round's roles are the network's argmax");
     }
+}
+
+#[test]
+fn with_source_random_the_roles_are_the_episode_seeds_uniform_draws() {
+    let cfg = rally(RoleSource::Random);
+    // A second stream of the same seed draws the same roles, round after round.
+    let mut same = RandomRoles::new(cfg.seed);
+    let (_, got) = rounds(&cfg, &LlmConfig::default(), Some(&mut same));
+    for (d, second) in &got {
+        assert_eq!(&roles(d), second);
+    }
+    // Another seed's stream does not (8 agents x 3 rounds drawn from 3 roles).
+    let mut other = RandomRoles::new(cfg.seed + 1);
+    let (_, again) = rounds(&cfg, &LlmConfig::default(), Some(&mut other));
+    assert!(again.iter().any(|(d, second)| &roles(d) != second));
+    // Uniform over the set: 3,000 draws of 3 roles, each within 5 standard deviations of 1,000.
+    let mut counts = [0usize; 3];
+    let mut draws = RandomRoles::new(7);
+    let set = Role::set(3);
+    let observations = vec![rally::env::Observation::default(); 10];
+    let reach = vec![Vec::new(); 10];
+    let ctx = DecisionContext {
+        step: 0,
+        observations: &observations,
+        reach: &reach,
+        goal_points: &[],
+        max_formation: 4,
+        min_formation: 2,
+        half_width: 10.0,
+        state: &[],
+    };
+    for _ in 0..300 {
+        for r in draws.roles(&ctx, &[0; 10], 3) {
+            counts[set.iter().position(|&s| s == r).unwrap()] += 1;
+        }
+    }
+    let sd = (3000.0_f64 * (1.0 / 3.0) * (2.0 / 3.0)).sqrt();
+    assert!(counts.iter().all(|&c| (c as f64 - 1000.0).abs() < 5.0 * sd), "{counts:?}");
 }
 
 #[test]

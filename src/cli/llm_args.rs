@@ -32,8 +32,8 @@ pub struct LlmArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
     pub roles: Option<u8>,
     /// Role source of rally / one-stage (policy.roles_from): llm (the stage-1 proposal; rally
-    /// only), rmix (the role network) or rules [config default: rules].
-    #[arg(long = "roles-from", value_name = "SOURCE", value_parser = ["llm", "rmix", "rules"])]
+    /// only), rmix (the role network), rules or random (uniform, seeded) [config default: rules].
+    #[arg(long = "roles-from", value_name = "SOURCE", value_parser = ["llm", "rmix", "rules", "random"])]
     pub roles_from: Option<String>,
     /// RMIX checkpoint (policy.rmix_checkpoint), its .toml beside it [config default: the
     /// shipped models/rmix.safetensors, built in].

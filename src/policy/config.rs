@@ -47,6 +47,9 @@ pub enum RoleSource {
     /// on the rules backend (docs/rmix.md).
     #[default]
     Rules,
+    /// Uniformly random roles, drawn per agent and round from the episode's seeded stream: the
+    /// baseline a role network must beat.
+    Random,
 }
 
 impl RoleSource {
@@ -56,6 +59,7 @@ impl RoleSource {
             RoleSource::Llm => "llm",
             RoleSource::Rmix => "rmix",
             RoleSource::Rules => "rules",
+            RoleSource::Random => "random",
         }
     }
 }
@@ -105,7 +109,7 @@ pub struct PolicyConfig {
     /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
     pub roles: usize,
     /// Role source of `rally` and `one-stage`: `llm` (the stage-1 proposal; `rally` only), `rmix`
-    /// (the role network) or `rules`. Default rules.
+    /// (the role network), `rules` or `random` (uniform, seeded). Default rules.
     pub roles_from: RoleSource,
     /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
     /// `models/rmix.safetensors`, built into the binary. Default "".

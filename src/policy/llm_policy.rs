@@ -23,7 +23,7 @@ use crate::llm::{
 use crate::math::Vec2;
 use crate::world::GoalId;
 
-use super::roles::{RoleSelector, RuleRoles, role_fallback};
+use super::roles::{RandomRoles, RoleSelector, RuleRoles, role_fallback};
 use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig, PolicyKind, RoleSource};
 
 /// An LLM policy (`rally`, `one-stage`, `ditto` or `conavgpt`).
@@ -44,11 +44,15 @@ impl LlmPolicy {
     /// A policy of `cfg.kind` asking `service`, with the rules role rule in the role seam.
     pub fn new(cfg: &PolicyConfig, service: Arc<LlmService>, facts: TaskFacts) -> Self {
         let rules_roles = RuleRoles::new(service.reasoner().clone());
+        let selector: Box<dyn RoleSelector> = match cfg.roles_from {
+            RoleSource::Random => Box::new(RandomRoles::default()),
+            _ => Box::new(rules_roles.clone()),
+        };
         Self {
             kind: cfg.kind,
             roles: cfg.roles,
             source: cfg.roles_from,
-            selector: Box::new(rules_roles.clone()),
+            selector,
             rules_roles,
             service,
             facts,
@@ -343,6 +347,7 @@ impl HighLevelPolicy for LlmPolicy {
 
     fn reset(&mut self, seed: u64) {
         self.seed = seed;
+        self.selector.reset(seed);
         self.stats = LlmStats::default();
         self.trace.clear();
     }

@@ -41,7 +41,7 @@ pub use pursuer::{
 };
 pub use qnet::{ActionKind, FeatureScale, FeatureSpec, QNet, QNetConfig, argmax};
 pub use rmix_roles::RmixRoles;
-pub use roles::{RoleSelector, RuleRoles, role_fallback};
+pub use roles::{RandomRoles, RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
 
 use serde::Serialize;

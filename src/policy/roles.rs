@@ -2,7 +2,8 @@
 //!
 //! [`RoleSelector`] is where the RMIX role network ([`super::RmixRoles`]) plugs in; by default
 //! [`RuleRoles`] fills it with the rules reasoner's role rule (rank of the intent's score among the agents in reach;
-//! the agent nearest the seen pursuer may become the Decoy). [`role_fallback`] applies RALLY's
+//! the agent nearest the seen pursuer may become the Decoy). [`RandomRoles`] draws them uniformly,
+//! the baseline a role network must beat. [`role_fallback`] applies RALLY's
 //! contingency rules: a Commander keeps its intent; a Coordinator defers to a valid Commander in
 //! reach, else keeps its own; an Executor follows any Commander or Coordinator in reach, else its
 //! own.
@@ -10,7 +11,10 @@
 use crate::decision::{Fallback, Role};
 use crate::llm::{NeighbourView, RulesReasoner};
 use crate::math::{Real, Vec2};
+use crate::rng::{Rng, Stream, substream};
 use crate::world::GoalId;
+
+use rand::RngExt;
 
 use super::DecisionContext;
 
@@ -19,6 +23,45 @@ pub trait RoleSelector: Send {
     /// k_i for every agent, given the initial intents g'_i, within the first `roles` roles of
     /// [`Role::set`].
     fn roles(&mut self, ctx: &DecisionContext<'_>, intents: &[GoalId], roles: usize) -> Vec<Role>;
+
+    /// Called at the start of every episode with its seed (a seeded selector restarts its stream).
+    fn reset(&mut self, _seed: u64) {}
+}
+
+/// Uniformly random roles (`policy.roles_from = "random"`): each agent's role drawn from the
+/// first `roles` roles of [`Role::set`] every round, from the episode's `Stream::Policy`
+/// substream [`RandomRoles::STREAM_INDEX`], so an episode's roles depend on its seed alone.
+#[derive(Clone, Debug)]
+pub struct RandomRoles {
+    rng: Rng,
+}
+
+impl RandomRoles {
+    /// The substream index of the role draws within `Stream::Policy` ("ROLE"; the local LLM's
+    /// sampling streams have bit 63 set, so the two never meet).
+    pub const STREAM_INDEX: u64 = 0x524f_4c45;
+
+    /// Roles drawn from episode `seed`'s stream.
+    pub fn new(seed: u64) -> Self {
+        Self { rng: substream(seed, Stream::Policy, Self::STREAM_INDEX) }
+    }
+}
+
+impl Default for RandomRoles {
+    fn default() -> Self {
+        Self::new(0)
+    }
+}
+
+impl RoleSelector for RandomRoles {
+    fn roles(&mut self, ctx: &DecisionContext<'_>, _intents: &[GoalId], roles: usize) -> Vec<Role> {
+        let set = Role::set(roles);
+        (0..ctx.observations.len()).map(|_| set[self.rng.random_range(0..set.len())]).collect()
+    }
+
+    fn reset(&mut self, seed: u64) {
+        *self = Self::new(seed);
+    }
 }
 
 /// The rules reasoner's role rule (the default role source; the alternative to RMIX).
