@@ -22,9 +22,9 @@ use crate::env::{ReturnAccumulator, SwarmEnv};
 use crate::math::Vec2;
 use crate::sitl::{Swarm, VehicleStats};
 
-use super::episode::{EpisodeObserver, EpisodeResult, apply_round, decide_round_with};
-use super::recording::RecordingObserver;
-use super::setup::RunSetup;
+use super::run::episode::{EpisodeObserver, EpisodeResult, apply_round, decide_round_with};
+use super::run::recording::RecordingObserver;
+use super::run::setup::RunSetup;
 
 /// A vehicle dropped during the episode.
 #[derive(Clone, Debug, PartialEq, Serialize)]

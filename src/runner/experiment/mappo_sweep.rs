@@ -26,8 +26,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::policy::{MappoMethod, PolicyKind};
-use crate::runner::setup::{RunSetup, thread_pool};
-use crate::runner::stats::metric_values;
+use crate::runner::eval::stats::metric_values;
+use crate::runner::run::setup::{RunSetup, thread_pool};
 use crate::runner::{METRICS, MappoOptions, MappoSummary, mappo_checkpoint, to_json, train_mappo};
 
 use super::run::{

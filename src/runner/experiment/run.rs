@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::fsio::write_atomic;
 use crate::record::{BoxSeries, CurvePoint, CurveSeries, draw_boxplot, draw_curves};
-use crate::runner::setup::{RunSetup, thread_pool};
-use crate::runner::stats::metric_values;
+use crate::runner::eval::stats::metric_values;
+use crate::runner::run::setup::{RunSetup, thread_pool};
 use crate::runner::{METRICS, Shard, to_json};
 
 use super::report::ExperimentReport;

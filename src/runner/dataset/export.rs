@@ -13,7 +13,7 @@ use crate::record::EpisodeLog;
 use crate::sft::{Dataset, SftConfig, dataset_info, samples_of};
 
 use super::collect::EPISODES_DIR;
-use super::run_dir::{to_json, write_atomic};
+use crate::runner::run::run_dir::{to_json, write_atomic};
 
 /// A dataset built from logs, with a line per log that was left out.
 #[derive(Clone, Debug, Default)]

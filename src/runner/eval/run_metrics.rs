@@ -1,11 +1,11 @@
 //! The run-dependent metric rows of an LLM evaluation: the paper's AIT per inference call and
-//! per decision round (one value per episode, summarised like [`super::METRICS`]) and the
+//! per decision round (one value per episode, summarised like [`crate::runner::METRICS`]) and the
 //! `local` model's memory footprint (one value per run). They depend on the clock and the
 //! machine, so they are printed under `rally eval`'s table and kept in `llm.json`, never in
 //! `results.json`, whose summary stays identical between a run and its cached re-run.
 
-use super::episode::EpisodeResult;
 use super::stats::{MetricSummary, RUN_METRICS, support};
+use crate::runner::run::episode::EpisodeResult;
 
 fn mean_s(ms: &[f64]) -> Option<f64> {
     (!ms.is_empty()).then(|| ms.iter().sum::<f64>() / ms.len() as f64 / 1e3)
@@ -91,7 +91,7 @@ mod tests {
             let lo = if *m == "llm_rss_growth_mb" { f64::NEG_INFINITY } else { 0.0 };
             assert_eq!(support(m), (lo, f64::INFINITY), "{m}");
             assert!(
-                !super::super::METRICS.iter().any(|(n, _)| n == m),
+                !crate::runner::METRICS.iter().any(|(n, _)| n == m),
                 "{m} would make results.json clock-dependent"
             );
         }

@@ -27,7 +27,7 @@ use crate::policy::{
 };
 use crate::record::EpisodeLog;
 
-use super::episode::{EpisodeObserver, EpisodeResult, run_episode};
+use crate::runner::run::episode::{EpisodeObserver, EpisodeResult, run_episode};
 
 /// Collects the transitions of one episode.
 #[derive(Clone, Debug)]

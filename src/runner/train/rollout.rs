@@ -15,7 +15,7 @@ use crate::policy::{
 };
 use crate::rng::Rng;
 
-use super::episode::{EpisodeObserver, EpisodeResult, run_episode};
+use crate::runner::run::episode::{EpisodeObserver, EpisodeResult, run_episode};
 
 /// Computes the pursuer's reward after every step from the aim chosen before it, and the
 /// observation after the last step (for the bootstrap value).

@@ -27,8 +27,8 @@ use crate::policy::PursuerCheckpointHeader;
 use crate::record::{Curve, plot_curves};
 use crate::rng::{Stream, substream};
 
-use super::pursuer_rollout::collect_rollout;
-use super::setup::RunSetup;
+use super::rollout::collect_rollout;
+use crate::runner::run::setup::RunSetup;
 
 /// The checkpoint's file name in the run directory.
 pub const PURSUER_CHECKPOINT: &str = "pursuer.safetensors";

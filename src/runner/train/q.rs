@@ -30,11 +30,11 @@ use crate::policy::{
 };
 use crate::rng::{Rng, Stream, substream};
 
-use super::episode::run_episode;
+use super::plot::plot_run;
 use super::q_summary::{QMetricsRow, TrainSummary, metrics_csv};
-use super::setup::RunSetup;
-use super::train_plot::plot_run;
 use super::transitions::{TransitionCollector, expand_logs, offline_transitions};
+use crate::runner::run::episode::run_episode;
+use crate::runner::run::setup::RunSetup;
 
 /// Training episodes use seeds `seed + TRAIN_SEEDS + e`, offline (LLM-role) episodes
 /// `seed + OFFLINE_SEEDS + e`, test episodes `seed + TEST_SEEDS + k`: all far from the
@@ -341,7 +341,7 @@ fn save_files(
         .context("cannot write the replay buffer")?;
     // The run's config alone (what `--resume` compares flags with), then the checkpoint's
     // config: the same text plus the typed header the loaders read.
-    let run = out.join(super::RunDir::CONFIG);
+    let run = out.join(crate::runner::RunDir::CONFIG);
     write_atomic(&run, cfg.to_toml_string().as_bytes())
         .with_context(|| format!("cannot write {}", run.display()))?;
     let toml = crate::nn::checkpoint_config_path(&ckpt);

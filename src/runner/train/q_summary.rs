@@ -1,6 +1,6 @@
 //! What a value-decomposition training reports: the rows of `metrics.csv` ([`QMetricsRow`]),
 //! the run's summary in `train_state.json` ([`TrainSummary`]), and JSON's `null` for a metric
-//! that does not exist yet. Shared by the trainer (`train_q.rs`), its plots (`train_plot.rs`)
+//! that does not exist yet. Shared by the trainer (`q.rs`), its plots (`plot.rs`)
 //! and the training sweeps.
 
 use serde::{Deserialize, Serialize};

@@ -26,9 +26,9 @@ use crate::policy::{MappoHeader, MappoNet, MappoPolicy, PolicyConfig, PolicyKind
 use crate::record::{Curve, plot_curves};
 use crate::rng::{Stream, substream};
 
-use super::episode::{EpisodeObserver, EpisodeResult, run_episode};
-use super::setup::RunSetup;
-use super::train_q::{TEST_SEEDS, TRAIN_SEEDS};
+use super::q::{TEST_SEEDS, TRAIN_SEEDS};
+use crate::runner::run::episode::{EpisodeObserver, EpisodeResult, run_episode};
+use crate::runner::run::setup::RunSetup;
 
 /// How to run a training (what the config does not say).
 #[derive(Clone, Debug, Default)]
@@ -322,7 +322,7 @@ fn save_files(
     let ckpt = mappo_checkpoint(out, cfg.mappo.method);
     trainer.net.save(&ckpt).context("cannot write the checkpoint")?;
     trainer.adam.save(&out.join("adam.safetensors")).context("cannot write the optimiser state")?;
-    let run = out.join(super::RunDir::CONFIG);
+    let run = out.join(crate::runner::RunDir::CONFIG);
     write_atomic(&run, cfg.to_toml_string().as_bytes())
         .with_context(|| format!("cannot write {}", run.display()))?;
     let toml = crate::nn::checkpoint_config_path(&ckpt);

@@ -12,9 +12,9 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use super::episode::EpisodeResult;
-use super::eval_report::EvalReport;
+use super::report::EvalReport;
 use super::stats::summarize;
+use crate::runner::run::episode::EpisodeResult;
 
 /// Shard `index` of `count` (0-based: `--shard 0/4` .. `--shard 3/4`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -1,6 +1,6 @@
 //! Learning curves of value-decomposition runs: `curve.png` of one run (test return and TD loss
 //! over decision steps, with the random-action baseline), and of several side by side (the RMIX
-//! vs VDN comparison of `rally train-rmix --compare`, [`super::compare_mixers`]).
+//! vs VDN comparison of `rally train-rmix --compare`, [`crate::runner::compare_mixers`]).
 
 use std::path::Path;
 

@@ -33,10 +33,10 @@ use crate::llm::CallTrace;
 use crate::policy::Decision;
 use crate::record::{EpisodeLog, Finisher, McapSink, Recorder};
 
-use super::episode::{EpisodeObserver, EpisodeResult};
-use super::recording::{RecordingObserver, episode_log_path, episode_meta};
-use super::run_dir::{to_json, write_atomic};
-use super::setup::RunSetup;
+use crate::runner::run::episode::{EpisodeObserver, EpisodeResult};
+use crate::runner::run::recording::{RecordingObserver, episode_log_path, episode_meta};
+use crate::runner::run::run_dir::{to_json, write_atomic};
+use crate::runner::run::setup::RunSetup;
 
 /// The episode-log folder of a collection directory.
 pub const EPISODES_DIR: &str = "episodes";

@@ -12,7 +12,7 @@
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use super::episode::EpisodeResult;
+use crate::runner::run::episode::EpisodeResult;
 
 /// The metrics summarised for every evaluation, in table order, with what each one is.
 pub const METRICS: &[(&str, &str)] = &[
@@ -69,7 +69,7 @@ pub const METRICS: &[(&str, &str)] = &[
     ("llm_tokens", "LLM prompt plus completion tokens"),
 ];
 
-/// The run-dependent rows of an LLM evaluation (`runner/run_metrics.rs` computes them), in table
+/// The run-dependent rows of an LLM evaluation (`runner/eval/run_metrics.rs` computes them), in table
 /// order, with what each one is: printed under the table and kept in `llm.json`, never in
 /// `results.json`.
 pub const RUN_METRICS: &[(&str, &str)] = &[

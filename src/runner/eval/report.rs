@@ -1,12 +1,12 @@
 //! [`EvalReport`]: what an evaluation's `results.json` holds, shared by the evaluation that
-//! writes it ([`super::evaluate`]) and the merge of shards ([`super::merge_reports`]).
+//! writes it ([`crate::runner::evaluate`]) and the merge of shards ([`crate::runner::merge_reports`]).
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::episode::EpisodeResult;
 use super::stats::MetricSummary;
+use crate::runner::run::episode::EpisodeResult;
 
 /// The outcome of an evaluation: what `results.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -30,17 +30,17 @@ pub struct EvalReport {
     /// Worker threads used; not serialised, for the same reason.
     #[serde(skip)]
     pub threads: usize,
-    /// The episode logs written, in episode order (empty without [`super::RecordOptions::dir`]).
+    /// The episode logs written, in episode order (empty without [`crate::runner::RecordOptions::dir`]).
     #[serde(skip)]
     pub logs: Vec<PathBuf>,
-    /// One row per metric of [`super::METRICS`], in that order.
+    /// One row per metric of [`crate::runner::METRICS`], in that order.
     pub summary: Vec<MetricSummary>,
     /// Every episode's result, in episode (= seed) order.
     pub episodes: Vec<EpisodeResult>,
 }
 
 impl EvalReport {
-    /// The summary row of `metric`, if it is one of [`super::METRICS`].
+    /// The summary row of `metric`, if it is one of [`crate::runner::METRICS`].
     pub fn metric(&self, metric: &str) -> Option<&MetricSummary> {
         self.summary.iter().find(|s| s.metric == metric)
     }

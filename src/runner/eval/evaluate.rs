@@ -22,12 +22,12 @@ use rayon::prelude::*;
 use crate::config::Config;
 use crate::record::{Finisher, LiveServer, McapSink, RecordConfig, Recorder, sim_nanos};
 
-use super::episode::EpisodeResult;
-use super::eval_report::EvalReport;
-use super::recording::{RecordingObserver, episode_log_path, episode_meta};
-use super::setup::RunSetup;
+use super::report::EvalReport;
 use super::shard::Shard;
 use super::stats::summarize;
+use crate::runner::run::episode::EpisodeResult;
+use crate::runner::run::recording::{RecordingObserver, episode_log_path, episode_meta};
+use crate::runner::run::setup::RunSetup;
 
 /// How to run an evaluation (what does not change its results).
 #[derive(Clone, Copy, Debug, Default)]
@@ -40,7 +40,7 @@ pub struct EvalOptions {
 #[derive(Clone, Debug, Default)]
 pub struct RecordOptions {
     /// Write one MCAP log per episode into this directory (created if needed), named by
-    /// [`super::episode_log_path`].
+    /// [`crate::runner::episode_log_path`].
     pub dir: Option<PathBuf>,
     /// How the logs are written.
     pub config: RecordConfig,
@@ -91,7 +91,7 @@ pub fn evaluate_with(cfg: &Config, opts: &EvalOptions, rec: &RecordOptions) -> a
 
 /// [`evaluate_with`] for one shard of the run: only the episodes `k` that `shard` owns (see
 /// [`Shard::owns`]), each with the seed and log it has in the whole run. The report lists just
-/// those episodes (`episode_count` is their number); [`super::merge_reports`] puts the shards back
+/// those episodes (`episode_count` is their number); [`crate::runner::merge_reports`] puts the shards back
 /// together into the whole run's report.
 ///
 /// Fails as [`evaluate_with`] does, or when the shard owns no episode.
@@ -194,7 +194,7 @@ mod tests {
         let seeds: Vec<u64> = report.episodes.iter().map(|e| e.seed).collect();
         assert_eq!(seeds, vec![11, 12, 13]);
         assert_eq!(report.episode_count, 3);
-        assert_eq!(report.summary.len(), super::super::METRICS.len());
+        assert_eq!(report.summary.len(), crate::runner::METRICS.len());
         assert!(report.metric("reward").is_some());
     }
 
