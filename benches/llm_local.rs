@@ -15,9 +15,9 @@ use rally::decision::{Role, Stage};
 use rally::env::SwarmEnv;
 use rally::llm::local::{Grammar, LocalConfig, LocalEngine, Request, Sampling};
 use rally::llm::{
-    Ask, BackendKind, LlmConfig, LlmService, LlmStats, NeighbourView, PromptSet, Round, RulesConfig, Shape,
-    TaskFacts, render_messages,
+    Ask, BackendKind, LlmConfig, LlmService, LlmStats, PromptSet, Round, Shape, TaskFacts, render_messages,
 };
+use rally::reason::{NeighbourView, RulesConfig};
 use rally::rng::{Stream, substream};
 
 const GREEDY: Sampling = Sampling { temperature: 0.0, top_p: 1.0 };

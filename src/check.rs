@@ -82,6 +82,12 @@ pub fn float_in(key: &str, v: f64, lo: f64, hi: f64, open_hi: bool) -> Check {
     require(ok, key, v, format!("in [{lo}, {hi}{}", if open_hi { ")" } else { "]" }))
 }
 
+/// Collapses a message into one line: its non-empty lines, trimmed, joined by "; " (an error
+/// chain or a parser's report may hold several lines; the CLI prints one `rally: ...` line).
+pub fn one_line(msg: &str) -> String {
+    msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,5 +114,12 @@ mod tests {
         assert!(positive("x", f64::NAN).is_err());
         assert!(non_negative("x", 0.0).is_ok());
         assert!(positive("x", 0.0).is_err());
+    }
+
+    #[test]
+    fn a_message_of_several_lines_becomes_one() {
+        assert_eq!(one_line("TOML parse error\n  |\n\n  bad value \n"), "TOML parse error; |; bad value");
+        assert_eq!(one_line("plain"), "plain");
+        assert_eq!(one_line(""), "");
     }
 }

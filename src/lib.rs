@@ -14,6 +14,7 @@ pub mod dynamics;
 pub mod control;
 pub mod env;
 pub mod decision;
+pub mod reason;
 pub mod llm;
 pub mod nn;
 pub mod sitl;

@@ -24,7 +24,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) if cli::is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
-            let _ = writeln!(io::stderr(), "rally: {}", cli::one_line(&format!("{err:#}")));
+            let _ = writeln!(io::stderr(), "rally: {}", rally::check::one_line(&format!("{err:#}")));
             ExitCode::from(2)
         }
     }

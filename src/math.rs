@@ -1,4 +1,5 @@
-//! 2D vector aliases over nalgebra and the few geometric helpers every layer shares.
+//! 2D vector aliases over nalgebra, the few geometric helpers every layer shares, and the numeric
+//! ones of every table and summary (the mean, the one quantile definition).
 //!
 //! Rank 0: uses nalgebra only. The simulation works in `f64` metres, seconds and radians throughout.
 
@@ -63,6 +64,33 @@ pub fn hausdorff(a: &[Vec2], b: &[Vec2]) -> Real {
     directed(a, b).max(directed(b, a))
 }
 
+/// The mean of `v`, `None` when empty.
+pub fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// The `p` quantile of sorted values, interpolating linearly between order statistics (Hyndman &
+/// Fan type 7, numpy's and R's default: the one every table of medians, quartiles and p95s uses);
+/// NaN if empty.
+pub fn quantile(sorted: &[f64], p: f64) -> f64 {
+    match sorted.len() {
+        0 => f64::NAN,
+        n => {
+            let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
+            let lo = h.floor() as usize;
+            let hi = (lo + 1).min(n - 1);
+            sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+        }
+    }
+}
+
+/// The [`quantile`] `p` of unsorted values, `None` when empty.
+pub fn quantile_of(v: &[f64], p: f64) -> Option<f64> {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    (!s.is_empty()).then(|| quantile(&s, p))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,5 +120,19 @@ mod tests {
             }
             assert!(centroid(vs.iter().copied()).unwrap().norm() < 1e-12);
         }
+    }
+
+    #[test]
+    fn quantiles_match_numpy_type_7() {
+        // numpy.percentile([1, 2, 3, 4], [25, 50, 75]) = [1.75, 2.5, 3.25].
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!((quantile(&x, 0.25), quantile(&x, 0.5), quantile(&x, 0.75)), (1.75, 2.5, 3.25));
+        assert_eq!(quantile(&[7.0], 0.3), 7.0);
+        assert!(quantile(&[], 0.5).is_nan());
+        // numpy.percentile([5, 1, 4, 2, 3], 95) = 4.8, unsorted input sorted first.
+        assert!((quantile_of(&[5.0, 1.0, 4.0, 2.0, 3.0], 0.95).unwrap() - 4.8).abs() < 1e-12);
+        assert_eq!(quantile_of(&[], 0.5), None);
+        assert_eq!(mean(&[1.0, 2.0, 6.0]), Some(3.0));
+        assert_eq!(mean(&[]), None);
     }
 }

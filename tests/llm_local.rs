@@ -20,10 +20,11 @@ use rally::decision::{Role, Stage};
 use rally::env::SwarmEnv;
 use rally::llm::local::{Grammar, LocalConfig, LocalEngine, Request, Sampling};
 use rally::llm::{
-    Ask, BackendKind, ChatMessage, LlmConfig, NeighbourView, PromptSet, Reading, Round, Shape, TaskFacts,
-    read_intent, read_recommendation, render_messages,
+    Ask, BackendKind, ChatMessage, LlmConfig, PromptSet, Reading, Round, Shape, TaskFacts, read_intent,
+    read_recommendation, render_messages,
 };
 use rally::policy::{PolicyFactory, PolicyKind, make_pursuer};
+use rally::reason::NeighbourView;
 use rally::rng::{Stream, substream};
 use rally::runner::{EpisodeObserver, run_episode};
 

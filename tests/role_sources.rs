@@ -6,11 +6,12 @@
 use rally::config::Config;
 use rally::decision::Role;
 use rally::env::SwarmEnv;
-use rally::llm::{LlmConfig, RulesReasoner};
+use rally::llm::LlmConfig;
 use rally::policy::{
     ActionKind, Decision, DecisionContext, PolicyFactory, PolicyKind, RandomRoles, RmixRoles, RoleSelector,
     RoleSource, RuleRoles, load_agent_net, make_pursuer, run_scale,
 };
+use rally::reason::RulesReasoner;
 use rally::runner::{EpisodeObserver, run_episode};
 
 use super::llm::openai;

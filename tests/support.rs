@@ -131,6 +131,8 @@ pub fn need_env(var: &str, how: &str) -> String {
 
 /// The llama.cpp threads of the embedded-backend tests: `RALLY_LLM_THREADS` (tests/run.sh gives
 /// them both cores once the real-LLM server is idle), else 1 (a server may share the cores).
+/// Only the embedded-backend tests (feature `local-llm`) read it.
+#[cfg_attr(not(feature = "local-llm"), allow(dead_code))]
 pub fn llm_threads() -> usize {
     std::env::var("RALLY_LLM_THREADS")
         .ok()

@@ -99,9 +99,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             Ok(log) => log,
             Err(e) if single => return Err(e.into()),
             Err(e) => {
-                let _ = writeln!(err, "rally: {}", super::one_line(&e.to_string()));
+                let _ = writeln!(err, "rally: {}", crate::check::one_line(&e.to_string()));
                 json_items.push(
-                    json!({ "file": file.display().to_string(), "error": super::one_line(&e.to_string()) }),
+                    json!({ "file": file.display().to_string(), "error": crate::check::one_line(&e.to_string()) }),
                 );
                 failed.push(file.display().to_string());
                 continue;

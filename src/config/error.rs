@@ -6,6 +6,8 @@
 
 use std::fmt::Write as _;
 
+use crate::check::one_line;
+
 /// Why a configuration could not be loaded or is not acceptable.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -104,11 +106,6 @@ fn at(layer: &str, line: &Option<usize>) -> String {
 /// ` (from LAYER)` or nothing.
 fn from_suffix(from: &Option<String>) -> String {
     from.as_ref().map(|f| format!(" (from {f})")).unwrap_or_default()
-}
-
-/// Collapses a multi-line message into one line.
-pub(crate) fn one_line(s: &str) -> String {
-    s.split('\n').map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
 }
 
 /// 1-based line of byte offset `pos` in `text`.

@@ -12,7 +12,8 @@ use serde::Deserialize;
 use toml::{Table, Value};
 
 use super::Config;
-use super::error::{ConfigError, from_toml, line_of, one_line};
+use super::error::{ConfigError, from_toml, line_of};
+use crate::check::one_line;
 
 /// The built-in scenarios, sorted by name, embedded from `configs/scenarios/NAME.toml`.
 const SCENARIOS: &[(&str, &str)] = &[

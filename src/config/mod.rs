@@ -164,7 +164,7 @@ impl Config {
     /// rejects) gives a one-line `# cannot serialize ...` comment instead.
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).unwrap_or_else(|e| {
-            format!("# cannot serialize the config: {}\n", error::one_line(&e.to_string()))
+            format!("# cannot serialize the config: {}\n", crate::check::one_line(&e.to_string()))
         })
     }
 

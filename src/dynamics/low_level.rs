@@ -1,15 +1,14 @@
 //! [`LowLevel`]: the seam between the environment and the low layer pi_L, implemented by
-//! [`PointMass`] and by [`Px4Swarm`]; [`make_low_level`] builds the configured one.
+//! [`super::PointMass`] and by [`super::Px4Swarm`]; [`super::make_low_level`] builds the configured one.
 //!
 //! Per environment step the env asks each agent's model for the constant velocity its rapier
 //! body moves with ([`LowLevel::advance`]), lets rapier integrate and resolve contacts, then
 //! hands the body's post-step state back ([`LowLevel::sync`]) and writes the returned velocity
 //! on the body. Collisions and sensors therefore stay in the one rapier world whatever the model.
 
-use super::config::{DynamicsConfig, DynamicsKind};
-use super::point_mass::PointMass;
-use super::px4_swarm::Px4Swarm;
 use crate::math::{Real, Vec2};
+
+use super::point_mass::PointMass;
 
 /// Per-episode statistics of the low layer (zeros for models that have no attitude).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -98,19 +97,10 @@ impl LowLevel for PointMass {
     }
 }
 
-/// The configured low layer for UAVs with speed limit `max_speed` (m/s) and acceleration limit
-/// `max_accel` (m/s^2).
-pub fn make_low_level(cfg: &DynamicsConfig, max_speed: Real, max_accel: Real) -> Box<dyn LowLevel> {
-    let point_mass = PointMass::new(cfg.point_mass.damping, max_speed, max_accel);
-    match cfg.kind {
-        DynamicsKind::PointMass => Box::new(point_mass),
-        DynamicsKind::Px4 => Box::new(Px4Swarm::new(&cfg.quadrotor, &cfg.px4, point_mass)),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::{DynamicsConfig, make_low_level};
     use crate::math::vec2;
 
     #[test]

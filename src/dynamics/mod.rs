@@ -18,10 +18,24 @@ mod quadrotor;
 mod tests;
 
 pub use config::{DynamicsConfig, DynamicsKind};
-pub use low_level::{LowLevel, LowLevelMetrics, Telemetry, make_low_level};
+pub use low_level::{LowLevel, LowLevelMetrics, Telemetry};
 pub use mixer::{Airmode, MixerOutput, QuadXMixer};
 pub use point_mass::{PointMass, PointMassConfig};
 pub use px4::{CascadeOutput, Px4Cascade};
 pub use px4_config::Px4Config;
 pub use px4_swarm::Px4Swarm;
 pub use quadrotor::{GRAVITY, Quadrotor, QuadrotorConfig, QuadrotorState, Vec3};
+
+/// The configured low layer for UAVs with speed limit `max_speed` (m/s) and acceleration limit
+/// `max_accel` (m/s^2).
+pub fn make_low_level(
+    cfg: &DynamicsConfig,
+    max_speed: crate::math::Real,
+    max_accel: crate::math::Real,
+) -> Box<dyn LowLevel> {
+    let point_mass = PointMass::new(cfg.point_mass.damping, max_speed, max_accel);
+    match cfg.kind {
+        DynamicsKind::PointMass => Box::new(point_mass),
+        DynamicsKind::Px4 => Box::new(Px4Swarm::new(&cfg.quadrotor, &cfg.px4, point_mass)),
+    }
+}

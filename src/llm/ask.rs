@@ -12,7 +12,7 @@ use crate::world::GoalId;
 
 use super::error::LlmError;
 use super::prompt::{PromptSet, STATIC_VARS, Vars};
-use super::sentence::format_point;
+use crate::reason::{NeighbourView, format_point};
 
 /// The user-part template of `stage` (`prompts/NAME.md`).
 fn template(stage: Stage) -> &'static str {
@@ -65,23 +65,6 @@ pub struct Round<'a> {
     pub state: &'a [f32],
     /// Task constants.
     pub facts: TaskFacts,
-}
-
-/// A neighbour as z_i describes it: (p_j, v_j, g'_j, k_j) and its rules score.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NeighbourView {
-    /// Its index.
-    pub agent: usize,
-    /// Position, in m.
-    pub position: Vec2,
-    /// Velocity, in m/s.
-    pub velocity: Vec2,
-    /// Its initial intent, `None` when its stage-1 answer was not usable.
-    pub intent: Option<GoalId>,
-    /// Its role.
-    pub role: Role,
-    /// The rules score of its intent (what the rules reasoner ranks by; not shown to an LLM).
-    pub score: Real,
 }
 
 /// One call.

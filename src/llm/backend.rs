@@ -1,62 +1,17 @@
 //! The seam between [`super::LlmService`] and whatever answers its calls: the [`Backend`] trait,
 //! implemented by the built-in rules reasoner (`rules.rs`), the OpenAI-compatible servers
-//! (`servers.rs`), the replay book (`replay.rs`) and the in-process GGUF model (`local/`); and
-//! what a backend gives back for one call, an [`Answer`] with its [`Source`].
+//! (`servers.rs`), the replay book (`replay.rs`) and the in-process GGUF model (`local/`), each
+//! giving back an [`Answer`] per call (`answer.rs`).
 //!
 //! Nothing here fails a decision: a call that cannot be answered comes back as an [`Answer`]
 //! without text, and is counted.
 
-use crate::decision::Source;
-
-use super::ask::{Ask, ChatMessage, Round};
+use super::answer::Answer;
+use super::ask::{Ask, Round};
 use super::config::LlmConfig;
 use super::efficiency::Footprint;
-use super::error::CallError;
 use super::prompt::PromptSet;
 use super::stats::LlmStats;
-
-/// One call's answer.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Answer {
-    /// The reply text; `None` when the call got no answer.
-    pub text: Option<String>,
-    /// Why there is no answer.
-    pub error: Option<CallError>,
-    /// Where it came from.
-    pub source: Source,
-    /// The messages sent (empty for `rules` and `replay`).
-    pub messages: Vec<ChatMessage>,
-    /// Prompt tokens.
-    pub prompt_tokens: u32,
-    /// Completion tokens.
-    pub completion_tokens: u32,
-    /// Why generation stopped, when a server said.
-    pub finish_reason: Option<String>,
-    /// Wall time of the call, in ms.
-    pub latency_ms: f64,
-    /// HTTP attempts (0 when no request was sent).
-    pub attempts: u32,
-}
-
-impl Answer {
-    pub(crate) fn text(text: String, source: Source) -> Self {
-        Self {
-            text: Some(text),
-            error: None,
-            source,
-            messages: Vec::new(),
-            prompt_tokens: 0,
-            completion_tokens: 0,
-            finish_reason: None,
-            latency_ms: 0.0,
-            attempts: 0,
-        }
-    }
-
-    pub(crate) fn failed(error: CallError, source: Source) -> Self {
-        Self { text: None, error: Some(error), ..Self::text(String::new(), source) }
-    }
-}
 
 /// What every backend of a service may read: the `[llm]` section and the prompt templates.
 pub(crate) struct Shared {

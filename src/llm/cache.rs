@@ -30,7 +30,7 @@ pub struct ResponseCache {
 }
 
 fn sql_error(path: &Path, e: rusqlite::Error) -> LlmError {
-    LlmError::Cache { path: path.display().to_string(), message: super::one_line(&e.to_string()) }
+    LlmError::Cache { path: path.display().to_string(), message: crate::check::one_line(&e.to_string()) }
 }
 
 impl ResponseCache {

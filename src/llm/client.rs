@@ -468,7 +468,7 @@ fn transport_error(e: ureq::Error) -> CallError {
             CallError::Timeout
         }
         ureq::Error::StatusCode(s) => CallError::Status(s),
-        other => CallError::Connection(super::one_line(&other.to_string())),
+        other => CallError::Connection(crate::check::one_line(&other.to_string())),
     }
 }
 

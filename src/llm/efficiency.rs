@@ -13,8 +13,9 @@
 use serde::Serialize;
 
 use crate::decision::Source;
+use crate::math::mean;
 
-use super::backend::Answer;
+use super::answer::Answer;
 
 /// Bytes in one MB (10^6, as the paper's GB are 10^9 bytes).
 pub const MB: f64 = 1e6;
@@ -50,11 +51,6 @@ impl Answers {
         self.rules += o.rules;
         self.replay += o.replay;
     }
-}
-
-/// The mean of `v`, `None` when empty.
-pub fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 /// AIT: mean wall time per inference call and per decision round, in s (`llm.json` has these

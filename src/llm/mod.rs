@@ -10,6 +10,7 @@
 //! `check`. `client.rs` is the only file naming the HTTP crate,
 //! `cache.rs` the only one naming SQLite.
 
+mod answer;
 mod ask;
 mod backend;
 mod cache;
@@ -23,14 +24,13 @@ mod parse;
 mod prompt;
 mod replay;
 mod rules;
-mod sentence;
 mod servers;
 mod service;
 mod stats;
 mod teacher;
 
-pub use ask::{Ask, ChatMessage, NeighbourView, Round, Shape, TaskFacts, render_messages};
-pub use backend::Answer;
+pub use answer::Answer;
+pub use ask::{Ask, ChatMessage, Round, Shape, TaskFacts, render_messages};
 pub use cache::{ResponseCache, cache_key};
 pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply, preflight};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
@@ -40,14 +40,6 @@ pub use few_shot::{FewShot, FewShotSet};
 pub use parse::{Reading, read_assignments, read_intent, read_recommendation, read_role};
 pub use prompt::{PromptSet, STATIC_VARS, Template, Vars};
 pub use replay::{ReplayBook, Slot};
-pub use rules::{Intent, Message, RulesConfig, RulesReasoner};
-pub use sentence::{
-    format_point, goal_of, intent_sentence, parse_intent, parse_recommendation, recommend_sentence,
-};
+pub use rules::teacher_answer;
 pub use service::LlmService;
-pub use stats::{Agreement, CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts, percentile};
-
-/// Collapses a message into one line.
-pub(crate) fn one_line(msg: &str) -> String {
-    msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
-}
+pub use stats::{Agreement, CallTrace, LlmStats, LlmSummary, RoleCounts, StageCounts};

@@ -10,7 +10,7 @@ use crate::decision::Role;
 use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
 
-use super::sentence::goal_of;
+use crate::reason::goal_of;
 
 /// Keywords after which a stage-1 answer writes its point, strongest first.
 const INTENT_KEYS: &[&str] =

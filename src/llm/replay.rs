@@ -9,8 +9,9 @@
 use crate::decision::{Source, Stage};
 use std::collections::HashMap;
 
+use super::answer::Answer;
 use super::ask::{Ask, Round};
-use super::backend::{Answer, Backend, Shared};
+use super::backend::{Backend, Shared};
 use super::error::CallError;
 
 use super::stats::LlmStats;

@@ -17,8 +17,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use super::answer::Answer;
 use super::ask::{Ask, ChatMessage, Round, Shape, render_messages};
-use super::backend::{Answer, Backend, Shared};
+use super::backend::{Backend, Shared};
 use super::cache::{ResponseCache, cache_key};
 use super::client::{CallOutcome, ChatClient};
 use super::config::{CacheMode, Constrained, LlmConfig};

@@ -4,15 +4,16 @@
 //! in-process GGUF model). One service is shared by every episode of a run, so the client's
 //! concurrency and rate limits hold for the whole run.
 
+use super::answer::Answer;
 use super::ask::{Ask, Round};
-use super::backend::{Answer, Backend, Shared};
+use super::backend::{Backend, Shared};
 use super::config::{BackendKind, LlmConfig};
 use super::error::LlmError;
 use super::prompt::PromptSet;
 use super::replay::ReplayBook;
-use super::rules::{RulesConfig, RulesReasoner};
 use super::servers::Servers;
 use super::stats::LlmStats;
+use crate::reason::{RulesConfig, RulesReasoner};
 
 /// The LLM backend of a run.
 pub struct LlmService {

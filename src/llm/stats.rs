@@ -7,13 +7,14 @@
 //! byte-identical between a first run and its cached re-run.
 
 use crate::decision::{Role, Source, Stage, Verdict};
+use crate::math::{mean, quantile_of};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
 use super::ask::ChatMessage;
-use super::efficiency::{Ait, Answers, Footprint, mean};
+use super::efficiency::{Ait, Answers, Footprint};
 
 /// A count per role.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -258,17 +259,6 @@ impl LlmStats {
     }
 }
 
-/// The `q`-quantile (nearest rank) of `v`, `None` when empty.
-pub fn percentile(v: &[f64], q: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let rank = ((q.clamp(0.0, 1.0) * s.len() as f64).ceil() as usize).clamp(1, s.len());
-    Some(s[rank - 1])
-}
-
 /// An evaluation's LLM figures, run-dependent ones included (`rally eval` writes it as
 /// `llm.json` beside `results.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -322,10 +312,10 @@ impl LlmSummary {
             late: total.late,
             errors: total.errors.clone(),
             cache_errors: total.cache_errors,
-            latency_p50_ms: percentile(&total.latencies_ms, 0.5),
-            latency_p95_ms: percentile(&total.latencies_ms, 0.95),
+            latency_p50_ms: quantile_of(&total.latencies_ms, 0.5),
+            latency_p95_ms: quantile_of(&total.latencies_ms, 0.95),
             round_mean_ms: mean(&total.rounds_ms),
-            round_p95_ms: percentile(&total.rounds_ms, 0.95),
+            round_p95_ms: quantile_of(&total.rounds_ms, 0.95),
             rules_answers: total.answers.rules,
             replay_answers: total.answers.replay,
             ait,
@@ -416,9 +406,10 @@ mod tests {
         assert_eq!(b.fallbacks.coordinator, 2);
         let s = LlmSummary::of([&a, &b]);
         assert_eq!(s.total.calls, 7);
-        assert_eq!(s.latency_p50_ms, Some(20.0));
+        // 12 latencies, three each of 10, 20, 30, 40 ms: type 7 puts the median halfway between
+        // the 6th (20) and 7th (30) and the p95 at 10.45 of 11 steps, between two 40s.
+        assert_eq!(s.latency_p50_ms, Some(25.0));
         assert_eq!(s.latency_p95_ms, Some(40.0));
-        assert_eq!(percentile(&[], 0.5), None);
         assert!(s.render().contains("coordinator 3"), "{}", s.render());
         assert!(!s.render().contains("(late"), "no late calls, no late figure: {}", s.render());
         let mut c = b.clone();

@@ -16,8 +16,7 @@ use crate::env::Observation;
 use crate::math::Real;
 
 use super::ask::{Ask, Round};
-use super::rules::RulesReasoner;
-use super::sentence::format_point;
+use crate::reason::{RulesReasoner, format_point};
 
 /// The chain of thought of the rules reasoner for `ask`, ending in a newline ("" for the
 /// central planner's call, which has no per-agent view).

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Check, int_in, non_negative, positive};
-use crate::llm::RulesConfig;
+use crate::reason::RulesConfig;
 
 /// Which high-level policy decides.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -17,10 +17,11 @@ use std::time::Instant;
 
 use crate::decision::{Fallback, Role, Source, Stage, Verdict};
 use crate::llm::{
-    Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, NeighbourView, Reading, Round, TaskFacts,
-    read_assignments, read_intent, read_recommendation, read_role,
+    Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, Reading, Round, TaskFacts, read_assignments,
+    read_intent, read_recommendation, read_role, teacher_answer,
 };
 use crate::math::Vec2;
+use crate::reason::NeighbourView;
 use crate::world::GoalId;
 
 use super::roles::{RandomRoles, RoleSelector, RuleRoles, role_fallback};
@@ -131,7 +132,7 @@ impl LlmPolicy {
         if self.service.backend() == BackendKind::Rules {
             return;
         }
-        let text = self.service.reasoner().teacher_answer(round, ask);
+        let text = teacher_answer(self.service.reasoner(), round, ask);
         let teacher = Reading::of(reader(&text), round.grid, self.tolerance()).goal();
         self.stats.compare(ask.stage, goal.is_some() && goal == teacher);
     }

@@ -9,8 +9,8 @@
 //! own.
 
 use crate::decision::{Fallback, Role};
-use crate::llm::{NeighbourView, RulesReasoner};
 use crate::math::{Real, Vec2};
+use crate::reason::{NeighbourView, RulesReasoner};
 use crate::rng::{Rng, Stream, substream};
 use crate::world::GoalId;
 

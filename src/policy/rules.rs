@@ -5,7 +5,7 @@
 //! (p, v, g', k); stage 2 refines each goal by the role rules.
 
 use crate::decision::Role;
-use crate::llm::{Intent, Message, RulesReasoner};
+use crate::reason::{Intent, NeighbourView, RulesReasoner};
 
 use super::roles::rank_roles;
 use super::{Decision, DecisionContext, HighLevelPolicy, PolicyConfig};
@@ -38,13 +38,13 @@ impl HighLevelPolicy for RulesPolicy {
         let roles: Vec<Role> = rank_roles(&self.reasoner, ctx, &scores, self.cfg.roles);
         (0..obs.len())
             .map(|i| {
-                let msgs: Vec<Message> = ctx.reach[i]
+                let msgs: Vec<NeighbourView> = ctx.reach[i]
                     .iter()
-                    .map(|&j| Message {
+                    .map(|&j| NeighbourView {
                         agent: j,
                         position: obs[j].position,
                         velocity: obs[j].velocity,
-                        intent: intents[j].goal,
+                        intent: Some(intents[j].goal),
                         role: roles[j],
                         score: intents[j].score,
                     })

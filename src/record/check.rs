@@ -100,6 +100,17 @@ pub(crate) fn return_rule(log: &EpisodeLog) -> EpisodeReturn {
         .unwrap_or(EpisodeReturn::StepSum)
 }
 
+/// What one step's R adds to the running episode return of `log`'s run: 1 / decision_interval
+/// under `window-mean` (the step sum over the interval equals the sum of the windows' mean steps
+/// at every window's end; the return itself jumps by a whole window's mean at each window's
+/// first step), 1 under `step-sum`.
+pub(crate) fn return_per_step(log: &EpisodeLog) -> Real {
+    match return_rule(log) {
+        EpisodeReturn::WindowMean => 1.0 / log.start.decision_interval.max(1) as Real,
+        EpisodeReturn::StepSum => 1.0,
+    }
+}
+
 /// Re-checks `log`: per-step consistency always, the totals when the log has them.
 pub fn check(log: &EpisodeLog) -> Check {
     let recomputed = recompute(log);

@@ -115,7 +115,7 @@ impl ReadError {
         index: usize,
         reason: impl ToString,
     ) -> Self {
-        let reason = crate::record::one_line(&reason.to_string());
+        let reason = crate::check::one_line(&reason.to_string());
         ReadError::Malformed { path: path.to_path_buf(), topic: topic.to_string(), index, reason }
     }
 }

@@ -58,7 +58,7 @@ impl LiveServer {
             .bind(host, port)
             .context(&ctx)
             .start_blocking()
-            .map_err(|e| fail(super::one_line(&e.to_string())))?;
+            .map_err(|e| fail(crate::check::one_line(&e.to_string())))?;
         Ok(Self { handle: Some(handle), host: host.to_string(), scene, state, _context: ctx })
     }
 

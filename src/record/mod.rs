@@ -63,8 +63,3 @@ pub fn decode_scene(data: &[u8]) -> Result<foxglove::messages::SceneUpdate, Stri
     use foxglove::Decode;
     foxglove::messages::SceneUpdate::decode(data).map_err(|e| e.to_string())
 }
-
-/// Collapses a message into one line.
-pub(crate) fn one_line(msg: &str) -> String {
-    msg.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
-}

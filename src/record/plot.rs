@@ -10,10 +10,9 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::env::EpisodeReturn;
 use crate::math::Real;
 
-use super::check::return_rule;
+use super::check::return_per_step;
 use super::error::RecordError;
 use super::raster::Raster;
 use super::reader::EpisodeLog;
@@ -81,17 +80,6 @@ fn range(values: impl Iterator<Item = Real>) -> (Real, Real) {
         values.filter(|v| v.is_finite()).fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let pad = ((hi - lo) * 0.05).max(1e-6);
     (lo - pad, hi + pad)
-}
-
-/// What one step's R adds to the running episode return of `log`'s run: 1 / decision_interval
-/// under `window-mean` (the step sum over the interval equals the sum of the windows' mean steps
-/// at every window's end; the return itself jumps by a whole window's mean at each window's
-/// first step), 1 under `step-sum`.
-pub(crate) fn return_per_step(log: &EpisodeLog) -> Real {
-    match return_rule(log) {
-        EpisodeReturn::WindowMean => 1.0 / log.start.decision_interval.max(1) as Real,
-        EpisodeReturn::StepSum => 1.0,
-    }
 }
 
 /// Plots the reward components of `log` over time into a PNG of `size` at `path` (atomically).

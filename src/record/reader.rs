@@ -134,8 +134,10 @@ pub fn read_messages(path: &Path, buf: &[u8]) -> Result<RawLog, ReadError> {
             }
             Err(e) => {
                 let fed = buf.len() - rest.len();
-                log.stop =
-                    Some(Stop { offset: record_at(buf, fed), reason: super::one_line(&e.to_string()) });
+                log.stop = Some(Stop {
+                    offset: record_at(buf, fed),
+                    reason: crate::check::one_line(&e.to_string()),
+                });
                 break;
             }
         }

@@ -17,11 +17,11 @@ use crate::math::Real;
 
 use crate::env::SwarmEnv;
 
+use super::check::return_per_step;
 use super::config::RecordConfig;
 use super::encode::{EpisodeEncoder, EpisodeMeta};
 use super::error::RecordError;
 use super::messages::{AgentState, BodyState, EpisodeMessage, TargetState};
-use super::plot::return_per_step;
 use super::raster::Raster;
 use super::reader::EpisodeLog;
 use super::scene::{role_name, role_rgb, urgency_rgb};

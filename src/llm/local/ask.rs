@@ -10,8 +10,9 @@ use crate::llm::backend::{Backend, Shared};
 use crate::llm::{Answer, Ask, CallError, LlmConfig, LlmStats, PromptSet, Round, Shape, render_messages};
 use crate::rng::{Rng, Stream, substream};
 
+use super::batch::Generation;
 use super::constrain::Grammar;
-use super::engine::{Generation, LocalEngine, Request};
+use super::engine::{LocalEngine, Request};
 use super::sample::Sampling;
 
 /// The sampling stream of one call: the episode seed and `llm.seed`, split by step, stage and

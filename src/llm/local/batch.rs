@@ -12,12 +12,30 @@ use crate::rng::Rng;
 use super::LocalError;
 use super::config::LocalConfig;
 use super::decode::{Call, Decode, Vocab};
-use super::engine::Generation;
 use super::model::Llama;
 use super::tokenizer::{TokenTable, chat_prompt};
 
 /// Sequences that hold cached prefixes (after the call slots): stage 1 and stage 2 of each role.
 pub(super) const PREFIX_SLOTS: usize = 4;
+
+/// One call's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Generation {
+    /// The answer text (reasoning, then the answer sentence).
+    pub text: String,
+    /// The generated token ids (forced ones included).
+    pub tokens: Vec<u32>,
+    /// Prompt tokens.
+    pub prompt_tokens: usize,
+    /// Prompt tokens taken from the prefix cache (not computed for this call).
+    pub cached_tokens: usize,
+    /// `stop` (end of answer), `length` (token budget) or `grammar` (answer complete).
+    pub finish: &'static str,
+    /// Time spent on the prompt (the batch's prefill), in s.
+    pub prompt_s: f64,
+    /// Time spent generating (the batch's decoding), in s.
+    pub gen_s: f64,
+}
 
 /// A cached prefix: its tokens, its sequence, when it was last used.
 struct Cached {

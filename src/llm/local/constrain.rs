@@ -3,8 +3,9 @@
 //! token mask it implies: a token is allowed when all of its bytes can be read from the current
 //! state. Answers decoded under the mask always parse to a goal of G.
 
-use crate::llm::{Shape, format_point};
+use crate::llm::Shape;
 use crate::math::Vec2;
+use crate::reason::format_point;
 
 /// One piece of an answer.
 #[derive(Clone, Debug, PartialEq)]
@@ -194,8 +195,8 @@ impl Grammar {
 mod tests {
     use super::*;
     use crate::decision::Role;
-    use crate::llm::{parse_intent, parse_recommendation};
     use crate::math::vec2;
+    use crate::reason::sentence::{parse_intent, parse_recommendation};
 
     fn grid() -> Vec<Vec2> {
         [-8.0, 0.0, 8.0].iter().flat_map(|&x| [-8.0, 0.0, 8.0].map(move |y| vec2(x, y))).collect()

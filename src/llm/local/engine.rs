@@ -13,7 +13,7 @@ use crate::llm::{ChatMessage, Footprint};
 use crate::rng::Rng;
 
 use super::LocalError;
-use super::batch::{PREFIX_SLOTS, Runner};
+use super::batch::{Generation, PREFIX_SLOTS, Runner};
 use super::config::LocalConfig;
 use super::constrain::Grammar;
 use super::decode::Call;
@@ -43,25 +43,6 @@ impl Request<'_> {
             sampling: self.sampling,
         }
     }
-}
-
-/// One call's result.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Generation {
-    /// The answer text (reasoning, then the answer sentence).
-    pub text: String,
-    /// The generated token ids (forced ones included).
-    pub tokens: Vec<u32>,
-    /// Prompt tokens.
-    pub prompt_tokens: usize,
-    /// Prompt tokens taken from the prefix cache (not computed for this call).
-    pub cached_tokens: usize,
-    /// `stop` (end of answer), `length` (token budget) or `grammar` (answer complete).
-    pub finish: &'static str,
-    /// Time spent on the prompt (the batch's prefill), in s.
-    pub prompt_s: f64,
-    /// Time spent generating (the batch's decoding), in s.
-    pub gen_s: f64,
 }
 
 /// The answers of a batch and the sampling streams, advanced.

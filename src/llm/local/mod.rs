@@ -31,11 +31,13 @@ mod tokenizer;
 
 #[cfg(feature = "local-llm")]
 pub use ask::answer_local;
+#[cfg(feature = "local-llm")]
+pub use batch::Generation;
 pub use config::LocalConfig;
 #[cfg(feature = "local-llm")]
 pub use constrain::{Grammar, State};
 #[cfg(feature = "local-llm")]
-pub use engine::{Generation, LocalEngine, Request};
+pub use engine::{LocalEngine, Request};
 #[cfg(feature = "local-llm")]
 pub use footprint::KvShape;
 #[cfg(feature = "local-llm")]

@@ -20,7 +20,7 @@ mod train;
 
 pub use learning::{LearningCurve, LearningPoint, learning_x};
 pub use mappo_sweep::MappoEval;
-pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff, quantile};
+pub use report::{ArmMetric, ArmReport, ExperimentReport, PairedDiff};
 pub use run::{ExperimentOptions, ExperimentRun, PairRecord, arm_hash, pair_path, run_experiment};
 pub use spec::{Arm, ArmSpec, CliLayers, ExperimentSpec, FigureKind, FigureSpec, TrainKind, config_number};
 pub use train::{SweepRunMarker, TRAIN_METRICS, TrainRun, train_metrics, train_run_dir};

@@ -9,6 +9,7 @@ use std::fmt::Write;
 
 use serde::Serialize;
 
+use crate::math::quantile;
 use crate::runner::{METRICS, MetricSummary, support};
 
 use super::learning::LearningCurve;
@@ -44,19 +45,6 @@ impl ArmMetric {
     /// q3 - q1.
     pub fn iqr(&self) -> f64 {
         self.q3 - self.q1
-    }
-}
-
-/// The `p` quantile of sorted values, interpolating linearly (Hyndman & Fan type 7); NaN if empty.
-pub fn quantile(sorted: &[f64], p: f64) -> f64 {
-    match sorted.len() {
-        0 => f64::NAN,
-        n => {
-            let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
-            let lo = h.floor() as usize;
-            let hi = (lo + 1).min(n - 1);
-            sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
-        }
     }
 }
 
@@ -340,15 +328,6 @@ fn ci(s: &MetricSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn quantiles_match_numpy_type_7() {
-        let x = [1.0, 2.0, 3.0, 4.0];
-        // numpy.percentile([1, 2, 3, 4], [25, 50, 75]) = [1.75, 2.5, 3.25].
-        assert_eq!((quantile(&x, 0.25), quantile(&x, 0.5), quantile(&x, 0.75)), (1.75, 2.5, 3.25));
-        assert_eq!(quantile(&[7.0], 0.3), 7.0);
-        assert!(quantile(&[], 0.5).is_nan());
-    }
 
     #[test]
     fn ci_of_a_known_sample_and_paired_differences() {
