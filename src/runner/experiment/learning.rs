@@ -2,8 +2,7 @@
 //! TD loss), the mean over the arm's runs at every test point with its 95% CI; drawn as
 //! `figures/learning-COLUMN.png|svg` (one line per arm) and tabulated in the report.
 
-use std::collections::{BTreeMap, BTreeSet};
-use std::fmt::Write;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -11,13 +10,11 @@ use serde::Serialize;
 use crate::record::{CurvePoint, CurveSeries, draw_curves};
 use crate::runner::{MetricSummary, QMetricsRow, TrainSummary};
 
-use super::report::num;
-use super::spec::{Arm, TrainKind};
-use super::train::trainer;
+use super::spec::{Arm, TrainKind, trainer};
 
 /// The columns of the metrics rows drawn as learning curves: name, axis label, value.
-type Column = (&'static str, &'static str, fn(&QMetricsRow) -> f64);
-const CURVE_COLUMNS: [Column; 2] = [
+pub(super) type Column = (&'static str, &'static str, fn(&QMetricsRow) -> f64);
+pub(super) const CURVE_COLUMNS: [Column; 2] = [
     ("test_return", "greedy test return", |r| r.test_return),
     ("td_loss", "TD loss (scaled rewards)", |r| r.td_loss),
 ];
@@ -124,35 +121,6 @@ pub(super) fn draw_learning(
         }
     }
     Ok(files)
-}
-
-/// The report's learning-curve tables: per column, one row per test point, one column per arm.
-pub(super) fn curves_markdown(curves: &[LearningCurve]) -> String {
-    let mut md = String::from(
-        "## Learning curves\n\nMean over the training runs at each test point, 95% CI in brackets.\n\n",
-    );
-    for (column, label, _) in CURVE_COLUMNS {
-        let of: Vec<&LearningCurve> = curves.iter().filter(|c| c.column == column).collect();
-        let xs: BTreeSet<u64> = of.iter().flat_map(|c| c.points.iter().map(|p| p.t_env)).collect();
-        let _ = writeln!(md, "### {column}\n\n{label}\n");
-        let names: Vec<&str> = of.iter().map(|c| c.arm.as_str()).collect();
-        let _ = writeln!(md, "| t_env | {} |\n|---:|{}", names.join(" | "), "---:|".repeat(names.len()));
-        for x in xs {
-            let cells: Vec<String> = of
-                .iter()
-                .map(|c| match c.points.iter().find(|p| p.t_env == x) {
-                    None => "-".to_string(),
-                    Some(p) => match (p.ci95_low, p.ci95_high) {
-                        (Some(lo), Some(hi)) => format!("{} [{}, {}]", num(p.mean), num(lo), num(hi)),
-                        _ => num(p.mean),
-                    },
-                })
-                .collect();
-            let _ = writeln!(md, "| {x} | {} |", cells.join(" | "));
-        }
-        md.push('\n');
-    }
-    md
 }
 
 #[cfg(test)]

@@ -30,12 +30,11 @@ use crate::runner::eval::stats::metric_values;
 use crate::runner::run::setup::{RunSetup, thread_pool};
 use crate::runner::{METRICS, MappoOptions, MappoSummary, mappo_checkpoint, to_json, train_mappo};
 
-use super::run::{
-    ExperimentOptions, ExperimentRun, PairRecord, arm_hash, draw_figures, on_workers, progress_bar,
-    referenced_report, write_report,
+use super::common::{
+    ExperimentOptions, ExperimentRun, PairRecord, SweepRunMarker, arm_hash, draw_figures, on_workers,
+    progress_bar, referenced_report, train_run_dir, write_report,
 };
 use super::spec::{Arm, ExperimentSpec};
-use super::train::{SweepRunMarker, train_run_dir};
 
 /// The file in a run directory that says which sweep run it holds.
 const MARKER: &str = "sweep.json";

@@ -4,16 +4,16 @@
 //! training sweep's "seeds" are its training runs and its report also holds every run's metrics
 //! rows and the arms' mean learning curves.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write;
 
 use serde::Serialize;
 
 use crate::math::quantile;
-use crate::runner::{METRICS, MetricSummary, support};
+use crate::runner::{METRICS, MetricSummary, QMetricsRow, support};
 
-use super::learning::LearningCurve;
-use super::train::{TRAIN_METRICS, TrainRun};
+use super::learning::{CURVE_COLUMNS, LearningCurve};
+use super::spec::TRAIN_METRICS;
 
 /// One metric of one arm.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -278,7 +278,7 @@ impl ExperimentReport {
             md.push('\n');
         }
         if !self.curves.is_empty() {
-            md.push_str(&super::learning::curves_markdown(&self.curves));
+            md.push_str(&curves_markdown(&self.curves));
         }
         md
     }
@@ -323,6 +323,52 @@ fn ci(s: &MetricSummary) -> String {
         (Some(lo), Some(hi)) => format!("[{}, {}]", num(lo), num(hi)),
         _ => "-".to_string(),
     }
+}
+
+/// One finished training run, as `results.json` keeps it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrainRun {
+    /// The arm.
+    pub arm: String,
+    /// The run index k.
+    pub run: usize,
+    /// Its config seed.
+    pub seed: u64,
+    /// The mixer trained.
+    pub mixer: String,
+    /// Every metric of [`TRAIN_METRICS`].
+    pub metrics: BTreeMap<String, f64>,
+    /// Every metrics row of the run (`metrics.csv`).
+    pub rows: Vec<QMetricsRow>,
+}
+
+/// The report's learning-curve tables: per column, one row per test point, one column per arm.
+pub(super) fn curves_markdown(curves: &[LearningCurve]) -> String {
+    let mut md = String::from(
+        "## Learning curves\n\nMean over the training runs at each test point, 95% CI in brackets.\n\n",
+    );
+    for (column, label, _) in CURVE_COLUMNS {
+        let of: Vec<&LearningCurve> = curves.iter().filter(|c| c.column == column).collect();
+        let xs: BTreeSet<u64> = of.iter().flat_map(|c| c.points.iter().map(|p| p.t_env)).collect();
+        let _ = writeln!(md, "### {column}\n\n{label}\n");
+        let names: Vec<&str> = of.iter().map(|c| c.arm.as_str()).collect();
+        let _ = writeln!(md, "| t_env | {} |\n|---:|{}", names.join(" | "), "---:|".repeat(names.len()));
+        for x in xs {
+            let cells: Vec<String> = of
+                .iter()
+                .map(|c| match c.points.iter().find(|p| p.t_env == x) {
+                    None => "-".to_string(),
+                    Some(p) => match (p.ci95_low, p.ci95_high) {
+                        (Some(lo), Some(hi)) => format!("{} [{}, {}]", num(p.mean), num(lo), num(hi)),
+                        _ => num(p.mean),
+                    },
+                })
+                .collect();
+            let _ = writeln!(md, "| {x} | {} |", cells.join(" | "));
+        }
+        md.push('\n');
+    }
+    md
 }
 
 #[cfg(test)]

@@ -53,7 +53,7 @@ use crate::config::{Config, Layers, Sugar, resolve};
 use crate::policy::ActionKind;
 use crate::runner::METRICS;
 
-use super::train::TRAIN_METRICS;
+use crate::learn::RmixConfig;
 
 /// One arm of a sweep.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
@@ -407,6 +407,25 @@ pub fn config_number(config: &Config, key: &str) -> Option<f64> {
         toml::Value::Float(f) => Some(*f),
         toml::Value::Boolean(b) => Some(f64::from(u8::from(*b))),
         _ => None,
+    }
+}
+
+/// The metrics of one training run, in table order, with what each one is.
+pub const TRAIN_METRICS: &[(&str, &str)] = &[
+    ("final_return", "greedy test return at the end of training (mean episode reward on the test seeds)"),
+    ("best_return", "best greedy test return over the run's test points, the untrained one included"),
+    ("mean_return", "mean greedy test return over the test points after the start (area under the curve)"),
+    ("initial_return", "greedy test return of the untrained network"),
+    ("random_return", "test return of uniformly random actions"),
+    ("final_td_loss", "mean TD loss over the last test interval (scaled rewards)"),
+];
+
+/// The `[rmix]` or `[cihrl]` section a Q training sweep trains with (a MAPPO sweep has none:
+/// its keys are `[mappo]`, run by `mappo_sweep`).
+pub(super) fn trainer(cfg: &Config, kind: TrainKind) -> &RmixConfig {
+    match kind {
+        TrainKind::Rmix => &cfg.rmix,
+        TrainKind::Cihrl | TrainKind::Mappo => &cfg.cihrl,
     }
 }
 

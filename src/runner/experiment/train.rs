@@ -13,70 +13,18 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::fsio::write_atomic;
-use crate::learn::RmixConfig;
-use crate::runner::{
-    QMetricsRow, QTrainOptions, TrainSummary, checkpoint_path, thread_pool, to_json, train_q,
-};
+use crate::runner::{QTrainOptions, TrainSummary, checkpoint_path, thread_pool, to_json, train_q};
 
+use super::common::{
+    ExperimentOptions, ExperimentRun, MARKER, SweepRunMarker, arm_hash, draw_figures, on_workers,
+    progress_bar, train_run_dir, write_report,
+};
 use super::learning::{draw_learning, learning_curves};
-use super::report::ExperimentReport;
-use super::run::{
-    ExperimentOptions, ExperimentRun, arm_hash, draw_figures, on_workers, progress_bar, write_report,
-};
-use super::spec::{Arm, ExperimentSpec, TrainKind};
-
-/// The metrics of one training run, in table order, with what each one is.
-pub const TRAIN_METRICS: &[(&str, &str)] = &[
-    ("final_return", "greedy test return at the end of training (mean episode reward on the test seeds)"),
-    ("best_return", "best greedy test return over the run's test points, the untrained one included"),
-    ("mean_return", "mean greedy test return over the test points after the start (area under the curve)"),
-    ("initial_return", "greedy test return of the untrained network"),
-    ("random_return", "test return of uniformly random actions"),
-    ("final_td_loss", "mean TD loss over the last test interval (scaled rewards)"),
-];
-
-/// The file in a run directory that says which sweep run it holds.
-const MARKER: &str = "sweep.json";
-
-/// What a sweep's training run is (`sweep.json` in its directory).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SweepRunMarker {
-    /// The arm.
-    pub arm: String,
-    /// The run index k.
-    pub run: usize,
-    /// Its config seed (`seed + k`).
-    pub seed: u64,
-    /// [`arm_hash`] of its config with the trainer's `t_max` left out (a longer run extends it).
-    pub config_hash: String,
-}
-
-/// One finished training run, as `results.json` keeps it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TrainRun {
-    /// The arm.
-    pub arm: String,
-    /// The run index k.
-    pub run: usize,
-    /// Its config seed.
-    pub seed: u64,
-    /// The mixer trained.
-    pub mixer: String,
-    /// Every metric of [`TRAIN_METRICS`].
-    pub metrics: BTreeMap<String, f64>,
-    /// Every metrics row of the run (`metrics.csv`).
-    pub rows: Vec<QMetricsRow>,
-}
-
-/// The directory of run `k` of `arm`.
-pub fn train_run_dir(out: &Path, arm: &str, k: usize) -> PathBuf {
-    out.join(arm).join(format!("train-{k}"))
-}
+use super::report::{ExperimentReport, TrainRun};
+use super::spec::{Arm, ExperimentSpec, TRAIN_METRICS, TrainKind, trainer};
 
 /// The [`TRAIN_METRICS`] of a finished run.
 pub fn train_metrics(s: &TrainSummary) -> BTreeMap<String, f64> {
@@ -91,15 +39,6 @@ pub fn train_metrics(s: &TrainSummary) -> BTreeMap<String, f64> {
         s.rows.last().map_or(f64::NAN, |r| r.td_loss),
     ];
     TRAIN_METRICS.iter().map(|(m, _)| m.to_string()).zip(values).collect()
-}
-
-/// The `[rmix]` or `[cihrl]` section a Q training sweep trains with (a MAPPO sweep has none:
-/// its keys are `[mappo]`, run by `mappo_sweep`).
-pub(super) fn trainer(cfg: &Config, kind: TrainKind) -> &RmixConfig {
-    match kind {
-        TrainKind::Rmix => &cfg.rmix,
-        TrainKind::Cihrl | TrainKind::Mappo => &cfg.cihrl,
-    }
 }
 
 /// The config hash of a run: [`arm_hash`] with the trainer's `t_max` left out.
@@ -309,6 +248,7 @@ pub(super) fn run_train_sweep(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runner::QMetricsRow;
 
     #[test]
     fn run_metrics_follow_the_rows() {
