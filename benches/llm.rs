@@ -58,6 +58,11 @@ fn scene(agents: usize) -> Scene {
     }
 }
 
+/// The backends' round of `ctx`.
+fn round_of<'a>(ctx: &'a DecisionContext<'a>) -> Round<'a> {
+    Round { seed: 7, ctx, roles: 3, facts: TaskFacts::default() }
+}
+
 impl Scene {
     fn ctx(&self) -> DecisionContext<'_> {
         DecisionContext {
@@ -71,21 +76,6 @@ impl Scene {
             state: &self.state,
         }
     }
-
-    fn round(&self) -> Round<'_> {
-        Round {
-            seed: 7,
-            step: 0,
-            observations: &self.obs,
-            grid: &self.grid,
-            half_width: self.cfg.arena.half_width,
-            min_formation: 3,
-            max_formation: 8,
-            roles: 3,
-            state: &self.state,
-            facts: TaskFacts::default(),
-        }
-    }
 }
 
 fn client_overhead(c: &mut Criterion) {
@@ -93,7 +83,8 @@ fn client_overhead(c: &mut Criterion) {
     let s = scene(11);
     let client = ChatClient::new(&openai(&server.url())).unwrap();
     let service = LlmService::new(&openai(&server.url()), &s.cfg.policy.rules).unwrap();
-    let messages = render_messages(service.prompts(), &s.round(), &Ask::new(Stage::Init, 3)).unwrap();
+    let messages =
+        render_messages(service.prompts(), &round_of(&s.ctx()), &Ask::new(Stage::Init, 3)).unwrap();
     let mut g = c.benchmark_group("llm_client");
     g.bench_function("call_instant_server", |b| {
         b.iter(|| {
@@ -106,7 +97,7 @@ fn client_overhead(c: &mut Criterion) {
         let asks = [Ask::new(Stage::Init, 3)];
         b.iter(|| {
             let mut stats = LlmStats::default();
-            black_box(service.answer_all(&s.round(), &asks, &mut stats))
+            black_box(service.answer_all(&round_of(&s.ctx()), &asks, &mut stats))
         })
     });
     g.finish();
@@ -125,14 +116,14 @@ fn cache_hit(c: &mut Criterion) {
     };
     let service = LlmService::new(&llm, &s.cfg.policy.rules).unwrap();
     let asks: Vec<Ask> = (0..11).map(|i| Ask::new(Stage::Init, i)).collect();
-    service.answer_all(&s.round(), &asks, &mut LlmStats::default());
+    service.answer_all(&round_of(&s.ctx()), &asks, &mut LlmStats::default());
     let cache = ResponseCache::open(&path, CacheMode::Read).unwrap();
     let key = cache_key(b"not there");
     let mut g = c.benchmark_group("llm_cache");
     g.bench_function("stage_of_11_all_hits", |b| {
         b.iter(|| {
             let mut stats = LlmStats::default();
-            let a = service.answer_all(&s.round(), &asks, &mut stats);
+            let a = service.answer_all(&round_of(&s.ctx()), &asks, &mut stats);
             assert_eq!(stats.cache_hits, 11);
             black_box(a)
         })

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use rally::config::Config;
-use rally::decision::{Role, Stage};
+use rally::decision::{DecisionContext, Role, Stage};
 use rally::env::SwarmEnv;
 use rally::llm::local::{Grammar, LocalConfig, LocalEngine, Request, Sampling};
 use rally::llm::{
@@ -56,18 +56,17 @@ fn main() {
     cfg.uav.count = 8;
     let env = SwarmEnv::new(cfg.env(), 3);
     let obs = env.observations();
-    let round = Round {
-        seed: 3,
+    let ctx = DecisionContext {
         step: 0,
         observations: &obs,
-        grid: env.goal_points(),
-        half_width: env.config().world.arena.half_width,
-        min_formation: 3,
+        reach: &[],
+        goal_points: env.goal_points(),
         max_formation: 8,
-        roles: 3,
+        min_formation: 3,
+        half_width: env.config().world.arena.half_width,
         state: &[],
-        facts: TaskFacts::default(),
     };
+    let round = Round { seed: 3, ctx: &ctx, roles: 3, facts: TaskFacts::default() };
     let prompts = PromptSet::new("").unwrap();
     let (init, cons) = round_asks(&obs);
     let messages = render_messages(&prompts, &round, &init[0]).unwrap();
@@ -104,7 +103,7 @@ fn main() {
     let _ = std::fs::write("target/bench/llm_round.json", serde_json::to_string(&texts).unwrap());
     drop(e);
 
-    let grammar = Grammar::new(&Shape::of(&init[0], &round), round.grid);
+    let grammar = Grammar::new(&Shape::of(&init[0], &round), round.ctx.goal_points);
     for threads in [1, 2] {
         // Prompt and generation speed, whole prompt (no prefix cache), 32 free tokens (or
         // LLM_LOCAL_GEN), with flash attention (the default) and without.

@@ -16,6 +16,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use rally::config::Config;
+use rally::decision::DecisionContext;
 use rally::decision::{Role, Stage};
 use rally::env::SwarmEnv;
 use rally::llm::local::{Grammar, LocalConfig, LocalEngine, Request, Sampling};
@@ -69,25 +70,29 @@ fn scene() -> (SwarmEnv, Vec<rally::env::Observation>) {
     (env, obs)
 }
 
-fn round<'a>(env: &'a SwarmEnv, obs: &'a [rally::env::Observation]) -> Round<'a> {
-    Round {
-        seed: 3,
+/// The decision round of `obs` in `env` (no reach: the backends read z_i from the asks).
+fn context<'a>(env: &'a SwarmEnv, obs: &'a [rally::env::Observation]) -> DecisionContext<'a> {
+    DecisionContext {
         step: 0,
         observations: obs,
-        grid: env.goal_points(),
-        half_width: env.config().world.arena.half_width,
-        min_formation: 3,
+        reach: &[],
+        goal_points: env.goal_points(),
         max_formation: 8,
-        roles: 3,
+        min_formation: 3,
+        half_width: env.config().world.arena.half_width,
         state: &[],
-        facts: TaskFacts::default(),
     }
+}
+
+fn round<'a>(ctx: &'a DecisionContext<'a>) -> Round<'a> {
+    Round { seed: 3, ctx, roles: 3, facts: TaskFacts::default() }
 }
 
 /// The stage-1 and stage-2 messages of agent `agent`.
 fn messages(agent: usize, stage: Stage) -> Vec<ChatMessage> {
     let (env, obs) = scene();
-    let r = round(&env, &obs);
+    let ctx = context(&env, &obs);
+    let r = round(&ctx);
     let mut ask = Ask::new(stage, agent);
     if stage == Stage::Cons {
         ask.role = Some(Role::Coordinator);
@@ -186,7 +191,8 @@ fn llm_local_prefix_cache_gives_the_same_tokens_as_no_cache() {
 fn llm_local_constrained_answers_always_parse_to_a_goal_of_g() {
     let (env, obs) = scene();
     let grid = env.goal_points().to_vec();
-    let r = round(&env, &obs);
+    let ctx = context(&env, &obs);
+    let r = round(&ctx);
     let e = engine(true);
     for (k, stage) in [Stage::Init, Stage::Cons, Stage::Init, Stage::Cons].into_iter().enumerate() {
         let m = messages(k % 4, stage);
@@ -211,7 +217,8 @@ fn llm_local_constrained_answers_always_parse_to_a_goal_of_g() {
 fn llm_local_batched_stage_gives_the_answers_of_the_calls_one_by_one() {
     let (env, obs) = scene();
     let grid = env.goal_points().to_vec();
-    let r = round(&env, &obs);
+    let ctx = context(&env, &obs);
+    let r = round(&ctx);
     let e = engine(true);
     for stage in [Stage::Init, Stage::Cons] {
         let ms: Vec<Vec<ChatMessage>> = (0..4).map(|a| messages(a, stage)).collect();

@@ -45,7 +45,8 @@ impl EpisodeObserver for Check<'_> {
             state: &state,
         };
         let intents: Vec<usize> = d.iter().map(|d| d.intent).collect();
-        let second = self.second.as_mut().map_or_else(Vec::new, |s| s.roles(&ctx, &intents, 3));
+        let scores = RuleRoles::new(RulesReasoner::default()).scores(&ctx, &intents);
+        let second = self.second.as_mut().map_or_else(Vec::new, |s| s.roles(&ctx, &intents, &scores, 3));
         self.rounds.push((d.to_vec(), second));
     }
 }
@@ -147,7 +148,7 @@ fn with_source_random_the_roles_are_the_episode_seeds_uniform_draws() {
         state: &[],
     };
     for _ in 0..300 {
-        for r in draws.roles(&ctx, &[0; 10], 3) {
+        for r in draws.roles(&ctx, &[0; 10], &[0.0; 10], 3) {
             counts[set.iter().position(|&s| s == r).unwrap()] += 1;
         }
     }

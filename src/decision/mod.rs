@@ -1,9 +1,12 @@
 //! The vocabulary of a decision round, shared by the LLM layer, the policies, the episode logs
 //! and the fine-tuning export, so each names the same thing the same way and logs serialise
 //! these types directly: the [`Role`] an agent takes, the [`Stage`] of a call, the [`Verdict`]
-//! on its answer, the [`Source`] of the answer and the [`Fallback`] rule that set a goal.
+//! on its answer, the [`Source`] of the answer and the [`Fallback`] rule that set a goal; and
+//! the round itself, [`DecisionContext`], which the policies receive and the LLM layer's round
+//! borrows.
 //!
-//! Rank 4.5: above `env`, below `llm`, `policy`, `record` and `sft`; uses only serde.
+//! Rank 4.5: above `env`, below `reason`, `llm`, `policy`, `record` and `sft`; uses serde, and
+//! env's o_i, math and world for the round's context.
 
 mod role;
 mod stage;
@@ -12,6 +15,32 @@ pub use role::Role;
 pub use stage::Stage;
 
 use serde::{Deserialize, Serialize};
+
+use crate::env::Observation;
+use crate::math::Vec2;
+
+/// Everything a decision round may use. Policies must give agent `i` only `observations[i]` and
+/// the messages of `reach[i]` (its neighbours within `comm.hops`); only a centralised baseline may
+/// read `state`.
+#[derive(Clone, Copy, Debug)]
+pub struct DecisionContext<'a> {
+    /// Simulation step of this decision.
+    pub step: usize,
+    /// o_i for every agent.
+    pub observations: &'a [Observation],
+    /// For each agent, the agents whose messages reach it (excluding itself).
+    pub reach: &'a [Vec<usize>],
+    /// The candidate goals G.
+    pub goal_points: &'a [Vec2],
+    /// Largest formation size (C_max), for the prompts.
+    pub max_formation: usize,
+    /// Smallest formation size (C_min).
+    pub min_formation: usize,
+    /// Arena half width, in m.
+    pub half_width: f64,
+    /// The global state vector s (centralised baselines only).
+    pub state: &'a [f32],
+}
 
 /// How one answer read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::decision::{Role, Stage};
+use crate::decision::{DecisionContext, Role, Stage};
 use crate::env::Observation;
 use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
@@ -47,22 +47,10 @@ impl Default for TaskFacts {
 pub struct Round<'a> {
     /// Episode seed.
     pub seed: u64,
-    /// Simulation step of the decision.
-    pub step: usize,
-    /// o_i of every agent.
-    pub observations: &'a [Observation],
-    /// The candidate goals G.
-    pub grid: &'a [Vec2],
-    /// Arena half width, in m.
-    pub half_width: Real,
-    /// C_min.
-    pub min_formation: usize,
-    /// C_max.
-    pub max_formation: usize,
+    /// The decision round: its step, o_i of every agent, G, the arena, C_min / C_max and s.
+    pub ctx: &'a DecisionContext<'a>,
     /// Number of roles in play (1-4).
     pub roles: usize,
-    /// Global state s (CoNavGPT only).
-    pub state: &'a [f32],
     /// Task constants.
     pub facts: TaskFacts,
 }
@@ -125,12 +113,12 @@ fn num(x: Real) -> String {
 
 /// The values of [`super::prompt::STATIC_VARS`] for a round.
 fn static_vars(r: &Round<'_>) -> Vars {
-    let points: Vec<String> = r.grid.iter().map(|&p| format_point(p)).collect();
+    let points: Vec<String> = r.ctx.goal_points.iter().map(|&p| format_point(p)).collect();
     Vars::from([
-        ("num_agents", r.observations.len().to_string()),
-        ("arena_width", num(2.0 * r.half_width)),
-        ("min_formation", r.min_formation.to_string()),
-        ("max_formation", r.max_formation.to_string()),
+        ("num_agents", r.ctx.observations.len().to_string()),
+        ("arena_width", num(2.0 * r.ctx.half_width)),
+        ("min_formation", r.ctx.min_formation.to_string()),
+        ("max_formation", r.ctx.max_formation.to_string()),
         ("cover_radius", num(r.facts.cover_radius)),
         ("comm_radius", num(r.facts.comm_radius)),
         ("enemy_radius", num(r.facts.enemy_radius)),
@@ -140,7 +128,8 @@ fn static_vars(r: &Round<'_>) -> Vars {
 
 /// Adds o_i's values.
 fn agent_vars(vars: &mut Vars, r: &Round<'_>, o: &Observation) {
-    let goal = r.grid.get(o.goal).map_or_else(|| "no target yet".to_string(), |&p| format_point(p));
+    let goal =
+        r.ctx.goal_points.get(o.goal).map_or_else(|| "no target yet".to_string(), |&p| format_point(p));
     let pursuer = match o.pursuer {
         Some(e) => format!(
             "seen at {}, moving {}, {} m from you",
@@ -187,11 +176,12 @@ fn obstacles(rays: &[Real]) -> String {
 
 /// The pursuer from the global state (after the agents' and before the targets' entries).
 fn global_pursuer(r: &Round<'_>) -> Option<(Vec2, Vec2)> {
-    let k = 4 * r.observations.len();
-    let s = r.state.get(k..k + 4)?;
-    let p = vec2(s[0] as Real * r.half_width, s[1] as Real * r.half_width);
+    let k = 4 * r.ctx.observations.len();
+    let s = r.ctx.state.get(k..k + 4)?;
+    let p = vec2(s[0] as Real * r.ctx.half_width, s[1] as Real * r.ctx.half_width);
     // A parked pursuer (kind "none") sits outside the arena.
-    (p.x.abs() <= r.half_width && p.y.abs() <= r.half_width).then(|| (p, vec2(s[2] as Real, s[3] as Real)))
+    (p.x.abs() <= r.ctx.half_width && p.y.abs() <= r.ctx.half_width)
+        .then(|| (p, vec2(s[2] as Real, s[3] as Real)))
 }
 
 /// The chat messages of `ask`: the static part (system) then the per-call part (user).
@@ -209,7 +199,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
     match ask.stage {
         Stage::Central => central_vars(&mut vars, r),
         _ => {
-            let o = r.observations.get(ask.agent).ok_or_else(|| LlmError::Template {
+            let o = r.ctx.observations.get(ask.agent).ok_or_else(|| LlmError::Template {
                 template: template(ask.stage).into(),
                 message: format!("no observation of agent {}", ask.agent),
             })?;
@@ -222,7 +212,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
     }
     if let Some((goal, _)) = ask.intent {
         let text = goal
-            .and_then(|g| r.grid.get(g))
+            .and_then(|g| r.ctx.goal_points.get(g))
             .map_or_else(|| "none (your first answer was not usable)".to_string(), |&p| format_point(p));
         vars.insert("intent", text);
     }
@@ -233,7 +223,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
             .map(|n| {
                 let intent = n
                     .intent
-                    .and_then(|g| r.grid.get(g))
+                    .and_then(|g| r.ctx.goal_points.get(g))
                     .map_or_else(|| "unknown".to_string(), |&p| format_point(p));
                 format!(
                     "- UAV {} at {} moving {}, intends {intent}, role {}",
@@ -262,10 +252,15 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
     let mut messages = vec![ChatMessage { fixed: system.len(), ..ChatMessage::new("system", system) }];
     // Few-shot examples (llm.few_shot) go between the static part and the question, so the
     // system message stays a prefix shared by every request.
-    let step = if ask.stage == Stage::Central { 0 } else { r.step };
-    for e in
-        prompts.few_shot().pick(ask.stage, ask.agent, step, r.grid, FEW_SHOT_TOLERANCE, Role::set(r.roles))
-    {
+    let step = if ask.stage == Stage::Central { 0 } else { r.ctx.step };
+    for e in prompts.few_shot().pick(
+        ask.stage,
+        ask.agent,
+        step,
+        r.ctx.goal_points,
+        FEW_SHOT_TOLERANCE,
+        Role::set(r.roles),
+    ) {
         messages.push(ChatMessage::new("user", e.user.clone()));
         messages.push(ChatMessage::new("assistant", e.assistant.clone()));
     }
@@ -275,6 +270,7 @@ pub fn render_messages(prompts: &PromptSet, r: &Round<'_>, ask: &Ask) -> Result<
 
 fn central_vars(vars: &mut Vars, r: &Round<'_>) {
     let agents: Vec<String> = r
+        .ctx
         .observations
         .iter()
         .map(|o| {
@@ -285,13 +281,13 @@ fn central_vars(vars: &mut Vars, r: &Round<'_>) {
         || "none".to_string(),
         |(p, v)| format!("at {}, moving {}", format_point(p), format_point(v)),
     );
-    let targets: Vec<String> = r.observations.first().map_or_else(Vec::new, |o| {
+    let targets: Vec<String> = r.ctx.observations.first().map_or_else(Vec::new, |o| {
         o.targets
             .iter()
             .map(|t| format!("- {}: urgency {:.2}", format_point(t.position), t.urgency))
             .collect()
     });
-    let lines: Vec<String> = (0..r.observations.len()).map(|k| format!("UAV {k}: [x, y]")).collect();
+    let lines: Vec<String> = (0..r.ctx.observations.len()).map(|k| format!("UAV {k}: [x, y]")).collect();
     vars.insert("agents", agents.join("\n"));
     vars.insert("pursuer", pursuer);
     vars.insert("targets", if targets.is_empty() { "- none".into() } else { targets.join("\n") });
@@ -319,7 +315,7 @@ impl Shape {
             Stage::OneStage => Shape::Intent { roles: Vec::new() },
             Stage::Init | Stage::Ditto => Shape::Intent { roles: Role::set(r.roles).to_vec() },
             Stage::Cons => Shape::Recommend,
-            Stage::Central => Shape::Lines(r.observations.len()),
+            Stage::Central => Shape::Lines(r.ctx.observations.len()),
         }
     }
 

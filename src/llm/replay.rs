@@ -72,7 +72,7 @@ impl ReplayBook {
 impl Backend for ReplayBook {
     fn answer(&self, _: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
         asks.iter()
-            .map(|a| match self.get(round.seed, round.step, a.agent, Slot::of(a.stage)) {
+            .map(|a| match self.get(round.seed, round.ctx.step, a.agent, Slot::of(a.stage)) {
                 Some(t) => Answer::text(t.to_string(), Source::Replay),
                 None => Answer::failed(CallError::NotRecorded, Source::Replay),
             })

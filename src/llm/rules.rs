@@ -40,8 +40,8 @@ pub fn teacher_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String
 
 /// What the rules reasoner answers to `ask`: the same sentences an LLM is asked for.
 fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
-    let Some(o) = round.observations.get(ask.agent) else { return String::new() };
-    let (grid, hw) = (round.grid, round.half_width);
+    let Some(o) = round.ctx.observations.get(ask.agent) else { return String::new() };
+    let (grid, hw) = (round.ctx.goal_points, round.ctx.half_width);
     match ask.stage {
         Stage::Init => {
             let role = proposed_role(r, round, ask.agent);
@@ -58,7 +58,7 @@ fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
             let (goal, score) = ask.intent.unwrap_or((None, 0.0));
             let own = Intent { goal: goal.unwrap_or(o.goal), score, priority: "", text: String::new() };
             let role = ask.role.unwrap_or(Role::Executor);
-            r.consensus(&own, role, &ask.neighbours, grid, round.min_formation).1
+            r.consensus(&own, role, &ask.neighbours, grid, round.ctx.min_formation).1
         }
         Stage::Central => central_plan(r, round),
     }
@@ -70,8 +70,8 @@ fn rules_answer(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
 /// o_i); the agent nearest the seen pursuer among them may be the Decoy. With `comm.hops = 1`
 /// this is the role the `rules` role source gives.
 fn proposed_role(r: &RulesReasoner, round: &Round<'_>, agent: usize) -> Role {
-    let obs = round.observations;
-    let (grid, hw) = (round.grid, round.half_width);
+    let obs = round.ctx.observations;
+    let (grid, hw) = (round.ctx.goal_points, round.ctx.half_width);
     let o = &obs[agent];
     let score = |k: usize| r.intent(&obs[k], grid, hw).score;
     let hood: Vec<usize> = o.neighbours.iter().copied().filter(|&j| j < obs.len()).collect();
@@ -86,7 +86,7 @@ fn proposed_role(r: &RulesReasoner, round: &Round<'_>, agent: usize) -> Role {
 /// The rules CoNavGPT planner: active targets by urgency, each filled with the nearest agents up
 /// to `max(C_min, ceil(n / K))` (at most C_max); the rest join their nearest target.
 fn central_plan(r: &RulesReasoner, round: &Round<'_>) -> String {
-    let obs = round.observations;
+    let obs = round.ctx.observations;
     let n = obs.len();
     let targets: Vec<(usize, Vec2)> = obs.first().map_or_else(Vec::new, |o| {
         let mut t: Vec<_> = o.targets.iter().map(|t| (t.goal, t.position, t.urgency)).collect();
@@ -95,7 +95,7 @@ fn central_plan(r: &RulesReasoner, round: &Round<'_>) -> String {
     });
     let mut goal: Vec<Option<usize>> = vec![None; n];
     if !targets.is_empty() {
-        let cap = n.div_ceil(targets.len()).max(round.min_formation).min(round.max_formation.max(1));
+        let cap = n.div_ceil(targets.len()).max(round.ctx.min_formation).min(round.ctx.max_formation.max(1));
         let mut pairs: Vec<(Real, usize, usize)> = Vec::new();
         for (i, o) in obs.iter().enumerate() {
             for (t, (_, p)) in targets.iter().enumerate() {
@@ -120,8 +120,8 @@ fn central_plan(r: &RulesReasoner, round: &Round<'_>) -> String {
         .iter()
         .enumerate()
         .map(|(i, o)| {
-            let g = goal[i].unwrap_or_else(|| r.intent(o, round.grid, round.half_width).goal);
-            format!("UAV {i}: {}", format_point(round.grid[g]))
+            let g = goal[i].unwrap_or_else(|| r.intent(o, round.ctx.goal_points, round.ctx.half_width).goal);
+            format!("UAV {i}: {}", format_point(round.ctx.goal_points[g]))
         })
         .collect();
     lines.join("\n")

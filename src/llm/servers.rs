@@ -80,8 +80,8 @@ impl Backend for Servers {
             let shape = Shape::of(ask, round);
             let constraint = match cfg.constrained {
                 Constrained::Off => None,
-                Constrained::LlamaGrammar => Some(shape.gbnf(round.grid)),
-                Constrained::GuidedRegex => Some(shape.regex(round.grid)),
+                Constrained::LlamaGrammar => Some(shape.gbnf(round.ctx.goal_points)),
+                Constrained::GuidedRegex => Some(shape.regex(round.ctx.goal_points)),
             };
             let json =
                 serde_json::to_string(&client.body(&messages, constraint.as_deref())).unwrap_or_default();

@@ -21,7 +21,7 @@ use crate::reason::{RulesReasoner, format_point};
 /// The chain of thought of the rules reasoner for `ask`, ending in a newline ("" for the
 /// central planner's call, which has no per-agent view).
 pub(crate) fn reasoning(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
-    let Some(o) = round.observations.get(ask.agent) else { return String::new() };
+    let Some(o) = round.ctx.observations.get(ask.agent) else { return String::new() };
     let mut s = String::new();
     match ask.stage {
         Stage::Init | Stage::OneStage | Stage::Ditto => {
@@ -51,7 +51,7 @@ fn me(s: &mut String, round: &Round<'_>, o: &Observation) {
         o.agent,
         format_point(o.position),
         o.velocity.norm(),
-        round.grid.get(o.goal).map_or_else(|| "no point".to_string(), |&p| format_point(p))
+        round.ctx.goal_points.get(o.goal).map_or_else(|| "no point".to_string(), |&p| format_point(p))
     );
     if clear.is_finite() {
         let _ = writeln!(s, "; the nearest obstacle or wall my rays see is {clear:.1} m away.");
@@ -70,8 +70,13 @@ fn threat(s: &mut String, r: &RulesReasoner, round: &Round<'_>, o: &Observation)
                 format_point(e.position),
                 e.velocity.norm()
             );
-            let near: Vec<String> =
-                round.grid.iter().filter(|&&g| r.threat(o, g) > 0.0).map(|&g| format_point(g)).collect();
+            let near: Vec<String> = round
+                .ctx
+                .goal_points
+                .iter()
+                .filter(|&&g| r.threat(o, g) > 0.0)
+                .map(|&g| format_point(g))
+                .collect();
             if near.is_empty() {
                 s.push_str(" It threatens none of the grid points.\n");
             } else {
@@ -101,15 +106,16 @@ fn targets(s: &mut String, r: &RulesReasoner, o: &Observation) {
 }
 
 fn ranking(s: &mut String, r: &RulesReasoner, round: &Round<'_>, o: &Observation) {
-    let mut scored: Vec<(usize, Real)> =
-        (0..round.grid.len()).map(|g| (g, r.score(o, g, round.grid, round.half_width))).collect();
+    let mut scored: Vec<(usize, Real)> = (0..round.ctx.goal_points.len())
+        .map(|g| (g, r.score(o, g, round.ctx.goal_points, round.ctx.half_width)))
+        .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let shown: Vec<String> =
-        scored.iter().map(|&(g, v)| format!("{} {v:.2}", format_point(round.grid[g]))).collect();
+        scored.iter().map(|&(g, v)| format!("{} {v:.2}", format_point(round.ctx.goal_points[g]))).collect();
     let _ = writeln!(
         s,
         "Scores (urgency, less distance and threat; I keep my current point {} unless another is clearly better): {}.",
-        round.grid.get(o.goal).map_or_else(|| "none".to_string(), |&p| format_point(p)),
+        round.ctx.goal_points.get(o.goal).map_or_else(|| "none".to_string(), |&p| format_point(p)),
         shown.join("; ")
     );
 }
@@ -119,7 +125,7 @@ fn teammates(s: &mut String, o: &Observation, round: &Round<'_>) {
     let near: Vec<String> = o
         .neighbours
         .iter()
-        .filter_map(|&j| round.observations.get(j))
+        .filter_map(|&j| round.ctx.observations.get(j))
         .map(|m| format!("UAV {} at {:.1} m", m.agent, (m.position - o.position).norm()))
         .collect();
     let _ = writeln!(
@@ -127,12 +133,12 @@ fn teammates(s: &mut String, o: &Observation, round: &Round<'_>) {
         "Teammates: {n} within reach{}{}; a formation needs at least {} UAVs to cover a target.",
         if near.is_empty() { "" } else { ": " },
         near.join(", "),
-        round.min_formation
+        round.ctx.min_formation
     );
 }
 
 fn heard(s: &mut String, round: &Round<'_>, ask: &Ask) {
-    let own = ask.intent.and_then(|(g, _)| g).and_then(|g| round.grid.get(g));
+    let own = ask.intent.and_then(|(g, _)| g).and_then(|g| round.ctx.goal_points.get(g));
     let _ = write!(
         s,
         "My role: {}. My first choice: {}.",
@@ -147,7 +153,7 @@ fn heard(s: &mut String, round: &Round<'_>, ask: &Ask) {
     for n in &ask.neighbours {
         let point = n
             .intent
-            .and_then(|g| round.grid.get(g))
+            .and_then(|g| round.ctx.goal_points.get(g))
             .map_or_else(|| "nothing".to_string(), |&p| format_point(p));
         let _ = write!(s, " UAV {} ({}) proposes {point}, score {:.2};", n.agent, n.role.name(), n.score);
     }
@@ -155,7 +161,7 @@ fn heard(s: &mut String, round: &Round<'_>, ask: &Ask) {
 }
 
 fn clusters(s: &mut String, round: &Round<'_>, ask: &Ask) {
-    let goals = round.grid.len();
+    let goals = round.ctx.goal_points.len();
     let mut count = vec![0usize; goals];
     let own = ask.intent.and_then(|(g, _)| g);
     for g in own.into_iter().chain(ask.neighbours.iter().filter_map(|n| n.intent)).filter(|&g| g < goals) {
@@ -164,11 +170,11 @@ fn clusters(s: &mut String, round: &Round<'_>, ask: &Ask) {
     let mut named: Vec<(usize, usize)> = count.iter().copied().enumerate().filter(|&(_, c)| c > 0).collect();
     named.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
     let list: Vec<String> =
-        named.iter().map(|&(g, c)| format!("{} {c}", format_point(round.grid[g]))).collect();
+        named.iter().map(|&(g, c)| format!("{} {c}", format_point(round.ctx.goal_points[g]))).collect();
     let _ = writeln!(
         s,
         "Clusters (UAVs per point, me included): {}; a point needs at least {} to hold a formation.",
         if list.is_empty() { "none".to_string() } else { list.join(", ") },
-        round.min_formation
+        round.ctx.min_formation
     );
 }

@@ -20,7 +20,7 @@ use crate::llm::{
     Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, Reading, Round, TaskFacts, read_assignments,
     read_intent, read_recommendation, read_role, teacher_answer,
 };
-use crate::math::Vec2;
+use crate::math::{Real, Vec2};
 use crate::reason::NeighbourView;
 use crate::world::GoalId;
 
@@ -69,19 +69,10 @@ impl LlmPolicy {
         self
     }
 
-    fn round<'a>(&self, ctx: &DecisionContext<'a>) -> Round<'a> {
-        Round {
-            seed: self.seed,
-            step: ctx.step,
-            observations: ctx.observations,
-            grid: ctx.goal_points,
-            half_width: ctx.half_width,
-            min_formation: ctx.min_formation,
-            max_formation: ctx.max_formation,
-            roles: self.roles,
-            state: ctx.state,
-            facts: self.facts,
-        }
+    /// The round the backends see: `ctx` itself, borrowed, with the episode seed, the roles in
+    /// play and the task's constants.
+    fn round<'a>(&self, ctx: &'a DecisionContext<'a>) -> Round<'a> {
+        Round { seed: self.seed, ctx, roles: self.roles, facts: self.facts }
     }
 
     /// Asks, counts tokens, and keeps a trace of every call.
@@ -133,7 +124,7 @@ impl LlmPolicy {
             return;
         }
         let text = teacher_answer(self.service.reasoner(), round, ask);
-        let teacher = Reading::of(reader(&text), round.grid, self.tolerance()).goal();
+        let teacher = Reading::of(reader(&text), round.ctx.goal_points, self.tolerance()).goal();
         self.stats.compare(ask.stage, goal.is_some() && goal == teacher);
     }
 
@@ -144,15 +135,16 @@ impl LlmPolicy {
         &mut self,
         ctx: &DecisionContext<'_>,
         intents: &[GoalId],
+        scores: &[Real],
         proposals: &[Option<Role>],
     ) -> Vec<Role> {
         if self.source != RoleSource::Llm {
-            return self.selector.roles(ctx, intents, self.roles);
+            return self.selector.roles(ctx, intents, scores, self.roles);
         }
         if proposals.iter().all(Option::is_some) {
             return proposals.iter().map(|r| r.unwrap_or(Role::Executor)).collect();
         }
-        let rules = self.rules_roles.roles(ctx, intents, self.roles);
+        let rules = self.rules_roles.roles(ctx, intents, scores, self.roles);
         proposals
             .iter()
             .zip(rules)
@@ -195,8 +187,9 @@ impl LlmPolicy {
         let set = Role::set(self.roles);
         let proposals: Vec<Option<Role>> =
             first.iter().map(|a| a.text.as_deref().and_then(|t| read_role(t, set))).collect();
-        let roles = self.roles_of(ctx, &intents, &proposals);
+        // The rules score of every intent, once: the role rule ranks by it and z_i carries it.
         let scores = self.rules_roles.scores(ctx, &intents);
+        let roles = self.roles_of(ctx, &intents, &scores, &proposals);
         let hoods: Vec<Vec<NeighbourView>> = (0..n)
             .map(|i| {
                 ctx.reach[i]
@@ -258,9 +251,11 @@ impl LlmPolicy {
         let (grid, tol) = (ctx.goal_points, self.tolerance());
         let roles: Vec<Option<Role>> = if stage == Stage::OneStage {
             let reasoner = self.service.reasoner();
-            let proxy: Vec<GoalId> =
-                ctx.observations.iter().map(|o| reasoner.intent(o, grid, ctx.half_width).goal).collect();
-            self.selector.roles(ctx, &proxy, self.roles).into_iter().map(Some).collect()
+            let proxy: Vec<_> =
+                ctx.observations.iter().map(|o| reasoner.intent(o, grid, ctx.half_width)).collect();
+            let goals: Vec<GoalId> = proxy.iter().map(|t| t.goal).collect();
+            let scores: Vec<Real> = proxy.iter().map(|t| t.score).collect();
+            self.selector.roles(ctx, &goals, &scores, self.roles).into_iter().map(Some).collect()
         } else {
             vec![None; n]
         };

@@ -44,36 +44,14 @@ pub use rmix_roles::RmixRoles;
 pub use roles::{RandomRoles, RoleSelector, RuleRoles, role_fallback};
 pub use rules::RulesPolicy;
 
+/// The round's context lives in `decision` (the LLM layer's round borrows it).
+pub use crate::decision::DecisionContext;
+
 use serde::Serialize;
 
 use crate::decision::{Fallback, Role};
-use crate::env::Observation;
 use crate::llm::{CallTrace, LlmConfig, LlmStats};
-use crate::math::Vec2;
 use crate::world::GoalId;
-
-/// Everything a decision round may use. Policies must give agent `i` only `observations[i]` and
-/// the messages of `reach[i]` (its neighbours within `comm.hops`); only a centralised baseline may
-/// read `state`.
-#[derive(Clone, Copy, Debug)]
-pub struct DecisionContext<'a> {
-    /// Simulation step of this decision.
-    pub step: usize,
-    /// o_i for every agent.
-    pub observations: &'a [Observation],
-    /// For each agent, the agents whose messages reach it (excluding itself).
-    pub reach: &'a [Vec<usize>],
-    /// The candidate goals G.
-    pub goal_points: &'a [Vec2],
-    /// Largest formation size (C_max), for the prompts.
-    pub max_formation: usize,
-    /// Smallest formation size (C_min).
-    pub min_formation: usize,
-    /// Arena half width, in m.
-    pub half_width: f64,
-    /// The global state vector s (centralised baselines only).
-    pub state: &'a [f32],
-}
 
 /// One agent's decision.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -3,6 +3,7 @@
 //! probability epsilon, from the policy's seeded stream).
 
 use crate::decision::Role;
+use crate::math::Real;
 use crate::rng::Rng;
 use crate::world::GoalId;
 
@@ -58,11 +59,17 @@ impl RmixRoles {
 }
 
 impl RoleSelector for RmixRoles {
-    fn roles(&mut self, ctx: &DecisionContext<'_>, intents: &[GoalId], roles: usize) -> Vec<Role> {
+    fn roles(
+        &mut self,
+        ctx: &DecisionContext<'_>,
+        intents: &[GoalId],
+        scores: &[Real],
+        roles: usize,
+    ) -> Vec<Role> {
         let set = Role::set(roles);
         // The factory refuses networks that do not fit the run; this guards direct use.
         if set.len() == 1 || !self.fits(ctx, roles) {
-            return self.fallback.roles(ctx, intents, roles);
+            return self.fallback.roles(ctx, intents, scores, roles);
         }
         let spec = *self.net.spec();
         self.features.clear();
@@ -71,7 +78,7 @@ impl RoleSelector for RmixRoles {
             spec.encode(o, &self.scale, g, &heard, &mut self.features);
         }
         let Ok(q) = self.net.q_values(&self.features, intents.len()) else {
-            return self.fallback.roles(ctx, intents, roles);
+            return self.fallback.roles(ctx, intents, scores, roles);
         };
         q.iter()
             .map(|row| {

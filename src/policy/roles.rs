@@ -20,9 +20,16 @@ use super::DecisionContext;
 
 /// Chooses every agent's role from its observation and initial intent.
 pub trait RoleSelector: Send {
-    /// k_i for every agent, given the initial intents g'_i, within the first `roles` roles of
-    /// [`Role::set`].
-    fn roles(&mut self, ctx: &DecisionContext<'_>, intents: &[GoalId], roles: usize) -> Vec<Role>;
+    /// k_i for every agent, given the initial intents g'_i and the rules score of each
+    /// ([`RuleRoles::scores`], computed once per round by the caller), within the first `roles`
+    /// roles of [`Role::set`].
+    fn roles(
+        &mut self,
+        ctx: &DecisionContext<'_>,
+        intents: &[GoalId],
+        scores: &[Real],
+        roles: usize,
+    ) -> Vec<Role>;
 
     /// Called at the start of every episode with its seed (a seeded selector restarts its stream).
     fn reset(&mut self, _seed: u64) {}
@@ -54,7 +61,7 @@ impl Default for RandomRoles {
 }
 
 impl RoleSelector for RandomRoles {
-    fn roles(&mut self, ctx: &DecisionContext<'_>, _intents: &[GoalId], roles: usize) -> Vec<Role> {
+    fn roles(&mut self, ctx: &DecisionContext<'_>, _: &[GoalId], _: &[Real], roles: usize) -> Vec<Role> {
         let set = Role::set(roles);
         (0..ctx.observations.len()).map(|_| set[self.rng.random_range(0..set.len())]).collect()
     }
@@ -87,9 +94,8 @@ impl RuleRoles {
 }
 
 impl RoleSelector for RuleRoles {
-    fn roles(&mut self, ctx: &DecisionContext<'_>, intents: &[GoalId], roles: usize) -> Vec<Role> {
-        let scores = self.scores(ctx, intents);
-        rank_roles(&self.reasoner, ctx, &scores, roles)
+    fn roles(&mut self, ctx: &DecisionContext<'_>, _: &[GoalId], scores: &[Real], roles: usize) -> Vec<Role> {
+        rank_roles(&self.reasoner, ctx, scores, roles)
     }
 }
 

@@ -19,8 +19,10 @@ use super::sample::Sampling;
 /// agent, so an answer does not depend on which other calls ran or in what order.
 fn call_rng(cfg: &LlmConfig, round: &Round<'_>, ask: &Ask) -> Rng {
     let seed = round.seed ^ (cfg.seed.max(0) as u64).rotate_left(32);
-    let index =
-        (1u64 << 63) | ((round.step as u64) << 24) | ((ask.stage.index() as u64) << 16) | ask.agent as u64;
+    let index = (1u64 << 63)
+        | ((round.ctx.step as u64) << 24)
+        | ((ask.stage.index() as u64) << 16)
+        | ask.agent as u64;
     substream(seed, Stream::Policy, index)
 }
 
@@ -71,7 +73,8 @@ pub fn answer_local(
     for (k, ask) in asks.iter().enumerate() {
         match render_messages(prompts, round, ask) {
             Ok(m) => {
-                let grammar = cfg.local.constrain.then(|| Grammar::new(&Shape::of(ask, round), round.grid));
+                let grammar =
+                    cfg.local.constrain.then(|| Grammar::new(&Shape::of(ask, round), round.ctx.goal_points));
                 todo.push((k, m, grammar));
             }
             Err(e) => {
