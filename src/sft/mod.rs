@@ -11,9 +11,6 @@ mod config;
 mod dataset;
 mod samples;
 
-pub use check::{
-    CheckResult, TokenSource, anomalous_chars, approx_tokens, check, count_tokens, is_anomalous,
-};
-pub use config::{CheckWeights, SftConfig};
-pub use dataset::{Dataset, ExportSummary, FailedTerms, ShareGptRecord, StageCount, Turn, dataset_info};
-pub use samples::{LogSamples, Sample, SampleMeta, samples_of};
+pub use config::SftConfig;
+pub use dataset::{Dataset, dataset_info};
+pub use samples::samples_of;

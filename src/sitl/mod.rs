@@ -15,7 +15,7 @@ pub mod frame;
 pub mod link;
 pub mod swarm;
 
-pub use config::{OriginMode, SitlConfig};
+pub use config::SitlConfig;
 pub use swarm::{Swarm, VehicleStats};
 
 /// What can stop a SITL run; every message names the vehicle (UAV index and endpoint).
@@ -71,7 +71,4 @@ pub enum SitlError {
         /// The time allowed.
         seconds: f64,
     },
-    /// Every vehicle was lost before the episode ended.
-    #[error("every vehicle was lost (see the link statistics)")]
-    AllLost,
 }

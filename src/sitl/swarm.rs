@@ -278,11 +278,6 @@ impl Swarm {
         self.vehicles.len()
     }
 
-    /// Whether the swarm has no vehicles.
-    pub fn is_empty(&self) -> bool {
-        self.vehicles.is_empty()
-    }
-
     /// Whether vehicle `i` still flies in the swarm.
     pub fn flying(&self, i: usize) -> bool {
         self.vehicles.get(i).is_some_and(|v| v.lost.is_none())
