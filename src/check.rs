@@ -82,6 +82,34 @@ pub fn float_in(key: &str, v: f64, lo: f64, hi: f64, open_hi: bool) -> Check {
     require(ok, key, v, format!("in [{lo}, {hi}{}", if open_hi { ")" } else { "]" }))
 }
 
+/// Declares a config section: the struct with each field's doc comment, type and default side
+/// by side (`field: Type = default,`), and its `Default` impl built from those defaults, so a
+/// default is written once in the code (configs/default.toml spells it out for readers, and a test
+/// keeps the two equal; its `# Range:` lines are checked against each section's `check()`).
+macro_rules! config_section {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $(
+                $(#[$fmeta:meta])*
+                $fvis:vis $field:ident : $ty:ty = $default:expr
+            ),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        $vis struct $name {
+            $( $(#[$fmeta])* $fvis $field : $ty, )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                Self { $( $field: $default, )* }
+            }
+        }
+    };
+}
+pub(crate) use config_section;
+
 /// Collapses a message into one line: its non-empty lines, trimmed, joined by "; " (an error
 /// chain or a parser's report may hold several lines; the CLI prints one `rally: ...` line).
 pub fn one_line(msg: &str) -> String {

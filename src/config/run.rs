@@ -1,7 +1,7 @@
 //! The `[eval]` section (how many episodes, on how many threads) and the `[collect]` section
 //! (what `rally collect-gpt`'s teacher calls cost).
 
-use crate::check::{Check, int_in, non_negative};
+use crate::check::{Check, config_section, int_in, non_negative};
 use serde::{Deserialize, Serialize};
 
 /// Most episodes of one run (`eval.episodes`, `--episodes`).
@@ -9,40 +9,32 @@ pub const MAX_EPISODES: u64 = 1_000_000;
 /// Most worker threads (`eval.jobs`, `--jobs`).
 pub const MAX_JOBS: u64 = 1024;
 
-/// The `[eval]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct EvalConfig {
-    /// Episodes per evaluation; episode k runs with seed `seed + k`. Default 30.
-    pub episodes: usize,
-    /// Worker threads; 0 = one per core. Default 0.
-    pub jobs: usize,
-}
-
-impl Default for EvalConfig {
-    fn default() -> Self {
-        Self { episodes: 30, jobs: 0 }
+config_section! {
+    /// The `[eval]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct EvalConfig {
+        /// Episodes per evaluation; episode k runs with seed `seed + k`.
+        pub episodes: usize = 30,
+        /// Worker threads; 0 = one per core.
+        pub jobs: usize = 0,
     }
 }
 
-/// The `[collect]` section: prices of the teacher model, for the spend `rally collect-gpt` shows.
-/// Only calls that went to the network count (cache hits are free). Episodes and threads are
-/// `[eval]`'s.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CollectConfig {
-    /// Price of prompt tokens, in USD per million. Default 2.5 (GPT-4o's list price).
-    pub price_prompt_per_mtok: f64,
-    /// Price of completion tokens, in USD per million. Default 10 (GPT-4o's list price).
-    pub price_completion_per_mtok: f64,
-    /// Stop the collection (exit 2, resumable) after this many calls in a row got no answer; 0 =
-    /// never. Default 16 (one decision round of 8 agents).
-    pub max_consecutive_failures: usize,
-}
-
-impl Default for CollectConfig {
-    fn default() -> Self {
-        Self { price_prompt_per_mtok: 2.5, price_completion_per_mtok: 10.0, max_consecutive_failures: 16 }
+config_section! {
+    /// The `[collect]` section: prices of the teacher model, for the spend `rally collect-gpt` shows.
+    /// Only calls that went to the network count (cache hits are free). Episodes and threads are
+    /// `[eval]`'s.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct CollectConfig {
+        /// Price of prompt tokens, in USD per million. Default (GPT-4o's list price).
+        pub price_prompt_per_mtok: f64 = 2.5,
+        /// Price of completion tokens, in USD per million. Default (GPT-4o's list price).
+        pub price_completion_per_mtok: f64 = 10.0,
+        /// Stop the collection (exit 2, resumable) after this many calls in a row got no answer; 0 =
+        /// never. Default (one decision round of 8 agents).
+        pub max_consecutive_failures: usize = 16,
     }
 }
 

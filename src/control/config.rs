@@ -2,62 +2,45 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, int_in, non_negative, positive};
+use crate::check::{Check, config_section, int_in, non_negative, positive};
 use crate::math::Real;
 
-/// The `[control]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ControlConfig {
-    /// Radius of the regular polygon the first ring of a formation sits on, in m. Default 0.8.
-    pub formation_radius: Real,
-    /// Smallest centre distance between neighbouring slots, in m: a ring grows beyond
-    /// `formation_radius` when its polygon would be tighter (6-8 members at 0.8 m). Default 1.0:
-    /// an 0.8 m free gap between 0.1 m discs, clear of the 0.5 m where the collision penalty K
-    /// starts and of the safety filter's margin, with 0.3 m left for tracking error.
-    pub min_slot_spacing: Real,
-    /// Extra radius of each further ring when a group larger than `max_group` splits, in m. Default 0.8.
-    pub ring_spacing: Real,
-    /// Largest formation (the paper's C_max); larger groups split into rings. Default 8. (C_min,
-    /// the smallest group that counts as a formation, is `targets.min_members`.)
-    pub max_group: usize,
-    /// PD position gain towards the slot, in 1/s^2. Default 2.0.
-    pub kp: Real,
-    /// PD velocity gain, in 1/s (on top of the model's own damping). Default 0.5.
-    pub kd: Real,
-    /// The pursuer repels agents closer than this, in m. Default 2.0.
-    pub pursuer_radius: Real,
-    /// Flee acceleration from the pursuer, in m/s^2. Inside `pursuer_radius` the command blends
-    /// from slot tracking (weight 1 - w) to fleeing (weight w), w rising linearly from 0 at the
-    /// radius to 1 at contact. Default 3.0.
-    pub pursuer_gain: Real,
-    /// Obstacles and walls repel agents whose free distance is below this, in m (0 disables). Default 1.0.
-    pub obstacle_range: Real,
-    /// Obstacle repulsion at contact, falling linearly to 0 at `obstacle_range`, in m/s^2; an
-    /// obstacle ahead adds the same amount sideways so agents slide around it. Default 4.0.
-    pub obstacle_gain: Real,
-    /// Neighbours repel each other when their free gap is below this, in m (0 disables). Default 0.6.
-    pub separation_range: Real,
-    /// Separation push at contact, falling linearly to 0 at `separation_range`, in m/s^2. Default 3.0.
-    pub separation_gain: Real,
-}
-
-impl Default for ControlConfig {
-    fn default() -> Self {
-        Self {
-            formation_radius: 0.8,
-            min_slot_spacing: 1.0,
-            ring_spacing: 0.8,
-            max_group: 8,
-            kp: 2.0,
-            kd: 0.5,
-            pursuer_radius: 2.0,
-            pursuer_gain: 3.0,
-            obstacle_range: 1.0,
-            obstacle_gain: 4.0,
-            separation_range: 0.6,
-            separation_gain: 3.0,
-        }
+config_section! {
+    /// The `[control]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct ControlConfig {
+        /// Radius of the regular polygon the first ring of a formation sits on, in m.
+        pub formation_radius: Real = 0.8,
+        /// Smallest centre distance between neighbouring slots, in m: a ring grows beyond
+        /// `formation_radius` when its polygon would be tighter (6-8 members at 0.8 m). The default:
+        /// an 0.8 m free gap between 0.1 m discs, clear of the 0.5 m where the collision penalty K
+        /// starts and of the safety filter's margin, with 0.3 m left for tracking error.
+        pub min_slot_spacing: Real = 1.0,
+        /// Extra radius of each further ring when a group larger than `max_group` splits, in m.
+        pub ring_spacing: Real = 0.8,
+        /// Largest formation (the paper's C_max); larger groups split into rings. (C_min,
+        /// the smallest group that counts as a formation, is `targets.min_members`.)
+        pub max_group: usize = 8,
+        /// PD position gain towards the slot, in 1/s^2.
+        pub kp: Real = 2.0,
+        /// PD velocity gain, in 1/s (on top of the model's own damping).
+        pub kd: Real = 0.5,
+        /// The pursuer repels agents closer than this, in m.
+        pub pursuer_radius: Real = 2.0,
+        /// Flee acceleration from the pursuer, in m/s^2. Inside `pursuer_radius` the command blends
+        /// from slot tracking (weight 1 - w) to fleeing (weight w), w rising linearly from 0 at the
+        /// radius to 1 at contact.
+        pub pursuer_gain: Real = 3.0,
+        /// Obstacles and walls repel agents whose free distance is below this, in m (0 disables).
+        pub obstacle_range: Real = 1.0,
+        /// Obstacle repulsion at contact, falling linearly to 0 at `obstacle_range`, in m/s^2; an
+        /// obstacle ahead adds the same amount sideways so agents slide around it.
+        pub obstacle_gain: Real = 4.0,
+        /// Neighbours repel each other when their free gap is below this, in m (0 disables).
+        pub separation_range: Real = 0.6,
+        /// Separation push at contact, falling linearly to 0 at `separation_range`, in m/s^2.
+        pub separation_gain: Real = 3.0,
     }
 }
 

@@ -18,7 +18,7 @@ use crate::world::World;
 
 use super::qp::Qp;
 use super::qp2d::project_2d;
-use crate::check::{Check, int_in, non_negative};
+use crate::check::{Check, config_section, int_in, non_negative};
 
 /// Which solver the safety filter's QP uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -31,47 +31,32 @@ pub enum QpSolver {
     Clarabel,
 }
 
-/// The `[safety]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SafetyConfig {
-    /// Whether the filter runs (false = nominal commands go straight to the dynamics). Default true.
-    pub enabled: bool,
-    /// Constraints are added for bodies whose free gap is below this, in m. Default 2.0.
-    pub range: Real,
-    /// Extra clearance the barriers keep beyond touching, in m. Default 0.5: the alert distance
-    /// where the collision penalty K starts (CIHRL Eq. 22), so a filtered agent pays none.
-    pub margin: Real,
-    /// Barrier gain k0 on h, in 1/s^2 (k0 = lambda^2 puts both poles at -lambda). Default 4.0.
-    pub k0: Real,
-    /// Barrier gain k1 on h', in 1/s (k1 = 2 lambda). Default 4.0.
-    pub k1: Real,
-    /// Whether the seen pursuer is a barrier too (best effort: its acceleration is unknown). Default true.
-    pub avoid_pursuer: bool,
-    /// Braking gain of the fallback u = -k v, in 1/s. Default 3.0.
-    pub brake_gain: Real,
-    /// Most barrier rows per agent (the closest are kept). Default 24.
-    pub max_rows: usize,
-    /// |u - u_nom| above this counts as an intervention, in m/s^2. Default 1e-6.
-    pub intervention_eps: Real,
-    /// The QP solver: `exact` (default) or `clarabel`; both give the same minimiser to ~1e-6.
-    pub solver: QpSolver,
-}
-
-impl Default for SafetyConfig {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            range: 2.0,
-            margin: 0.5,
-            k0: 4.0,
-            k1: 4.0,
-            avoid_pursuer: true,
-            brake_gain: 3.0,
-            max_rows: 24,
-            intervention_eps: 1e-6,
-            solver: QpSolver::Exact,
-        }
+config_section! {
+    /// The `[safety]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct SafetyConfig {
+        /// Whether the filter runs (false = nominal commands go straight to the dynamics).
+        pub enabled: bool = true,
+        /// Constraints are added for bodies whose free gap is below this, in m.
+        pub range: Real = 2.0,
+        /// Extra clearance the barriers keep beyond touching, in m. The default: the alert distance
+        /// where the collision penalty K starts (CIHRL Eq. 22), so a filtered agent pays none.
+        pub margin: Real = 0.5,
+        /// Barrier gain k0 on h, in 1/s^2 (k0 = lambda^2 puts both poles at -lambda).
+        pub k0: Real = 4.0,
+        /// Barrier gain k1 on h', in 1/s (k1 = 2 lambda).
+        pub k1: Real = 4.0,
+        /// Whether the seen pursuer is a barrier too (best effort: its acceleration is unknown).
+        pub avoid_pursuer: bool = true,
+        /// Braking gain of the fallback u = -k v, in 1/s.
+        pub brake_gain: Real = 3.0,
+        /// Most barrier rows per agent (the closest are kept).
+        pub max_rows: usize = 24,
+        /// |u - u_nom| above this counts as an intervention, in m/s^2.
+        pub intervention_eps: Real = 1e-6,
+        /// The QP solver: `exact` (default) or `clarabel`; both give the same minimiser to ~1e-6.
+        pub solver: QpSolver = QpSolver::Exact,
     }
 }
 

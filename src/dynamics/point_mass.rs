@@ -3,21 +3,18 @@
 //! The position update itself is done by rapier (so contacts are resolved there); this type
 //! produces the velocity the body moves with during the step.
 
+use crate::check::config_section;
 use serde::{Deserialize, Serialize};
 
 use crate::math::{Real, Vec2, clamp_norm};
 
-/// Parameters of the point-mass model.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PointMassConfig {
-    /// Velocity damping per step, in [0, 1); MPE uses 0.25.
-    pub damping: Real,
-}
-
-impl Default for PointMassConfig {
-    fn default() -> Self {
-        Self { damping: 0.25 }
+config_section! {
+    /// Parameters of the point-mass model.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PointMassConfig {
+        /// Velocity damping per step, in [0, 1); MPE uses 0.25.
+        pub damping: Real = 0.25,
     }
 }
 

@@ -4,125 +4,87 @@
 use serde::{Deserialize, Serialize};
 
 use super::mixer::Airmode;
-use crate::check::{Check, require};
+use crate::check::{Check, config_section, require};
 use crate::math::Real;
 
-/// PX4 parameters of the cascade. Field names are PX4's in lower case; `_deg` marks a PX4
-/// parameter given in degrees (PX4 stores these in deg too). Defaults are PX4's (v1.12-v1.14).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Px4Config {
-    /// Altitude held during the episode, in m (the offboard z setpoint; not a PX4 parameter). Default 2.
-    pub altitude: Real,
-    /// Feed the cascade the acceleration the point-mass model would realise from the same
-    /// command (MPE damping and speed limit included), so both low layers answer the mid
-    /// layer alike; `false` sends the raw command (norm clamped to the UAV's acceleration
-    /// limit). Not a PX4 parameter. Default true.
-    pub mpe_reference: bool,
-    /// `MPC_TILTMAX_AIR`: maximum tilt of the thrust setpoint, in deg. Default 45.
-    pub mpc_tiltmax_air_deg: Real,
-    /// `MPC_THR_HOVER`: collective thrust that hovers, normalised in (0, 1). Default 0.5.
-    pub mpc_thr_hover: Real,
-    /// `MPC_THR_MIN`: minimum collective thrust in flight, normalised. Default 0.12.
-    pub mpc_thr_min: Real,
-    /// `MPC_THR_MAX`: maximum collective thrust, normalised. Default 1.
-    pub mpc_thr_max: Real,
-    /// `MPC_THR_XY_MARG`: thrust kept for horizontal control when vertical thrust saturates,
-    /// normalised. Default 0.3.
-    pub mpc_thr_xy_marg: Real,
-    /// `MPC_Z_P`: altitude P gain, (m/s) per m. Default 1.
-    pub mpc_z_p: Real,
-    /// `MPC_Z_VEL_P_ACC` (before PX4 v1.12 `MPC_Z_VEL_P`, then in thrust units): vertical velocity
-    /// P gain, (m/s^2) per (m/s). Default 4.
-    pub mpc_z_vel_p_acc: Real,
-    /// `MPC_Z_VEL_I_ACC` (formerly `MPC_Z_VEL_I`): vertical velocity I gain, (m/s^2) per m. Default 2.
-    pub mpc_z_vel_i_acc: Real,
-    /// `MPC_Z_VEL_D_ACC` (formerly `MPC_Z_VEL_D`): vertical velocity D gain, (m/s^2) per (m/s^2). Default 0.
-    pub mpc_z_vel_d_acc: Real,
-    /// `MPC_Z_VEL_MAX_UP`: maximum climb rate, in m/s. Default 3.
-    pub mpc_z_vel_max_up: Real,
-    /// `MPC_Z_VEL_MAX_DN`: maximum descent rate, in m/s. Default 1.
-    pub mpc_z_vel_max_dn: Real,
-    /// `MC_ROLL_P`: roll attitude P gain, (rad/s) per rad. Default 6.5 (PX4 v1.14 and before;
-    /// v1.15 lowered it to 4).
-    pub mc_roll_p: Real,
-    /// `MC_PITCH_P`: pitch attitude P gain, (rad/s) per rad. Default 6.5.
-    pub mc_pitch_p: Real,
-    /// `MC_YAW_P`: yaw attitude P gain, (rad/s) per rad. Default 2.8.
-    pub mc_yaw_p: Real,
-    /// `MC_YAW_WEIGHT`: yaw priority against roll and pitch in the attitude error, in [0, 1]. Default 0.4.
-    pub mc_yaw_weight: Real,
-    /// `MC_ROLLRATE_MAX`: roll rate limit, in deg/s. Default 220.
-    pub mc_rollrate_max_deg: Real,
-    /// `MC_PITCHRATE_MAX`: pitch rate limit, in deg/s. Default 220.
-    pub mc_pitchrate_max_deg: Real,
-    /// `MC_YAWRATE_MAX`: yaw rate limit, in deg/s. Default 200.
-    pub mc_yawrate_max_deg: Real,
-    /// `MC_ROLLRATE_P`: roll rate P gain, normalised torque per (rad/s). Default 0.15.
-    pub mc_rollrate_p: Real,
-    /// `MC_ROLLRATE_I`: roll rate I gain, normalised torque per rad. Default 0.2.
-    pub mc_rollrate_i: Real,
-    /// `MC_ROLLRATE_D`: roll rate D gain, normalised torque per (rad/s^2). Default 0.003.
-    pub mc_rollrate_d: Real,
-    /// `MC_RR_INT_LIM`: roll rate integrator limit, normalised torque. Default 0.3.
-    pub mc_rr_int_lim: Real,
-    /// `MC_PITCHRATE_P`: pitch rate P gain, normalised torque per (rad/s). Default 0.15.
-    pub mc_pitchrate_p: Real,
-    /// `MC_PITCHRATE_I`: pitch rate I gain, normalised torque per rad. Default 0.2.
-    pub mc_pitchrate_i: Real,
-    /// `MC_PITCHRATE_D`: pitch rate D gain, normalised torque per (rad/s^2). Default 0.003.
-    pub mc_pitchrate_d: Real,
-    /// `MC_PR_INT_LIM`: pitch rate integrator limit, normalised torque. Default 0.3.
-    pub mc_pr_int_lim: Real,
-    /// `MC_YAWRATE_P`: yaw rate P gain, normalised torque per (rad/s). Default 0.2.
-    pub mc_yawrate_p: Real,
-    /// `MC_YAWRATE_I`: yaw rate I gain, normalised torque per rad. Default 0.1.
-    pub mc_yawrate_i: Real,
-    /// `MC_YAWRATE_D`: yaw rate D gain, normalised torque per (rad/s^2). Default 0.
-    pub mc_yawrate_d: Real,
-    /// `MC_YR_INT_LIM`: yaw rate integrator limit, normalised torque. Default 0.3.
-    pub mc_yr_int_lim: Real,
-    /// `MC_AIRMODE`: `disabled` (0, default), `roll-pitch` (1) or `roll-pitch-yaw` (2).
-    pub mc_airmode: Airmode,
-}
-
-impl Default for Px4Config {
-    fn default() -> Self {
-        Self {
-            altitude: 2.0,
-            mpe_reference: true,
-            mpc_tiltmax_air_deg: 45.0,
-            mpc_thr_hover: 0.5,
-            mpc_thr_min: 0.12,
-            mpc_thr_max: 1.0,
-            mpc_thr_xy_marg: 0.3,
-            mpc_z_p: 1.0,
-            mpc_z_vel_p_acc: 4.0,
-            mpc_z_vel_i_acc: 2.0,
-            mpc_z_vel_d_acc: 0.0,
-            mpc_z_vel_max_up: 3.0,
-            mpc_z_vel_max_dn: 1.0,
-            mc_roll_p: 6.5,
-            mc_pitch_p: 6.5,
-            mc_yaw_p: 2.8,
-            mc_yaw_weight: 0.4,
-            mc_rollrate_max_deg: 220.0,
-            mc_pitchrate_max_deg: 220.0,
-            mc_yawrate_max_deg: 200.0,
-            mc_rollrate_p: 0.15,
-            mc_rollrate_i: 0.2,
-            mc_rollrate_d: 0.003,
-            mc_rr_int_lim: 0.3,
-            mc_pitchrate_p: 0.15,
-            mc_pitchrate_i: 0.2,
-            mc_pitchrate_d: 0.003,
-            mc_pr_int_lim: 0.3,
-            mc_yawrate_p: 0.2,
-            mc_yawrate_i: 0.1,
-            mc_yawrate_d: 0.0,
-            mc_yr_int_lim: 0.3,
-            mc_airmode: Airmode::Disabled,
-        }
+config_section! {
+    /// PX4 parameters of the cascade. Field names are PX4's in lower case; `_deg` marks a PX4
+    /// parameter given in degrees (PX4 stores these in deg too). Defaults are PX4's (v1.12-v1.14).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct Px4Config {
+        /// Altitude held during the episode, in m (the offboard z setpoint; not a PX4 parameter).
+        pub altitude: Real = 2.0,
+        /// Feed the cascade the acceleration the point-mass model would realise from the same
+        /// command (MPE damping and speed limit included), so both low layers answer the mid
+        /// layer alike; `false` sends the raw command (norm clamped to the UAV's acceleration
+        /// limit). Not a PX4 parameter.
+        pub mpe_reference: bool = true,
+        /// `MPC_TILTMAX_AIR`: maximum tilt of the thrust setpoint, in deg.
+        pub mpc_tiltmax_air_deg: Real = 45.0,
+        /// `MPC_THR_HOVER`: collective thrust that hovers, normalised in (0, 1).
+        pub mpc_thr_hover: Real = 0.5,
+        /// `MPC_THR_MIN`: minimum collective thrust in flight, normalised.
+        pub mpc_thr_min: Real = 0.12,
+        /// `MPC_THR_MAX`: maximum collective thrust, normalised.
+        pub mpc_thr_max: Real = 1.0,
+        /// `MPC_THR_XY_MARG`: thrust kept for horizontal control when vertical thrust saturates,
+        /// normalised.
+        pub mpc_thr_xy_marg: Real = 0.3,
+        /// `MPC_Z_P`: altitude P gain, (m/s) per m.
+        pub mpc_z_p: Real = 1.0,
+        /// `MPC_Z_VEL_P_ACC` (before PX4 v1.12 `MPC_Z_VEL_P`, then in thrust units): vertical velocity
+        /// P gain, (m/s^2) per (m/s).
+        pub mpc_z_vel_p_acc: Real = 4.0,
+        /// `MPC_Z_VEL_I_ACC` (formerly `MPC_Z_VEL_I`): vertical velocity I gain, (m/s^2) per m.
+        pub mpc_z_vel_i_acc: Real = 2.0,
+        /// `MPC_Z_VEL_D_ACC` (formerly `MPC_Z_VEL_D`): vertical velocity D gain, (m/s^2) per (m/s^2).
+        pub mpc_z_vel_d_acc: Real = 0.0,
+        /// `MPC_Z_VEL_MAX_UP`: maximum climb rate, in m/s.
+        pub mpc_z_vel_max_up: Real = 3.0,
+        /// `MPC_Z_VEL_MAX_DN`: maximum descent rate, in m/s.
+        pub mpc_z_vel_max_dn: Real = 1.0,
+        /// `MC_ROLL_P`: roll attitude P gain, (rad/s) per rad. Default (PX4 v1.14 and before;
+        /// v1.15 lowered it to 4).
+        pub mc_roll_p: Real = 6.5,
+        /// `MC_PITCH_P`: pitch attitude P gain, (rad/s) per rad.
+        pub mc_pitch_p: Real = 6.5,
+        /// `MC_YAW_P`: yaw attitude P gain, (rad/s) per rad.
+        pub mc_yaw_p: Real = 2.8,
+        /// `MC_YAW_WEIGHT`: yaw priority against roll and pitch in the attitude error, in [0, 1].
+        pub mc_yaw_weight: Real = 0.4,
+        /// `MC_ROLLRATE_MAX`: roll rate limit, in deg/s.
+        pub mc_rollrate_max_deg: Real = 220.0,
+        /// `MC_PITCHRATE_MAX`: pitch rate limit, in deg/s.
+        pub mc_pitchrate_max_deg: Real = 220.0,
+        /// `MC_YAWRATE_MAX`: yaw rate limit, in deg/s.
+        pub mc_yawrate_max_deg: Real = 200.0,
+        /// `MC_ROLLRATE_P`: roll rate P gain, normalised torque per (rad/s).
+        pub mc_rollrate_p: Real = 0.15,
+        /// `MC_ROLLRATE_I`: roll rate I gain, normalised torque per rad.
+        pub mc_rollrate_i: Real = 0.2,
+        /// `MC_ROLLRATE_D`: roll rate D gain, normalised torque per (rad/s^2).
+        pub mc_rollrate_d: Real = 0.003,
+        /// `MC_RR_INT_LIM`: roll rate integrator limit, normalised torque.
+        pub mc_rr_int_lim: Real = 0.3,
+        /// `MC_PITCHRATE_P`: pitch rate P gain, normalised torque per (rad/s).
+        pub mc_pitchrate_p: Real = 0.15,
+        /// `MC_PITCHRATE_I`: pitch rate I gain, normalised torque per rad.
+        pub mc_pitchrate_i: Real = 0.2,
+        /// `MC_PITCHRATE_D`: pitch rate D gain, normalised torque per (rad/s^2).
+        pub mc_pitchrate_d: Real = 0.003,
+        /// `MC_PR_INT_LIM`: pitch rate integrator limit, normalised torque.
+        pub mc_pr_int_lim: Real = 0.3,
+        /// `MC_YAWRATE_P`: yaw rate P gain, normalised torque per (rad/s).
+        pub mc_yawrate_p: Real = 0.2,
+        /// `MC_YAWRATE_I`: yaw rate I gain, normalised torque per rad.
+        pub mc_yawrate_i: Real = 0.1,
+        /// `MC_YAWRATE_D`: yaw rate D gain, normalised torque per (rad/s^2).
+        pub mc_yawrate_d: Real = 0.0,
+        /// `MC_YR_INT_LIM`: yaw rate integrator limit, normalised torque.
+        pub mc_yr_int_lim: Real = 0.3,
+        /// `MC_AIRMODE`: `disabled` (0, default), `roll-pitch` (1) or `roll-pitch-yaw` (2).
+        pub mc_airmode: Airmode = Airmode::Disabled,
     }
 }
 

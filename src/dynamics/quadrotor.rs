@@ -15,7 +15,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, require};
+use crate::check::{Check, config_section, require};
 use crate::math::Real;
 
 /// A 3D vector (NED positions in m, velocities in m/s, FRD rates in rad/s).
@@ -30,49 +30,36 @@ pub const GRAVITY: Real = 9.80665;
 pub(crate) const QUAD_X: [(Real, Real, Real); 4] =
     [(1.0, 1.0, 1.0), (-1.0, -1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0)];
 
-/// Parameters of the rigid-body quadrotor (the `[dynamics.quadrotor]` section). Defaults are
-/// the 3DR Iris of PX4's Gazebo SITL, with the motors sized so hover is half throttle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct QuadrotorConfig {
-    /// Mass, in kg. Default 1.5 (Iris; docs/architecture.md, "Configuration").
-    pub mass: Real,
-    /// Principal moments of inertia (roll, pitch, yaw), in kg m^2. Default Iris
-    /// `[0.029125, 0.029125, 0.055225]`.
-    pub inertia: [Real; 3],
-    /// Distance from the centre to each motor, in m; the X frame puts the motors at 45 deg.
-    /// Default 0.25.
-    pub arm_length: Real,
-    /// Thrust coefficient of the linear motor model: thrust of one motor at full command, in N
-    /// (PX4 `THR_MDL_FAC = 0`, thrust proportional to command). Default 7.3549875 = 2 m g / 4,
-    /// so hover is at command 0.5 = `MPC_THR_HOVER`.
-    pub max_motor_thrust: Real,
-    /// Torque coefficient: yaw reaction torque per newton of rotor thrust, in m. Default 0.06
-    /// (Iris `momentConstant`).
-    pub torque_coefficient: Real,
-    /// First-order time constant of each motor's thrust response, in s. Default 0.02 (Iris:
-    /// 0.0125 spinning up, 0.025 down).
-    pub motor_time_constant: Real,
-    /// Linear drag on the airframe, in N s/m (force = -drag * velocity). Default 0.2
-    /// (0.13 1/s on 1.5 kg: rotor drag of a small quad at low speed).
-    pub linear_drag: Real,
-    /// Inner rate of the physics and the cascade, in Hz; each environment step runs
-    /// `round(dt * inner_rate_hz)` steps. Default 250.
-    pub inner_rate_hz: Real,
-}
-
-impl Default for QuadrotorConfig {
-    fn default() -> Self {
-        Self {
-            mass: 1.5,
-            inertia: [0.029125, 0.029125, 0.055225],
-            arm_length: 0.25,
-            max_motor_thrust: 1.5 * GRAVITY * 2.0 / 4.0,
-            torque_coefficient: 0.06,
-            motor_time_constant: 0.02,
-            linear_drag: 0.2,
-            inner_rate_hz: 250.0,
-        }
+config_section! {
+    /// Parameters of the rigid-body quadrotor (the `[dynamics.quadrotor]` section). Defaults are
+    /// the 3DR Iris of PX4's Gazebo SITL, with the motors sized so hover is half throttle.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct QuadrotorConfig {
+        /// Mass, in kg. Default (Iris; docs/architecture.md, "Configuration").
+        pub mass: Real = 1.5,
+        /// Principal moments of inertia (roll, pitch, yaw), in kg m^2. Default Iris
+        /// `[0.029125, 0.029125, 0.055225]`.
+        pub inertia: [Real; 3] = [0.029125, 0.029125, 0.055225],
+        /// Distance from the centre to each motor, in m; the X frame puts the motors at 45 deg.
+        ///
+        pub arm_length: Real = 0.25,
+        /// Thrust coefficient of the linear motor model: thrust of one motor at full command, in N
+        /// (PX4 `THR_MDL_FAC = 0`, thrust proportional to command). Default = 2 m g / 4,
+        /// so hover is at command 0.5 = `MPC_THR_HOVER`.
+        pub max_motor_thrust: Real = 1.5 * GRAVITY * 2.0 / 4.0,
+        /// Torque coefficient: yaw reaction torque per newton of rotor thrust, in m. Default
+        /// (Iris `momentConstant`).
+        pub torque_coefficient: Real = 0.06,
+        /// First-order time constant of each motor's thrust response, in s. Default (Iris:
+        /// 0.0125 spinning up, 0.025 down).
+        pub motor_time_constant: Real = 0.02,
+        /// Linear drag on the airframe, in N s/m (force = -drag * velocity). Default
+        /// (0.13 1/s on 1.5 kg: rotor drag of a small quad at low speed).
+        pub linear_drag: Real = 0.2,
+        /// Inner rate of the physics and the cascade, in Hz; each environment step runs
+        /// `round(dt * inner_rate_hz)` steps.
+        pub inner_rate_hz: Real = 250.0,
     }
 }
 

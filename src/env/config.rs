@@ -2,49 +2,41 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, float_in, int_in, non_negative, positive};
+use crate::check::{Check, config_section, float_in, int_in, non_negative, positive};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::math::Real;
 use crate::world::WorldConfig;
 
-/// The `[episode]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct EpisodeConfig {
-    /// Steps per episode. Default 1000.
-    pub steps: usize,
-    /// Steps between high-level decisions. Default 50 (20 decisions per episode).
-    pub decision_interval: usize,
-    /// Step length, in s. Default 0.1.
-    pub dt: Real,
-}
-
-impl Default for EpisodeConfig {
-    fn default() -> Self {
-        Self { steps: 1000, decision_interval: 50, dt: 0.1 }
+config_section! {
+    /// The `[episode]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct EpisodeConfig {
+        /// Steps per episode.
+        pub steps: usize = 1000,
+        /// Steps between high-level decisions. Default (20 decisions per episode).
+        pub decision_interval: usize = 50,
+        /// Step length, in s.
+        pub dt: Real = 0.1,
     }
 }
 
-/// Weights of the reward components: R = -f F - n N + c C - e E - k K (all components >= 0).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RewardWeights {
-    /// Formation weight omega_f. Default 15.
-    pub formation: Real,
-    /// Navigation weight omega_n. Default 4.
-    pub navigation: Real,
-    /// Completion weight omega_tc. Default 10.
-    pub completion: Real,
-    /// Enemy-interference weight omega_e. Default 100.
-    pub enemy: Real,
-    /// Collision weight omega_c. Default 100.
-    pub collision: Real,
-}
-
-impl Default for RewardWeights {
-    fn default() -> Self {
-        Self { formation: 15.0, navigation: 4.0, completion: 10.0, enemy: 100.0, collision: 100.0 }
+config_section! {
+    /// Weights of the reward components: R = -f F - n N + c C - e E - k K (all components >= 0).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct RewardWeights {
+        /// Formation weight omega_f.
+        pub formation: Real = 15.0,
+        /// Navigation weight omega_n.
+        pub navigation: Real = 4.0,
+        /// Completion weight omega_tc.
+        pub completion: Real = 10.0,
+        /// Enemy-interference weight omega_e.
+        pub enemy: Real = 100.0,
+        /// Collision weight omega_c.
+        pub collision: Real = 100.0,
     }
 }
 
@@ -104,50 +96,36 @@ pub enum EpisodeReturn {
     StepSum,
 }
 
-/// The `[reward]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RewardConfig {
-    /// Component weights (the paper's table).
-    pub weights: RewardWeights,
-    /// E counts agents closer than this to the pursuer, in m (CIHRL Eq. 20); also the "in danger"
-    /// radius of `threat_time`. Default 2.0.
-    pub enemy_radius: Real,
-    /// What an agent inside the enemy radius adds to E. Default `indicator` (chosen against
-    /// CIHRL's Table IV: docs/fidelity.md, "The calibration").
-    pub enemy_form: EnemyForm,
-    /// How E adds the agents up. Default `mean`.
-    pub enemy_agents: AgentSum,
-    /// What `danger_time` reports. Default `swarm-total` (CIHRL's Table VI is its Table IV / N in
-    /// every column, E included).
-    pub danger_time: DangerTime,
-    /// The navigation term. Default `all-targets-mean` (chosen against CIHRL's Table IV;
-    /// `own-goal` can be won by choosing a goal near where the agent already is).
-    pub navigation: Navigation,
-    /// Urgency used by `own-goal` navigation for a goal that is not an active target. Default 1.0
-    /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
-    pub inactive_goal_urgency: Real,
-    /// Formation lag w_l of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1): the step's
-    /// formation term is F(t) = sum_k HD_k(t) - w_l F(t-1). In [0, 1); 0 = no lag. Default 0.3.
-    pub formation_lag: Real,
-    /// How the episode return (results' `reward` and components) sums the steps. Default
-    /// `window-mean`.
-    pub episode_return: EpisodeReturn,
-}
-
-impl Default for RewardConfig {
-    fn default() -> Self {
-        Self {
-            weights: RewardWeights::default(),
-            enemy_radius: 2.0,
-            enemy_form: EnemyForm::Indicator,
-            enemy_agents: AgentSum::Mean,
-            danger_time: DangerTime::SwarmTotal,
-            navigation: Navigation::AllTargetsMean,
-            inactive_goal_urgency: 1.0,
-            formation_lag: 0.3,
-            episode_return: EpisodeReturn::WindowMean,
-        }
+config_section! {
+    /// The `[reward]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct RewardConfig {
+        /// Component weights (the paper's table).
+        pub weights: RewardWeights = RewardWeights::default(),
+        /// E counts agents closer than this to the pursuer, in m (CIHRL Eq. 20); also the "in danger"
+        /// radius of `threat_time`.
+        pub enemy_radius: Real = 2.0,
+        /// What an agent inside the enemy radius adds to E. Default (chosen against
+        /// CIHRL's Table IV: docs/fidelity.md, "The calibration").
+        pub enemy_form: EnemyForm = EnemyForm::Indicator,
+        /// How E adds the agents up.
+        pub enemy_agents: AgentSum = AgentSum::Mean,
+        /// What `danger_time` reports. Default (CIHRL's Table VI is its Table IV / N in
+        /// every column, E included).
+        pub danger_time: DangerTime = DangerTime::SwarmTotal,
+        /// The navigation term. Default (chosen against CIHRL's Table IV;
+        /// `own-goal` can be won by choosing a goal near where the agent already is).
+        pub navigation: Navigation = Navigation::AllTargetsMean,
+        /// Urgency used by `own-goal` navigation for a goal that is not an active target. Default
+        /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
+        pub inactive_goal_urgency: Real = 1.0,
+        /// Formation lag w_l of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1): the step's
+        /// formation term is F(t) = sum_k HD_k(t) - w_l F(t-1). In [0, 1); 0 = no lag.
+        pub formation_lag: Real = 0.3,
+        /// How the episode return (results' `reward` and components) sums the steps. Default
+        /// `window-mean`.
+        pub episode_return: EpisodeReturn = EpisodeReturn::WindowMean,
     }
 }
 

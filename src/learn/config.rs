@@ -3,71 +3,49 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, float_in, int_in, non_negative, positive};
+use crate::check::{Check, config_section, fail, float_in, int_in, non_negative, positive};
 use crate::policy::{PursuerNetConfig, PursuerRewardConfig};
 
-/// PPO hyper-parameters (key names as in CleanRL / pymarl where they exist).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PpoConfig {
-    /// Environment steps to train for (`--steps` overrides). Default 640_000 (the shipped checkpoint).
-    pub steps: usize,
-    /// Episodes per update, run in parallel; one update sees `envs x episode.steps` steps. Default 4.
-    pub envs: usize,
-    /// Rollout threads, 0 = one per core (`RAYON_NUM_THREADS` is respected). Default 0.
-    pub jobs: usize,
-    /// Passes over each rollout. Default 4.
-    pub epochs: usize,
-    /// Samples per gradient step. Default 1000.
-    pub minibatch: usize,
-    /// Adam learning rate. Default 3e-4.
-    pub lr: f64,
-    /// Discount gamma. Default 0.99.
-    pub gamma: f64,
-    /// GAE lambda. Default 0.95.
-    pub gae_lambda: f64,
-    /// Clip range epsilon of the probability ratio. Default 0.2.
-    pub clip: f64,
-    /// Clip range of the value change per update, in reward units; 0 = no value clipping. Default 1.0.
-    pub value_clip: f64,
-    /// Weight of the value loss. Default 0.5.
-    pub vf_coef: f64,
-    /// Weight of the entropy bonus. Default 0.0 (the log std is learned; the bonus is optional).
-    pub ent_coef: f64,
-    /// Global gradient-norm clip; 0 = off. Default 0.5.
-    pub max_grad_norm: f64,
-    /// Write the checkpoint (weights, optimiser, metrics) every this many updates. Default 10.
-    pub checkpoint_every: usize,
-    /// Training episode j (0, 1, ...) uses seed `seed + seed_offset + j`, far from evaluation seeds.
-    /// Default 1_000_000.
-    pub seed_offset: u64,
-    /// The pursuer's observation and networks.
-    pub net: PursuerNetConfig,
-    /// The pursuer's training reward.
-    pub reward: PursuerRewardConfig,
-}
-
-impl Default for PpoConfig {
-    fn default() -> Self {
-        Self {
-            steps: 640_000,
-            envs: 4,
-            jobs: 0,
-            epochs: 4,
-            minibatch: 1000,
-            lr: 3e-4,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            clip: 0.2,
-            value_clip: 1.0,
-            vf_coef: 0.5,
-            ent_coef: 0.0,
-            max_grad_norm: 0.5,
-            checkpoint_every: 10,
-            seed_offset: 1_000_000,
-            net: PursuerNetConfig::default(),
-            reward: PursuerRewardConfig::default(),
-        }
+config_section! {
+    /// PPO hyper-parameters (key names as in CleanRL / pymarl where they exist).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PpoConfig {
+        /// Environment steps to train for (`--steps` overrides). Default (the shipped checkpoint).
+        pub steps: usize = 640_000,
+        /// Episodes per update, run in parallel; one update sees `envs x episode.steps` steps.
+        pub envs: usize = 4,
+        /// Rollout threads, 0 = one per core (`RAYON_NUM_THREADS` is respected).
+        pub jobs: usize = 0,
+        /// Passes over each rollout.
+        pub epochs: usize = 4,
+        /// Samples per gradient step.
+        pub minibatch: usize = 1000,
+        /// Adam learning rate.
+        pub lr: f64 = 3e-4,
+        /// Discount gamma.
+        pub gamma: f64 = 0.99,
+        /// GAE lambda.
+        pub gae_lambda: f64 = 0.95,
+        /// Clip range epsilon of the probability ratio.
+        pub clip: f64 = 0.2,
+        /// Clip range of the value change per update, in reward units; 0 = no value clipping.
+        pub value_clip: f64 = 1.0,
+        /// Weight of the value loss.
+        pub vf_coef: f64 = 0.5,
+        /// Weight of the entropy bonus. Default (the log std is learned; the bonus is optional).
+        pub ent_coef: f64 = 0.0,
+        /// Global gradient-norm clip; 0 = off.
+        pub max_grad_norm: f64 = 0.5,
+        /// Write the checkpoint (weights, optimiser, metrics) every this many updates.
+        pub checkpoint_every: usize = 10,
+        /// Training episode j (0, 1, ...) uses seed `seed + seed_offset + j`, far from evaluation seeds.
+        ///
+        pub seed_offset: u64 = 1_000_000,
+        /// The pursuer's observation and networks.
+        pub net: PursuerNetConfig = PursuerNetConfig::default(),
+        /// The pursuer's training reward.
+        pub reward: PursuerRewardConfig = PursuerRewardConfig::default(),
     }
 }
 

@@ -7,85 +7,60 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, float_in, int_in, non_negative, positive};
+use crate::check::{Check, config_section, fail, float_in, int_in, non_negative, positive};
 use crate::policy::MappoMethod;
 
-/// MAPPO hyper-parameters (names as in the MAPPO reference implementation where they exist).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MappoConfig {
-    /// "mappo" (shared actor over o_i, centralised critic over s) or "cihrl-consensus" (the same
-    /// plus a 64-d message every agent broadcasts and its neighbours pool, trained jointly with a
-    /// consensus head that infers the neighbours' anchor choices). Default "mappo".
-    pub method: MappoMethod,
-    /// Updates to train for (`--updates` overrides). Default 300.
-    pub updates: usize,
-    /// Episodes per update, run in parallel. Default 8.
-    pub episodes_per_update: usize,
-    /// Rollout threads, 0 = one per core (`RAYON_NUM_THREADS` is respected). Default 0.
-    pub jobs: usize,
-    /// Passes over each rollout (CIHRL: 15). Default 15.
-    pub epochs: usize,
-    /// Decision steps (each with every agent) per gradient step. Default 80.
-    pub minibatch: usize,
-    /// Adam learning rate. Default 5e-4 (CIHRL: 1e-4, for millions of steps; at 1e-4 and this
-    /// budget the greedy policy was still below random goals after 100 updates).
-    pub lr: f64,
-    /// Discount per decision step (CIHRL: 0.8). Default 0.8.
-    pub gamma: f64,
-    /// GAE lambda. Default 0.95.
-    pub gae_lambda: f64,
-    /// Clip range of the probability ratio. Default 0.2.
-    pub clip: f64,
-    /// Clip range of the value change per update, in scaled reward units; 0 = none. Default 0
-    /// (no value normalisation here: clipped at 0.2, the critic trails returns of -10 for hundreds
-    /// of updates).
-    pub value_clip: f64,
-    /// Weight of the value loss. Default 0.5.
-    pub vf_coef: f64,
-    /// Weight of the entropy bonus. Default 0.01.
-    pub ent_coef: f64,
-    /// Weight of the consensus loss (cihrl-consensus only). Default 0.1.
-    pub consensus_coef: f64,
-    /// Global gradient-norm clip; 0 = off. Default 10 (MAPPO's).
-    pub max_grad_norm: f64,
-    /// Rewards are multiplied by this before training (the returns reported are unscaled).
-    /// Default 0.01.
-    pub reward_scale: f64,
-    /// Hidden widths of the actor, the critic and the message encoder (CIHRL: 128). Default [128, 128].
-    pub hidden: Vec<usize>,
-    /// Width of the consensus messages (CIHRL: 64). Default 64.
-    pub message_dim: usize,
-    /// Updates between greedy tests on the fixed test seeds (each writes a checkpoint). Default 10.
-    pub test_interval: usize,
-    /// Test episodes. Default 16.
-    pub test_episodes: usize,
-}
-
-impl Default for MappoConfig {
-    fn default() -> Self {
-        Self {
-            method: MappoMethod::Mappo,
-            updates: 300,
-            episodes_per_update: 8,
-            jobs: 0,
-            epochs: 15,
-            minibatch: 80,
-            lr: 5e-4,
-            gamma: 0.8,
-            gae_lambda: 0.95,
-            clip: 0.2,
-            value_clip: 0.0,
-            vf_coef: 0.5,
-            ent_coef: 0.01,
-            consensus_coef: 0.1,
-            max_grad_norm: 10.0,
-            reward_scale: 0.01,
-            hidden: vec![128, 128],
-            message_dim: 64,
-            test_interval: 10,
-            test_episodes: 16,
-        }
+config_section! {
+    /// MAPPO hyper-parameters (names as in the MAPPO reference implementation where they exist).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct MappoConfig {
+        /// "mappo" (shared actor over o_i, centralised critic over s) or "cihrl-consensus" (the same
+        /// plus a 64-d message every agent broadcasts and its neighbours pool, trained jointly with a
+        /// consensus head that infers the neighbours' anchor choices).
+        pub method: MappoMethod = MappoMethod::Mappo,
+        /// Updates to train for (`--updates` overrides).
+        pub updates: usize = 300,
+        /// Episodes per update, run in parallel.
+        pub episodes_per_update: usize = 8,
+        /// Rollout threads, 0 = one per core (`RAYON_NUM_THREADS` is respected).
+        pub jobs: usize = 0,
+        /// Passes over each rollout (CIHRL: 15).
+        pub epochs: usize = 15,
+        /// Decision steps (each with every agent) per gradient step.
+        pub minibatch: usize = 80,
+        /// Adam learning rate. Default (CIHRL: 1e-4, for millions of steps; at 1e-4 and this
+        /// budget the greedy policy was still below random goals after 100 updates).
+        pub lr: f64 = 5e-4,
+        /// Discount per decision step (CIHRL: 0.8).
+        pub gamma: f64 = 0.8,
+        /// GAE lambda.
+        pub gae_lambda: f64 = 0.95,
+        /// Clip range of the probability ratio.
+        pub clip: f64 = 0.2,
+        /// Clip range of the value change per update, in scaled reward units; 0 = none. Default
+        /// (no value normalisation here: clipped at 0.2, the critic trails returns of -10 for hundreds
+        /// of updates).
+        pub value_clip: f64 = 0.0,
+        /// Weight of the value loss.
+        pub vf_coef: f64 = 0.5,
+        /// Weight of the entropy bonus.
+        pub ent_coef: f64 = 0.01,
+        /// Weight of the consensus loss (cihrl-consensus only).
+        pub consensus_coef: f64 = 0.1,
+        /// Global gradient-norm clip; 0 = off. Default (MAPPO's).
+        pub max_grad_norm: f64 = 10.0,
+        /// Rewards are multiplied by this before training (the returns reported are unscaled).
+        ///
+        pub reward_scale: f64 = 0.01,
+        /// Hidden widths of the actor, the critic and the message encoder (CIHRL: 128).
+        pub hidden: Vec<usize> = vec![128, 128],
+        /// Width of the consensus messages (CIHRL: 64).
+        pub message_dim: usize = 64,
+        /// Updates between greedy tests on the fixed test seeds (each writes a checkpoint).
+        pub test_interval: usize = 10,
+        /// Test episodes.
+        pub test_episodes: usize = 16,
     }
 }
 

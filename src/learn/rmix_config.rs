@@ -8,105 +8,76 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, int_in};
+use crate::check::{Check, config_section, float_in, int_in, non_negative, positive, require};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
 use super::mixer::{FinalBias, MixerKind};
 
-/// The trainer's settings (`[rmix]`; `[cihrl]` has the same keys).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RmixConfig {
-    /// "rmix" (monotonic hypernetwork mixer), "vdn" (plain sum) or "weighted-vdn"
-    /// (sum_i |w_i| Q_i, learned per-agent weights starting at 1). Default "rmix".
-    pub mixer: MixerKind,
-    /// Mixing width E. Default 32 (the paper says 128 in its table, 16 in its text).
-    pub mixing_embed_dim: usize,
-    /// Layers of each hypernetwork, 1 or 2. Default 2.
-    pub hypernet_layers: usize,
-    /// Hidden width of two-layer hypernetworks. Default 64.
-    pub hypernet_embed: usize,
-    /// Hidden activation of the mixing network: "elu" (default) or "relu" (the paper's form).
-    pub activation: Activation,
-    /// The paper's ReLU on Q_tot (forces Q_tot >= 0). Default false.
-    pub outer_relu: bool,
-    /// The RMIX mixer's last bias: "state" (pymarl's V(s), default) or "scalar" (the paper's
-    /// b2, one learned number).
-    pub final_bias: FinalBias,
-    /// Transitions sampled per update. Default 256.
-    pub batch_size: usize,
-    /// Capacity of the replay buffer, in transitions. Default 20000.
-    pub buffer_size: usize,
-    /// Discount per decision step. Default 0.95.
-    pub gamma: f64,
-    /// Adam learning rate. Default 5e-4 (pymarl's; the paper's 1e-5 is far slower to train).
-    pub lr: f64,
-    /// Global gradient-norm clip; 0 disables. Default 10 (pymarl).
-    pub grad_norm_clip: f64,
-    /// Double Q-learning: the online network picks the next actions, the target rates them.
-    /// false: the plain max of the paper's y_tot, `R + gamma max_k Q_tot^-(s', k)` (per-agent
-    /// maxima of the target network, which a monotonic mixer turns into the joint max).
-    /// Default true.
-    pub double_q: bool,
-    /// < 1: soft target update with this tau after every update; >= 1: hard copy every this many
-    /// updates. Default 0.01.
-    pub target_update_interval_or_tau: f64,
-    /// Exploration rate at the start. Default 0.2 (pymarl's 1.0 fills the buffer with uniformly
-    /// random role mixes, the worst assignments of this task, and the greedy roles trained on it
-    /// ended below random roles).
-    pub epsilon_start: f64,
-    /// Exploration rate after the anneal. Default 0.05.
-    pub epsilon_finish: f64,
-    /// Decision steps over which epsilon falls linearly. Default 5000.
-    pub epsilon_anneal_time: u64,
-    /// Online decision steps of training. Default 12000 (600 episodes of 20 decisions).
-    pub t_max: u64,
-    /// Decision steps between test runs (greedy roles on the fixed test seeds) and checkpoints.
-    /// Default 3000.
-    pub test_interval: u64,
-    /// Episodes per test run. Default 8.
-    pub test_nepisode: usize,
-    /// Gradient updates after every training episode (once the buffer holds a batch). Default 8.
-    pub updates_per_episode: usize,
-    /// Step 1 of Algorithm 1: episodes run before online training with the roles the LLM
-    /// proposes in its stage-1 answers, stored in the buffer (`[rmix]` only). Default 0.
-    pub offline_episodes: u64,
-    /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
-    /// step are O(10^2) under the default `window-mean` return). Default 0.01.
-    pub reward_scale: f64,
-    /// The agent network.
-    pub agent: QNetConfig,
-}
-
-impl Default for RmixConfig {
-    fn default() -> Self {
-        Self {
-            mixer: MixerKind::Rmix,
-            mixing_embed_dim: 32,
-            hypernet_layers: 2,
-            hypernet_embed: 64,
-            activation: Activation::Elu,
-            outer_relu: false,
-            final_bias: FinalBias::State,
-            batch_size: 256,
-            buffer_size: 20_000,
-            gamma: 0.95,
-            lr: 5e-4,
-            grad_norm_clip: 10.0,
-            double_q: true,
-            target_update_interval_or_tau: 0.01,
-            epsilon_start: 0.2,
-            epsilon_finish: 0.05,
-            epsilon_anneal_time: 5_000,
-            t_max: 12_000,
-            test_interval: 3_000,
-            test_nepisode: 8,
-            updates_per_episode: 8,
-            offline_episodes: 0,
-            reward_scale: 0.01,
-            agent: QNetConfig::default(),
-        }
+config_section! {
+    /// The trainer's settings (`[rmix]`; `[cihrl]` has the same keys).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct RmixConfig {
+        /// "rmix" (monotonic hypernetwork mixer), "vdn" (plain sum) or "weighted-vdn"
+        /// (sum_i |w_i| Q_i, learned per-agent weights starting at 1).
+        pub mixer: MixerKind = MixerKind::Rmix,
+        /// Mixing width E. Default (the paper says 128 in its table, 16 in its text).
+        pub mixing_embed_dim: usize = 32,
+        /// Layers of each hypernetwork, 1 or 2.
+        pub hypernet_layers: usize = 2,
+        /// Hidden width of two-layer hypernetworks.
+        pub hypernet_embed: usize = 64,
+        /// Hidden activation of the mixing network: "elu" (default) or "relu" (the paper's form).
+        pub activation: Activation = Activation::Elu,
+        /// The paper's ReLU on Q_tot (forces Q_tot >= 0).
+        pub outer_relu: bool = false,
+        /// The RMIX mixer's last bias: "state" (pymarl's V(s), default) or "scalar" (the paper's
+        /// b2, one learned number).
+        pub final_bias: FinalBias = FinalBias::State,
+        /// Transitions sampled per update.
+        pub batch_size: usize = 256,
+        /// Capacity of the replay buffer, in transitions.
+        pub buffer_size: usize = 20_000,
+        /// Discount per decision step.
+        pub gamma: f64 = 0.95,
+        /// Adam learning rate. Default (pymarl's; the paper's 1e-5 is far slower to train).
+        pub lr: f64 = 5e-4,
+        /// Global gradient-norm clip; 0 disables. Default (pymarl).
+        pub grad_norm_clip: f64 = 10.0,
+        /// Double Q-learning: the online network picks the next actions, the target rates them.
+        /// false: the plain max of the paper's y_tot, `R + gamma max_k Q_tot^-(s', k)` (per-agent
+        /// maxima of the target network, which a monotonic mixer turns into the joint max).
+        ///
+        pub double_q: bool = true,
+        /// < 1: soft target update with this tau after every update; >= 1: hard copy every this many
+        /// updates.
+        pub target_update_interval_or_tau: f64 = 0.01,
+        /// Exploration rate at the start. Default (pymarl's 1.0 fills the buffer with uniformly
+        /// random role mixes, the worst assignments of this task, and the greedy roles trained on it
+        /// ended below random roles).
+        pub epsilon_start: f64 = 0.2,
+        /// Exploration rate after the anneal.
+        pub epsilon_finish: f64 = 0.05,
+        /// Decision steps over which epsilon falls linearly.
+        pub epsilon_anneal_time: u64 = 5_000,
+        /// Online decision steps of training. Default (600 episodes of 20 decisions).
+        pub t_max: u64 = 12_000,
+        /// Decision steps between test runs (greedy roles on the fixed test seeds) and checkpoints.
+        ///
+        pub test_interval: u64 = 3_000,
+        /// Episodes per test run.
+        pub test_nepisode: usize = 8,
+        /// Gradient updates after every training episode (once the buffer holds a batch).
+        pub updates_per_episode: usize = 8,
+        /// Step 1 of Algorithm 1: episodes run before online training with the roles the LLM
+        /// proposes in its stage-1 answers, stored in the buffer (`[rmix]` only).
+        pub offline_episodes: u64 = 0,
+        /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
+        /// step are O(10^2) under the default `window-mean` return).
+        pub reward_scale: f64 = 0.01,
+        /// The agent network.
+        pub agent: QNetConfig = QNetConfig::default(),
     }
 }
 
@@ -122,75 +93,39 @@ impl RmixConfig {
 
     /// Checks the ranges; `(key, value, rule)` of the first violation, keys relative to the section.
     pub fn check(&self) -> Check {
-        let bad = |k: &str, v: String, r: &str| fail(k, v, r);
-        let unit = |v: f64| v.is_finite() && (0.0..=1.0).contains(&v);
-        if !(1..=4096).contains(&self.mixing_embed_dim) {
-            return bad("mixing_embed_dim", self.mixing_embed_dim.to_string(), "in [1, 4096]");
-        }
-        if !(1..=2).contains(&self.hypernet_layers) {
-            return bad("hypernet_layers", self.hypernet_layers.to_string(), "1 or 2");
-        }
-        if !(1..=4096).contains(&self.hypernet_embed) {
-            return bad("hypernet_embed", self.hypernet_embed.to_string(), "in [1, 4096]");
-        }
-        if self.activation == Activation::Tanh {
-            return bad("activation", "tanh".into(), "\"elu\" or \"relu\"");
-        }
-        if !(1..=65_536).contains(&self.batch_size) {
-            return bad("batch_size", self.batch_size.to_string(), "in [1, 65536]");
-        }
-        if !(1..=10_000_000).contains(&self.buffer_size) {
-            return bad("buffer_size", self.buffer_size.to_string(), "in [1, 10000000]");
-        }
-        if !unit(self.gamma) {
-            return bad("gamma", self.gamma.to_string(), "in [0, 1]");
-        }
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            return bad("lr", self.lr.to_string(), "finite and > 0");
-        }
-        if !(self.grad_norm_clip.is_finite() && self.grad_norm_clip >= 0.0) {
-            return bad("grad_norm_clip", self.grad_norm_clip.to_string(), "finite and >= 0");
-        }
+        let unit = |key: &str, v: f64| float_in(key, v, 0.0, 1.0, false);
+        int_in("mixing_embed_dim", self.mixing_embed_dim, 1, 4096)?;
+        require((1..=2).contains(&self.hypernet_layers), "hypernet_layers", self.hypernet_layers, "1 or 2")?;
+        int_in("hypernet_embed", self.hypernet_embed, 1, 4096)?;
+        require(self.activation != Activation::Tanh, "activation", "tanh", "\"elu\" or \"relu\"")?;
+        int_in("batch_size", self.batch_size, 1, 65_536)?;
+        int_in("buffer_size", self.buffer_size, 1, 10_000_000)?;
+        unit("gamma", self.gamma)?;
+        positive("lr", self.lr)?;
+        non_negative("grad_norm_clip", self.grad_norm_clip)?;
         let t = self.target_update_interval_or_tau;
-        if !(t.is_finite() && t > 0.0 && (t <= 1.0 || t.fract() == 0.0)) {
-            return bad(
-                "target_update_interval_or_tau",
-                t.to_string(),
-                "a tau in (0, 1] or a whole interval >= 1",
-            );
-        }
-        if !unit(self.epsilon_start) {
-            return bad("epsilon_start", self.epsilon_start.to_string(), "in [0, 1]");
-        }
-        if !unit(self.epsilon_finish) {
-            return bad("epsilon_finish", self.epsilon_finish.to_string(), "in [0, 1]");
-        }
-        const TRILLION: u64 = 1_000_000_000_000;
-        let steps = [
-            ("epsilon_anneal_time", self.epsilon_anneal_time, 0),
-            ("t_max", self.t_max, 1),
-            ("test_interval", self.test_interval, 1),
-        ];
-        for (key, v, lo) in steps {
-            if !(lo..=TRILLION).contains(&v) {
-                return bad(key, v.to_string(), &format!("in [{lo}, {TRILLION}]"));
-            }
-        }
+        require(
+            t.is_finite() && t > 0.0 && (t <= 1.0 || t.fract() == 0.0),
+            "target_update_interval_or_tau",
+            t,
+            "a tau in (0, 1] or a whole interval >= 1",
+        )?;
+        unit("epsilon_start", self.epsilon_start)?;
+        unit("epsilon_finish", self.epsilon_finish)?;
+        const TRILLION: usize = 1_000_000_000_000;
+        int_in("epsilon_anneal_time", self.epsilon_anneal_time as usize, 0, TRILLION)?;
+        int_in("t_max", self.t_max as usize, 1, TRILLION)?;
+        int_in("test_interval", self.test_interval as usize, 1, TRILLION)?;
         int_in("test_nepisode", self.test_nepisode, 1, 1_000_000)?;
         int_in("updates_per_episode", self.updates_per_episode, 1, 10_000)?;
-        if self.offline_episodes > 1_000_000 {
-            return bad("offline_episodes", self.offline_episodes.to_string(), "in [0, 1000000]");
-        }
-        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
-            return bad("reward_scale", self.reward_scale.to_string(), "finite and > 0");
-        }
-        if self.agent.hidden.is_empty() || self.agent.hidden.iter().any(|&h| !(1..=4096).contains(&h)) {
-            return bad(
-                "agent.hidden",
-                format!("{:?}", self.agent.hidden),
-                "a non-empty list of widths in [1, 4096]",
-            );
-        }
+        int_in("offline_episodes", self.offline_episodes as usize, 0, 1_000_000)?;
+        positive("reward_scale", self.reward_scale)?;
+        require(
+            !self.agent.hidden.is_empty() && self.agent.hidden.iter().all(|&h| (1..=4096).contains(&h)),
+            "agent.hidden",
+            format!("{:?}", self.agent.hidden),
+            "a non-empty list of widths in [1, 4096]",
+        )?;
         Ok(())
     }
 }

@@ -3,6 +3,7 @@
 //! messages: the static system part (X_task, M_CoT) first, then the per-call user part filled
 //! from o_i or z_i. Also the answer shapes for constrained decoding (GBNF and regex).
 
+use crate::check::config_section;
 use serde::Serialize;
 
 use crate::decision::{DecisionContext, Role, Stage};
@@ -25,20 +26,16 @@ fn template(stage: Stage) -> &'static str {
     }
 }
 
-/// Task constants the prompts state that a decision context does not carry.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TaskFacts {
-    /// A formation covers a target within this distance, in m.
-    pub cover_radius: Real,
-    /// Communication radius, in m.
-    pub comm_radius: Real,
-    /// The pursuer's reach (the enemy term's radius), in m.
-    pub enemy_radius: Real,
-}
-
-impl Default for TaskFacts {
-    fn default() -> Self {
-        Self { cover_radius: 3.0, comm_radius: 3.0, enemy_radius: 2.0 }
+config_section! {
+    /// Task constants the prompts state that a decision context does not carry.
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub struct TaskFacts {
+        /// A formation covers a target within this distance, in m.
+        pub cover_radius: Real = 3.0,
+        /// Communication radius, in m.
+        pub comm_radius: Real = 3.0,
+        /// The pursuer's reach (the enemy term's radius), in m.
+        pub enemy_radius: Real = 2.0,
     }
 }
 

@@ -4,6 +4,7 @@
 //! Candle's `AdamW` keeps its moments private, so a resumed run would restart them from zero;
 //! this one is the same update with the state exposed.
 
+use crate::check::config_section;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -13,25 +14,21 @@ use serde::{Deserialize, Serialize};
 use super::params::{load_tensors, save_tensors};
 use super::{NnError, NnResult, ParamStore, scalar};
 
-/// Adam's settings (PyTorch's names and defaults, plus the clipping threshold).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AdamConfig {
-    /// Learning rate; 3e-4 is the usual PPO value.
-    pub lr: f64,
-    /// First-moment decay, 0.9.
-    pub beta1: f64,
-    /// Second-moment decay, 0.999.
-    pub beta2: f64,
-    /// Denominator term, 1e-8 (PPO implementations often use 1e-5).
-    pub eps: f64,
-    /// Global L2 norm the gradient is scaled down to when larger; <= 0 disables clipping.
-    pub grad_norm_clip: f64,
-}
-
-impl Default for AdamConfig {
-    fn default() -> Self {
-        Self { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, grad_norm_clip: 0.0 }
+config_section! {
+    /// Adam's settings (PyTorch's names and defaults, plus the clipping threshold).
+    #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct AdamConfig {
+        /// Learning rate; 3e-4 is the usual PPO value.
+        pub lr: f64 = 3e-4,
+        /// First-moment decay, 0.9.
+        pub beta1: f64 = 0.9,
+        /// Second-moment decay, 0.999.
+        pub beta2: f64 = 0.999,
+        /// Denominator term, 1e-8 (PPO implementations often use 1e-5).
+        pub eps: f64 = 1e-8,
+        /// Global L2 norm the gradient is scaled down to when larger; <= 0 disables clipping.
+        pub grad_norm_clip: f64 = 0.0,
     }
 }
 

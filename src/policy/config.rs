@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, int_in, non_negative, positive};
+use crate::check::{Check, config_section, int_in, non_negative, positive};
 use crate::reason::RulesConfig;
 
 /// Which high-level policy decides.
@@ -100,46 +100,33 @@ impl PolicyKind {
     }
 }
 
-/// The `[policy]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PolicyConfig {
-    /// The policy. Default `rules`.
-    pub kind: PolicyKind,
-    /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy). Default 3.
-    pub roles: usize,
-    /// Role source of `rally` and `one-stage`: `llm` (the stage-1 proposal; `rally` only), `rmix`
-    /// (the role network), `rules` or `random` (uniform, seeded). Default rules.
-    pub roles_from: RoleSource,
-    /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
-    /// `models/rmix.safetensors`, built into the binary. Default "".
-    pub rmix_checkpoint: String,
-    /// CIHRL checkpoint for `kind = "cihrl"`; "" = the shipped `models/cihrl.safetensors`. Default "".
-    pub cihrl_checkpoint: String,
-    /// MAPPO checkpoint for `kind = "mappo"`: a file, "builtin:NAME" for the shipped
-    /// `models/NAME.safetensors`, "" = the shipped `models/mappo.safetensors` (CIHRL's setting).
-    /// Default "".
-    pub mappo_checkpoint: String,
-    /// Checkpoint for `kind = "cihrl-consensus"`, as `mappo_checkpoint`; "" = the shipped
-    /// `models/cihrl-consensus.safetensors` (CIHRL's setting; "builtin:cihrl-consensus-rally" is
-    /// the one trained on RALLY's). Default "".
-    pub consensus_checkpoint: String,
-    /// The rules reasoner's scoring weights.
-    pub rules: RulesConfig,
-}
-
-impl Default for PolicyConfig {
-    fn default() -> Self {
-        Self {
-            kind: PolicyKind::Rules,
-            roles: 3,
-            roles_from: RoleSource::Rules,
-            rmix_checkpoint: String::new(),
-            cihrl_checkpoint: String::new(),
-            mappo_checkpoint: String::new(),
-            consensus_checkpoint: String::new(),
-            rules: RulesConfig::default(),
-        }
+config_section! {
+    /// The `[policy]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PolicyConfig {
+        /// The policy.
+        pub kind: PolicyKind = PolicyKind::Rules,
+        /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy).
+        pub roles: usize = 3,
+        /// Role source of `rally` and `one-stage`: `llm` (the stage-1 proposal; `rally` only), `rmix`
+        /// (the role network), `rules` or `random` (uniform, seeded).
+        pub roles_from: RoleSource = RoleSource::Rules,
+        /// RMIX checkpoint (`.safetensors` with its `.toml` beside it); "" = the shipped
+        /// `models/rmix.safetensors`, built into the binary.
+        pub rmix_checkpoint: String = String::new(),
+        /// CIHRL checkpoint for `kind = "cihrl"`; "" = the shipped `models/cihrl.safetensors`.
+        pub cihrl_checkpoint: String = String::new(),
+        /// MAPPO checkpoint for `kind = "mappo"`: a file, "builtin:NAME" for the shipped
+        /// `models/NAME.safetensors`, "" = the shipped `models/mappo.safetensors` (CIHRL's setting).
+        ///
+        pub mappo_checkpoint: String = String::new(),
+        /// Checkpoint for `kind = "cihrl-consensus"`, as `mappo_checkpoint`; "" = the shipped
+        /// `models/cihrl-consensus.safetensors` (CIHRL's setting; "builtin:cihrl-consensus-rally" is
+        /// the one trained on RALLY's).
+        pub consensus_checkpoint: String = String::new(),
+        /// The rules reasoner's scoring weights.
+        pub rules: RulesConfig = RulesConfig::default(),
     }
 }
 

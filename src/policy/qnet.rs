@@ -8,31 +8,28 @@
 //! the targets per arena half width, rays per ray range. Only o_i and messages from agents in
 //! reach enter, so the network is decentralised as the paper's agent network.
 
+use crate::check::config_section;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Observation;
 use crate::nn::{Activation, Mlp, NnResult, ParamStore, Tensor, matrix};
 use crate::world::GoalId;
 
-/// The agent network's shape (`[rmix.agent]`, `[cihrl.agent]`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct QNetConfig {
-    /// Hidden layer widths of the MLP. Default [64, 64] (pymarl's rnn_hidden_dim is 64).
-    pub hidden: Vec<usize>,
-    /// Append a one-hot agent index to the input (pymarl's obs_agent_id). Default false, so one
-    /// network serves any swarm size.
-    pub agent_id: bool,
-    /// Append what the agents in reach said: their initial intents (RMIX) or broadcast goals
-    /// (CIHRL), as the share naming each goal. Default true here and in `[cihrl.agent]` (CIHRL's
-    /// consensus messages); `[rmix.agent]` defaults to false, the paper's RL_HI(o_i; g'_i) whose
-    /// roles are chosen before any exchange.
-    pub messages: bool,
-}
-
-impl Default for QNetConfig {
-    fn default() -> Self {
-        Self { hidden: vec![64, 64], agent_id: false, messages: true }
+config_section! {
+    /// The agent network's shape (`[rmix.agent]`, `[cihrl.agent]`).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct QNetConfig {
+        /// Hidden layer widths of the MLP. Default (pymarl's rnn_hidden_dim is 64).
+        pub hidden: Vec<usize> = vec![64, 64],
+        /// Append a one-hot agent index to the input (pymarl's obs_agent_id). Default false, so one
+        /// network serves any swarm size.
+        pub agent_id: bool = false,
+        /// Append what the agents in reach said: their initial intents (RMIX) or broadcast goals
+        /// (CIHRL), as the share naming each goal. Default true here and in `[cihrl.agent]` (CIHRL's
+        /// consensus messages); `[rmix.agent]` defaults to false, the paper's RL_HI(o_i; g'_i) whose
+        /// roles are chosen before any exchange.
+        pub messages: bool = true,
     }
 }
 

@@ -10,6 +10,7 @@
 //! that can form a cluster of `min_formation` when theirs cannot. A Decoy leads the pursuer away
 //! from the team. Pure functions of their inputs: no clock, no randomness.
 
+use crate::check::config_section;
 use serde::{Deserialize, Serialize};
 
 use crate::decision::Role;
@@ -19,33 +20,23 @@ use crate::world::GoalId;
 
 use super::sentence::{intent_sentence, recommend_sentence};
 
-/// Scoring weights of the rules reasoner (dimensionless; scores compare goals of one agent).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RulesConfig {
-    /// Weight of the goal's urgency (0 for goals that are not active targets). Default 1.0.
-    pub urgency_weight: Real,
-    /// Weight of the distance to the goal, per arena width. Default 0.6.
-    pub distance_weight: Real,
-    /// Weight of the pursuer threat on the goal and on the way there. Default 1.5.
-    pub threat_weight: Real,
-    /// The pursuer threatens goals and paths within this distance, in m. Default 4.0.
-    pub threat_radius: Real,
-    /// Hysteresis of stage 1: an agent keeps the goal it flies to unless another goal scores
-    /// more than this much higher or the pursuer threatens it (score units; 0 = always the
-    /// best-scored goal). Default 0.0.
-    pub switch_margin: Real,
-}
-
-impl Default for RulesConfig {
-    fn default() -> Self {
-        Self {
-            urgency_weight: 1.0,
-            distance_weight: 0.6,
-            threat_weight: 1.5,
-            threat_radius: 4.0,
-            switch_margin: 0.0,
-        }
+config_section! {
+    /// Scoring weights of the rules reasoner (dimensionless; scores compare goals of one agent).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct RulesConfig {
+        /// Weight of the goal's urgency (0 for goals that are not active targets).
+        pub urgency_weight: Real = 1.0,
+        /// Weight of the distance to the goal, per arena width.
+        pub distance_weight: Real = 0.6,
+        /// Weight of the pursuer threat on the goal and on the way there.
+        pub threat_weight: Real = 1.5,
+        /// The pursuer threatens goals and paths within this distance, in m.
+        pub threat_radius: Real = 4.0,
+        /// Hysteresis of stage 1: an agent keeps the goal it flies to unless another goal scores
+        /// more than this much higher or the pursuer threatens it (score units; 0 = always the
+        /// best-scored goal).
+        pub switch_margin: Real = 0.0,
     }
 }
 

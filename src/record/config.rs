@@ -5,30 +5,26 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, require};
+use crate::check::{Check, config_section, require};
 
-/// The `[record]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RecordConfig {
-    /// Steps between two `/scene` updates (the first and the last step are always logged);
-    /// 1 = every step (10 Hz of simulated time at dt = 0.1 s). `/state` is logged every step
-    /// whatever this is, so the totals can always be recomputed. Default 10 (1 update per simulated second).
-    pub scene_every: usize,
-    /// zstd level of the chunks, in [1, 19]; 1 is fastest, 3 is zstd's default. Default 1.
-    pub zstd_level: u32,
-    /// Target uncompressed size of one chunk, in KiB: a run killed mid-episode loses at most
-    /// the chunk being written. Default 256.
-    pub chunk_kib: u64,
-    /// Fsync every finished log before its rename (on a background thread). Default false:
-    /// the rename alone already keeps a killed run's finished logs whole; fsync only adds safety
-    /// against a crash of the machine, and costs about 15% of an episode's time here.
-    pub fsync: bool,
-}
-
-impl Default for RecordConfig {
-    fn default() -> Self {
-        Self { scene_every: 10, zstd_level: 1, chunk_kib: 256, fsync: false }
+config_section! {
+    /// The `[record]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct RecordConfig {
+        /// Steps between two `/scene` updates (the first and the last step are always logged);
+        /// 1 = every step (10 Hz of simulated time at dt = 0.1 s). `/state` is logged every step
+        /// whatever this is, so the totals can always be recomputed. Default (1 update per simulated second).
+        pub scene_every: usize = 10,
+        /// zstd level of the chunks, in [1, 19]; 1 is fastest, 3 is zstd's default.
+        pub zstd_level: u32 = 1,
+        /// Target uncompressed size of one chunk, in KiB: a run killed mid-episode loses at most
+        /// the chunk being written.
+        pub chunk_kib: u64 = 256,
+        /// Fsync every finished log before its rename (on a background thread). The default:
+        /// the rename alone already keeps a killed run's finished logs whole; fsync only adds safety
+        /// against a crash of the machine, and costs about 15% of an episode's time here.
+        pub fsync: bool = false,
     }
 }
 

@@ -4,6 +4,7 @@
 //!
 //! Text uses DejaVu Sans, embedded from the `dejavu` crate, so rendering needs no system fonts.
 
+use crate::check::config_section;
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -41,22 +42,18 @@ pub(crate) fn font_ready() -> bool {
 /// Smallest and largest image side accepted, in pixels.
 pub const SIZE_RANGE: (u32, u32) = (64, 4096);
 
-/// How to draw arena frames.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FrameOptions {
-    /// Image size (width, height), in pixels. Default 800 x 800.
-    pub size: (u32, u32),
-    /// Steps of trail drawn behind each UAV. Default 100 (10 s at dt = 0.1 s).
-    pub trail: usize,
-    /// GIF only: steps between two frames. Default 10.
-    pub every: usize,
-    /// GIF only: playback speed relative to simulated time. Default 10.
-    pub speed: f64,
-}
-
-impl Default for FrameOptions {
-    fn default() -> Self {
-        Self { size: (800, 800), trail: 100, every: 10, speed: 10.0 }
+config_section! {
+    /// How to draw arena frames.
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub struct FrameOptions {
+        /// Image size (width, height), in pixels. Default 800 x 800.
+        pub size: (u32, u32) = (800, 800),
+        /// Steps of trail drawn behind each UAV. Default (10 s at dt = 0.1 s).
+        pub trail: usize = 100,
+        /// GIF only: steps between two frames.
+        pub every: usize = 10,
+        /// GIF only: playback speed relative to simulated time.
+        pub speed: f64 = 10.0,
     }
 }
 

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, float_in, positive, require};
+use crate::check::{Check, config_section, fail, float_in, positive, require};
 
 /// How a vehicle's local frame maps onto rally's world.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -18,61 +18,42 @@ pub enum OriginMode {
     Shared,
 }
 
-/// The `[sitl]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SitlConfig {
-    /// Address the offboard links bind, one UDP port per vehicle. Default "127.0.0.1".
-    pub host: String,
-    /// UDP port of vehicle 0; vehicle i is on `base_port + i` (PX4 SITL instance i sends its
-    /// offboard link to 14540 + i). Default 14540.
-    pub base_port: u32,
-    /// Explicit `udpin:HOST:PORT` endpoints, one per vehicle, in UAV order; empty = `host` and
-    /// `base_port`. Default empty.
-    pub endpoints: Vec<String>,
-    /// Take-off and flight altitude above the vehicle's start, in m. Default 5.
-    pub altitude: f64,
-    /// Take-off is done when every vehicle is this close to `altitude`, in m. Default 0.3.
-    pub altitude_tolerance: f64,
-    /// How a vehicle's local frame maps onto rally's world. Default "spawn".
-    pub origin: OriginMode,
-    /// Seconds to wait for every vehicle's first heartbeat and position. Default 10.
-    pub connect_timeout: f64,
-    /// Seconds of setpoint stream before OFFBOARD is asked (PX4 wants more than 1 s). Default 1.2.
-    pub warmup: f64,
-    /// Setpoint rate before the episode (hold and take-off), in Hz. Default 20.
-    pub stream_hz: f64,
-    /// Seconds to wait for a COMMAND_ACK before the command is sent again. Default 1.
-    pub ack_timeout: f64,
-    /// How often a command is sent before its vehicle fails (TEMPORARILY_REJECTED answers
-    /// count). Default 10.
-    pub command_attempts: u32,
-    /// Seconds for the whole take-off. Default 30.
-    pub takeoff_timeout: f64,
-    /// A vehicle whose last heartbeat is older than this, in s, is lost. Default 3.
-    pub heartbeat_timeout: f64,
-    /// A vehicle whose last position is older than this, in s, is lost. Default 0.5.
-    pub position_timeout: f64,
-}
-
-impl Default for SitlConfig {
-    fn default() -> Self {
-        Self {
-            host: "127.0.0.1".into(),
-            base_port: 14540,
-            endpoints: Vec::new(),
-            altitude: 5.0,
-            altitude_tolerance: 0.3,
-            origin: OriginMode::Spawn,
-            connect_timeout: 10.0,
-            warmup: 1.2,
-            stream_hz: 20.0,
-            ack_timeout: 1.0,
-            command_attempts: 10,
-            takeoff_timeout: 30.0,
-            heartbeat_timeout: 3.0,
-            position_timeout: 0.5,
-        }
+config_section! {
+    /// The `[sitl]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct SitlConfig {
+        /// Address the offboard links bind, one UDP port per vehicle.
+        pub host: String = "127.0.0.1".into(),
+        /// UDP port of vehicle 0; vehicle i is on `base_port + i` (PX4 SITL instance i sends its
+        /// offboard link to 14540 + i).
+        pub base_port: u32 = 14540,
+        /// Explicit `udpin:HOST:PORT` endpoints, one per vehicle, in UAV order; empty = `host` and
+        /// `base_port`.
+        pub endpoints: Vec<String> = Vec::new(),
+        /// Take-off and flight altitude above the vehicle's start, in m.
+        pub altitude: f64 = 5.0,
+        /// Take-off is done when every vehicle is this close to `altitude`, in m.
+        pub altitude_tolerance: f64 = 0.3,
+        /// How a vehicle's local frame maps onto rally's world.
+        pub origin: OriginMode = OriginMode::Spawn,
+        /// Seconds to wait for every vehicle's first heartbeat and position.
+        pub connect_timeout: f64 = 10.0,
+        /// Seconds of setpoint stream before OFFBOARD is asked (PX4 wants more than 1 s).
+        pub warmup: f64 = 1.2,
+        /// Setpoint rate before the episode (hold and take-off), in Hz.
+        pub stream_hz: f64 = 20.0,
+        /// Seconds to wait for a COMMAND_ACK before the command is sent again.
+        pub ack_timeout: f64 = 1.0,
+        /// How often a command is sent before its vehicle fails (TEMPORARILY_REJECTED answers
+        /// count).
+        pub command_attempts: u32 = 10,
+        /// Seconds for the whole take-off.
+        pub takeoff_timeout: f64 = 30.0,
+        /// A vehicle whose last heartbeat is older than this, in s, is lost.
+        pub heartbeat_timeout: f64 = 3.0,
+        /// A vehicle whose last position is older than this, in s, is lost.
+        pub position_timeout: f64 = 0.5,
     }
 }
 

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail, float_in, int_in, non_negative, positive, require};
+use crate::check::{Check, config_section, fail, float_in, int_in, non_negative, positive, require};
 use crate::math::Real;
 
 /// Largest swarm accepted by `uav.count`.
@@ -14,43 +14,35 @@ pub const MAX_AGENTS: usize = 4096;
 /// The largest arena, in m (half the side): a 2 km square, 100x the default.
 pub const MAX_HALF_WIDTH: Real = 1_000.0;
 
-/// The square arena, centred at the origin and closed by walls.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ArenaConfig {
-    /// Half the side length, in m; the arena spans [-h, h]^2. Default 10 (a 20 x 20 m arena).
-    pub half_width: Real,
-    /// Wall thickness, in m (walls sit outside the arena). Default 0.5.
-    pub wall_thickness: Real,
-}
-
-impl Default for ArenaConfig {
-    fn default() -> Self {
-        Self { half_width: 10.0, wall_thickness: 0.5 }
+config_section! {
+    /// The square arena, centred at the origin and closed by walls.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct ArenaConfig {
+        /// Half the side length, in m; the arena spans [-h, h]^2. Default (a 20 x 20 m arena).
+        pub half_width: Real = 10.0,
+        /// Wall thickness, in m (walls sit outside the arena).
+        pub wall_thickness: Real = 0.5,
     }
 }
 
-/// The swarm's UAVs (discs in the plane; altitude is held by the low layer).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct UavConfig {
-    /// Number of UAVs n. Default 8 (the paper evaluates 8-11).
-    pub count: usize,
-    /// Body radius, in m. Default 0.1.
-    pub radius: Real,
-    /// Speed limit, in m/s. Default 1.0 (the paper's velocity range [-1, 1]).
-    pub max_speed: Real,
-    /// Acceleration limit per axis, in m/s^2 (the nominal controller also keeps the norm below it). Default 3.0.
-    pub max_accel: Real,
-    /// Half side of the spawn box centred at the origin, in m. Default 2.0 (spawn in [-2, 2]^2).
-    pub spawn_half_width: Real,
-    /// Minimum free gap between two spawned UAVs' surfaces, in m. Default 0.1.
-    pub spawn_gap: Real,
-}
-
-impl Default for UavConfig {
-    fn default() -> Self {
-        Self { count: 8, radius: 0.1, max_speed: 1.0, max_accel: 3.0, spawn_half_width: 2.0, spawn_gap: 0.1 }
+config_section! {
+    /// The swarm's UAVs (discs in the plane; altitude is held by the low layer).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct UavConfig {
+        /// Number of UAVs n. Default (the paper evaluates 8-11).
+        pub count: usize = 8,
+        /// Body radius, in m.
+        pub radius: Real = 0.1,
+        /// Speed limit, in m/s. Default (the paper's velocity range [-1, 1]).
+        pub max_speed: Real = 1.0,
+        /// Acceleration limit per axis, in m/s^2 (the nominal controller also keeps the norm below it).
+        pub max_accel: Real = 3.0,
+        /// Half side of the spawn box centred at the origin, in m. Default (spawn in [-2, 2]^2).
+        pub spawn_half_width: Real = 2.0,
+        /// Minimum free gap between two spawned UAVs' surfaces, in m.
+        pub spawn_gap: Real = 0.1,
     }
 }
 
@@ -66,130 +58,88 @@ pub enum PursuerKind {
     None,
 }
 
-/// The adversarial pursuer ("enemy").
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PursuerConfig {
-    /// Policy of the pursuer. Default `ppo` (the shipped checkpoint).
-    pub kind: PursuerKind,
-    /// PPO pursuer: `"builtin"` (or `""`) for the checkpoint embedded in the binary (trained by
-    /// `rally train-pursuer`, `models/pursuer.safetensors`), else the path of a `.safetensors`
-    /// file with its `.toml` config beside it. Default `"builtin"`.
-    pub checkpoint: String,
-    /// Body radius, in m. Default 0.15.
-    pub radius: Real,
-    /// Speed limit, in m/s. Default 0.75 (the paper's table; its text says "twice as fast").
-    pub max_speed: Real,
-    /// Acceleration limit, in m/s^2. Default 3.0.
-    pub max_accel: Real,
-    /// Minimum spawn distance from every UAV, in m. Default 6.0.
-    pub spawn_min_distance: Real,
-    /// Smallest UAV cluster worth chasing. Default 3.
-    pub cluster_size: usize,
-    /// Linkage distance that joins UAVs into one cluster, in m. Default 3.0.
-    pub cluster_link: Real,
-    /// Greedy pursuer: position gain towards its aim point, in 1/s^2. Default 2.0.
-    pub chase_gain: Real,
-    /// Greedy pursuer: range within which obstacles and walls push it away, in m. Default 1.0.
-    pub avoid_range: Real,
-    /// Greedy pursuer: acceleration of that push at contact, in m/s^2. Default 4.0.
-    pub avoid_gain: Real,
-}
-
-impl Default for PursuerConfig {
-    fn default() -> Self {
-        Self {
-            kind: PursuerKind::Ppo,
-            checkpoint: "builtin".to_string(),
-            radius: 0.15,
-            max_speed: 0.75,
-            max_accel: 3.0,
-            spawn_min_distance: 6.0,
-            cluster_size: 3,
-            cluster_link: 3.0,
-            chase_gain: 2.0,
-            avoid_range: 1.0,
-            avoid_gain: 4.0,
-        }
+config_section! {
+    /// The adversarial pursuer ("enemy").
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PursuerConfig {
+        /// Policy of the pursuer. Default (the shipped checkpoint).
+        pub kind: PursuerKind = PursuerKind::Ppo,
+        /// PPO pursuer: `"builtin"` (or `""`) for the checkpoint embedded in the binary (trained by
+        /// `rally train-pursuer`, `models/pursuer.safetensors`), else the path of a `.safetensors`
+        /// file with its `.toml` config beside it.
+        pub checkpoint: String = "builtin".to_string(),
+        /// Body radius, in m.
+        pub radius: Real = 0.15,
+        /// Speed limit, in m/s. Default (the paper's table; its text says "twice as fast").
+        pub max_speed: Real = 0.75,
+        /// Acceleration limit, in m/s^2.
+        pub max_accel: Real = 3.0,
+        /// Minimum spawn distance from every UAV, in m.
+        pub spawn_min_distance: Real = 6.0,
+        /// Smallest UAV cluster worth chasing.
+        pub cluster_size: usize = 3,
+        /// Linkage distance that joins UAVs into one cluster, in m.
+        pub cluster_link: Real = 3.0,
+        /// Greedy pursuer: position gain towards its aim point, in 1/s^2.
+        pub chase_gain: Real = 2.0,
+        /// Greedy pursuer: range within which obstacles and walls push it away, in m.
+        pub avoid_range: Real = 1.0,
+        /// Greedy pursuer: acceleration of that push at contact, in m/s^2.
+        pub avoid_gain: Real = 4.0,
     }
 }
 
-/// Static disc obstacles.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ObstacleConfig {
-    /// Obstacles per m^2 of arena; the count is round(density * area). Default 0.03 (12 on 400 m^2).
-    pub density: Real,
-    /// Disc radius, in m. Default 0.4.
-    pub radius: Real,
-    /// Minimum distance from an obstacle's surface to any target grid point, in m. Default 1.0.
-    pub target_clearance: Real,
-    /// Minimum distance from an obstacle's surface to the spawn box, in m. Default 1.0.
-    pub spawn_clearance: Real,
-    /// Minimum free gap between two obstacles and between an obstacle and a wall, in m. Default 0.5.
-    pub min_gap: Real,
-    /// Hand-placed obstacles `[x, y, radius]` (m), added before the random ones, which avoid them.
-    /// Default none.
-    pub extra: Vec<[Real; 3]>,
-}
-
-impl Default for ObstacleConfig {
-    fn default() -> Self {
-        Self {
-            density: 0.03,
-            radius: 0.4,
-            target_clearance: 1.0,
-            spawn_clearance: 1.0,
-            min_gap: 0.5,
-            extra: Vec::new(),
-        }
+config_section! {
+    /// Static disc obstacles.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct ObstacleConfig {
+        /// Obstacles per m^2 of arena; the count is round(density * area). Default (12 on 400 m^2).
+        pub density: Real = 0.03,
+        /// Disc radius, in m.
+        pub radius: Real = 0.4,
+        /// Minimum distance from an obstacle's surface to any target grid point, in m.
+        pub target_clearance: Real = 1.0,
+        /// Minimum distance from an obstacle's surface to the spawn box, in m.
+        pub spawn_clearance: Real = 1.0,
+        /// Minimum free gap between two obstacles and between an obstacle and a wall, in m.
+        pub min_gap: Real = 0.5,
+        /// Hand-placed obstacles `[x, y, radius]` (m), added before the random ones, which avoid them.
+        ///
+        pub extra: Vec<[Real; 3]> = Vec::new(),
     }
 }
 
-/// The candidate goal grid G and the active target regions drawn from it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TargetConfig {
-    /// Grid x coordinates, in m. Default [-8, 0, 8].
-    pub xs: Vec<Real>,
-    /// Grid y coordinates, in m. Default [-8, 0, 8]; G = xs x ys (3x3 by default).
-    pub ys: Vec<Real>,
-    /// Number K of simultaneously active target regions. Default 2.
-    pub active: usize,
-    /// The grid points [x, y] (in m) where targets appear, each one of G; empty (the default) =
-    /// every grid point. CIHRL's setting draws its targets from the four corners of {-8, 0, 8}^2
-    /// while its agents choose among all nine anchors.
-    pub sites: Vec<[Real; 2]>,
-    /// Urgency decrease per step per unit of coverage (CIHRL's w_d, Eq. 19). Default 0.003.
-    pub urgency_decay: Real,
-    /// What one covering formation counts towards the decay (and the completion term): its
-    /// members n_k (CIHRL's TR_k = n_k, Eq. 18-19) or 1. Default `member`.
-    pub decay_per: DecayPer,
-    /// A formation covers a target within this distance of it, in m (CIHRL's delta_task). Default 3.0.
-    pub cover_radius: Real,
-    /// Which positions must lie within `cover_radius`: the formation's centroid (CIHRL, Eq. 18)
-    /// or every member. Default `centroid`.
-    pub cover_rule: CoverRule,
-    /// Smallest group that counts as a formation (the paper's C_min). Default 3.
-    pub min_members: usize,
-    /// Largest formation error (Hausdorff distance to the ideal shape) that still covers, in m. Default 1.0.
-    pub max_formation_error: Real,
-}
-
-impl Default for TargetConfig {
-    fn default() -> Self {
-        Self {
-            xs: vec![-8.0, 0.0, 8.0],
-            ys: vec![-8.0, 0.0, 8.0],
-            active: 2,
-            sites: Vec::new(),
-            urgency_decay: 0.003,
-            decay_per: DecayPer::Member,
-            cover_radius: 3.0,
-            cover_rule: CoverRule::Centroid,
-            min_members: 3,
-            max_formation_error: 1.0,
-        }
+config_section! {
+    /// The candidate goal grid G and the active target regions drawn from it.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct TargetConfig {
+        /// Grid x coordinates, in m.
+        pub xs: Vec<Real> = vec![-8.0, 0.0, 8.0],
+        /// Grid y coordinates, in m. Default; G = xs x ys (3x3 by default).
+        pub ys: Vec<Real> = vec![-8.0, 0.0, 8.0],
+        /// Number K of simultaneously active target regions.
+        pub active: usize = 2,
+        /// The grid points [x, y] (in m) where targets appear, each one of G; empty (the default) =
+        /// every grid point. CIHRL's setting draws its targets from the four corners of {-8, 0, 8}^2
+        /// while its agents choose among all nine anchors.
+        pub sites: Vec<[Real; 2]> = Vec::new(),
+        /// Urgency decrease per step per unit of coverage (CIHRL's w_d, Eq. 19).
+        pub urgency_decay: Real = 0.003,
+        /// What one covering formation counts towards the decay (and the completion term): its
+        /// members n_k (CIHRL's TR_k = n_k, Eq. 18-19) or 1.
+        pub decay_per: DecayPer = DecayPer::Member,
+        /// A formation covers a target within this distance of it, in m (CIHRL's delta_task).
+        pub cover_radius: Real = 3.0,
+        /// Which positions must lie within `cover_radius`: the formation's centroid (CIHRL, Eq. 18)
+        /// or every member.
+        pub cover_rule: CoverRule = CoverRule::Centroid,
+        /// Smallest group that counts as a formation (the paper's C_min).
+        pub min_members: usize = 3,
+        /// Largest formation error (Hausdorff distance to the ideal shape) that still covers, in m.
+        pub max_formation_error: Real = 1.0,
     }
 }
 
@@ -213,38 +163,30 @@ pub enum CoverRule {
     AllMembers,
 }
 
-/// On-board sensing.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SensorConfig {
-    /// The enemy's position and velocity are in o_i when it is closer than this, in m; 0 (the
-    /// default) = always, as in the paper's o_i. 3.0 is the earlier limited-sensing variant.
-    pub enemy_range: Real,
-    /// Number of range rays, evenly spaced from +x counter-clockwise. Default 8.
-    pub rays: usize,
-    /// Maximum ray range, in m (a ray that hits nothing reads this). Default 3.0.
-    pub ray_range: Real,
-}
-
-impl Default for SensorConfig {
-    fn default() -> Self {
-        Self { enemy_range: 0.0, rays: 8, ray_range: 3.0 }
+config_section! {
+    /// On-board sensing.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct SensorConfig {
+        /// The enemy's position and velocity are in o_i when it is closer than this, in m; 0 (the
+        /// default) = always, as in the paper's o_i. 3.0 is the earlier limited-sensing variant.
+        pub enemy_range: Real = 0.0,
+        /// Number of range rays, evenly spaced from +x counter-clockwise.
+        pub rays: usize = 8,
+        /// Maximum ray range, in m (a ray that hits nothing reads this).
+        pub ray_range: Real = 3.0,
     }
 }
 
-/// Neighbour communication.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CommConfig {
-    /// Two UAVs are neighbours when closer than this, in m. Default 3.0 (= delta_obs).
-    pub radius: Real,
-    /// Messages hop through up to this many neighbours (1 = direct neighbours only). Default 1.
-    pub hops: usize,
-}
-
-impl Default for CommConfig {
-    fn default() -> Self {
-        Self { radius: 3.0, hops: 1 }
+config_section! {
+    /// Neighbour communication.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct CommConfig {
+        /// Two UAVs are neighbours when closer than this, in m. Default (= delta_obs).
+        pub radius: Real = 3.0,
+        /// Messages hop through up to this many neighbours (1 = direct neighbours only).
+        pub hops: usize = 1,
     }
 }
 

@@ -4,88 +4,67 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, fail};
+use crate::check::{Check, config_section, float_in, int_in, require};
 
-/// The `[llm.local]` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LocalConfig {
-    /// llama.cpp's threads, for the prompt and for generation; 0 = one per core the process may
-    /// use. The answers depend on it (llama.cpp's sums are split by thread), so the default is a
-    /// number, not the machine's core count. Default 2.
-    pub threads: usize,
-    /// Compute the KV cache of the static prompt prefix (chat header, X_task, M_CoT) once per
-    /// model and start every call from a copy of it. Default `true`.
-    pub prefix_cache: bool,
-    /// Mask the logits so the answer is always one of the legal sentences with a point of G.
-    /// `false` samples free text, to study the paper's illegal outputs. Default `true`.
-    pub constrain: bool,
-    /// With `constrain`: most tokens of free reasoning before the constrained answer sentence;
-    /// 0 = the answer sentence at once. Default 0 (a 135M model reasons little).
-    pub reasoning_tokens: u32,
-    /// Decode the calls of one stage as one batch (their prompts prefilled together, one
-    /// forward pass per step for all of them, each in a KV stream of its own) instead of one
-    /// call after another. Default `true`.
-    pub batch: bool,
-    /// Longest prompt plus answer of one call, in tokens: the KV cells of each sequence. Longer
-    /// prompts fail (and go to the role fallbacks); an answer that reaches it ends (`length`).
-    /// In [64, 32768]. Default 1024 (the stage prompts of 8-11 UAVs take ~700).
-    pub context: usize,
-    /// Calls decoded together at most; a stage with more calls runs as several batches. Each
-    /// batch slot, and each of the four cached prefixes (stage 1, and stage 2 per role), is a KV
-    /// stream of `context` cells, so the cache holds `(sequences + 4) x context` cells (~283 MB
-    /// of F16 for SmolLM2-135M at the defaults). In [1, 64]. Default 8.
-    pub sequences: usize,
-    /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
-    /// (its one-token kernel; see the speed table in docs/llm.md); a stage is mostly prompt, hence on.
-    /// Default `true`.
-    pub flash_attention: bool,
-    /// A LoRA adapter in PEFT's layout (the directory LLaMA-Factory writes, with
-    /// `adapter_model.safetensors` and `adapter_config.json`, or that `.safetensors` file) merged
-    /// into `llm.model` when the model loads: every adapted weight becomes `W + s B A`
-    /// (`s = lora_scale * lora_alpha / r`). `rally merge-lora` writes the same merge to a file
-    /// for a llama.cpp server. Empty = the model as it is. Default `""`.
-    pub lora: String,
-    /// The adapter's strength: 1 = as trained, 0 = the base model. In [0, 4]. Default 1.
-    pub lora_scale: f64,
-}
-
-impl Default for LocalConfig {
-    fn default() -> Self {
-        Self {
-            threads: 2,
-            prefix_cache: true,
-            constrain: true,
-            reasoning_tokens: 0,
-            batch: true,
-            context: 1024,
-            sequences: 8,
-            flash_attention: true,
-            lora: String::new(),
-            lora_scale: 1.0,
-        }
+config_section! {
+    /// The `[llm.local]` section.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct LocalConfig {
+        /// llama.cpp's threads, for the prompt and for generation; 0 = one per core the process may
+        /// use. The answers depend on it (llama.cpp's sums are split by thread), so the default is a
+        /// number, not the machine's core count.
+        pub threads: usize = 2,
+        /// Compute the KV cache of the static prompt prefix (chat header, X_task, M_CoT) once per
+        /// model and start every call from a copy of it.
+        pub prefix_cache: bool = true,
+        /// Mask the logits so the answer is always one of the legal sentences with a point of G.
+        /// `false` samples free text, to study the paper's illegal outputs.
+        pub constrain: bool = true,
+        /// With `constrain`: most tokens of free reasoning before the constrained answer sentence;
+        /// 0 = the answer sentence at once. Default (a 135M model reasons little).
+        pub reasoning_tokens: u32 = 0,
+        /// Decode the calls of one stage as one batch (their prompts prefilled together, one
+        /// forward pass per step for all of them, each in a KV stream of its own) instead of one
+        /// call after another.
+        pub batch: bool = true,
+        /// Longest prompt plus answer of one call, in tokens: the KV cells of each sequence. Longer
+        /// prompts fail (and go to the role fallbacks); an answer that reaches it ends (`length`).
+        /// In [64, 32768]. Default (the stage prompts of 8-11 UAVs take ~700).
+        pub context: usize = 1024,
+        /// Calls decoded together at most; a stage with more calls runs as several batches. Each
+        /// batch slot, and each of the four cached prefixes (stage 1, and stage 2 per role), is a KV
+        /// stream of `context` cells, so the cache holds `(sequences + 4) x context` cells (~283 MB
+        /// of F16 for SmolLM2-135M at the defaults). In [1, 64].
+        pub sequences: usize = 8,
+        /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
+        /// (its one-token kernel; see the speed table in docs/llm.md); a stage is mostly prompt, hence on.
+        ///
+        pub flash_attention: bool = true,
+        /// A LoRA adapter in PEFT's layout (the directory LLaMA-Factory writes, with
+        /// `adapter_model.safetensors` and `adapter_config.json`, or that `.safetensors` file) merged
+        /// into `llm.model` when the model loads: every adapted weight becomes `W + s B A`
+        /// (`s = lora_scale * lora_alpha / r`). `rally merge-lora` writes the same merge to a file
+        /// for a llama.cpp server. Empty = the model as it is.
+        pub lora: String = String::new(),
+        /// The adapter's strength: 1 = as trained, 0 = the base model. In [0, 4].
+        pub lora_scale: f64 = 1.0,
     }
 }
 
 impl LocalConfig {
     /// Checks what serde cannot: the first value outside its range (keys inside `[llm.local]`).
     pub fn check(&self) -> Check {
-        let bad = |key: &str, value: String, rule: &str| fail(key, value, rule);
-        if !(64..=32768).contains(&self.context) {
-            return bad("context", self.context.to_string(), "in [64, 32768]");
-        }
-        if !(1..=64).contains(&self.sequences) {
-            return bad("sequences", self.sequences.to_string(), "in [1, 64]");
-        }
-        if self.reasoning_tokens as usize >= self.context {
-            return bad("reasoning_tokens", self.reasoning_tokens.to_string(), "below llm.local.context");
-        }
-        if !(0.0..=4.0).contains(&self.lora_scale) {
-            return bad("lora_scale", self.lora_scale.to_string(), "in [0, 4]");
-        }
-        if self.threads > 256 {
-            return bad("threads", self.threads.to_string(), "in [0, 256]");
-        }
+        int_in("context", self.context, 64, 32768)?;
+        int_in("sequences", self.sequences, 1, 64)?;
+        require(
+            (self.reasoning_tokens as usize) < self.context,
+            "reasoning_tokens",
+            self.reasoning_tokens,
+            "below llm.local.context",
+        )?;
+        float_in("lora_scale", self.lora_scale, 0.0, 4.0, false)?;
+        int_in("threads", self.threads, 0, 256)?;
         Ok(())
     }
 

@@ -11,6 +11,7 @@
 //! - `rays` range readings from +x counter-clockwise, distance to the first obstacle or wall
 //!   surface / `ray_range`, 1 when nothing is within range.
 
+use crate::check::config_section;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{GreedyPursuer, PursuerView};
@@ -18,27 +19,23 @@ use crate::math::{Real, Vec2};
 
 use super::net::PursuerNetConfig;
 
-/// The terms of the pursuer's training reward, per step (`[ppo.reward]`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PursuerRewardConfig {
-    /// Reward per metre of progress towards the centroid of the nearest cluster of >= 3 UAVs
-    /// (the aim before the step). Default 2.0 (at most ~0.15 per step at 0.75 m/s).
-    pub progress: Real,
-    /// Bonus per UAV within `near_radius` of the pursuer, per step. Default 0.05.
-    pub near_bonus: Real,
-    /// Radius of that bonus, in m. Default 2.0 (the swarm's enemy radius: time under threat).
-    pub near_radius: Real,
-    /// Penalty per step while the pursuer's free distance to an obstacle or wall is below
-    /// `contact_gap`. Default 0.5.
-    pub contact_penalty: Real,
-    /// Free distance that counts as a contact, in m. Default 0.02.
-    pub contact_gap: Real,
-}
-
-impl Default for PursuerRewardConfig {
-    fn default() -> Self {
-        Self { progress: 2.0, near_bonus: 0.05, near_radius: 2.0, contact_penalty: 0.5, contact_gap: 0.02 }
+config_section! {
+    /// The terms of the pursuer's training reward, per step (`[ppo.reward]`).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PursuerRewardConfig {
+        /// Reward per metre of progress towards the centroid of the nearest cluster of >= 3 UAVs
+        /// (the aim before the step). Default (at most ~0.15 per step at 0.75 m/s).
+        pub progress: Real = 2.0,
+        /// Bonus per UAV within `near_radius` of the pursuer, per step.
+        pub near_bonus: Real = 0.05,
+        /// Radius of that bonus, in m. Default (the swarm's enemy radius: time under threat).
+        pub near_radius: Real = 2.0,
+        /// Penalty per step while the pursuer's free distance to an obstacle or wall is below
+        /// `contact_gap`.
+        pub contact_penalty: Real = 0.5,
+        /// Free distance that counts as a contact, in m.
+        pub contact_gap: Real = 0.02,
     }
 }
 

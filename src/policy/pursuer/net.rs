@@ -7,6 +7,7 @@
 //! `pursuer.max_accel` ([`action_to_accel`]); log-probabilities are those of the unclipped
 //! Gaussian sample (the usual PPO treatment of box actions, as in CleanRL / SB3).
 
+use crate::check::config_section;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -18,35 +19,24 @@ use crate::rng::Rng;
 /// Width of the action: a 2D acceleration.
 pub const ACTION_DIM: usize = 2;
 
-/// Shape of the pursuer's observation and networks (`[ppo.net]`); a checkpoint's `.toml` holds
-/// the values it was trained with.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PursuerNetConfig {
-    /// Nearest UAVs in the observation (padded and masked when fewer). Default 5.
-    pub neighbours: usize,
-    /// Obstacle and wall rays, evenly spaced from +x counter-clockwise. Default 8.
-    pub rays: usize,
-    /// Ray range, in m. Default 3.0.
-    pub ray_range: Real,
-    /// Hidden layer widths of the actor and of the critic. Default [64, 64].
-    pub hidden: Vec<usize>,
-    /// Activation between hidden layers. Default `tanh`.
-    pub activation: Activation,
-    /// Initial log standard deviation of the action (in units of max_accel). Default -0.5.
-    pub init_log_std: f32,
-}
-
-impl Default for PursuerNetConfig {
-    fn default() -> Self {
-        Self {
-            neighbours: 5,
-            rays: 8,
-            ray_range: 3.0,
-            hidden: vec![64, 64],
-            activation: Activation::Tanh,
-            init_log_std: -0.5,
-        }
+config_section! {
+    /// Shape of the pursuer's observation and networks (`[ppo.net]`); a checkpoint's `.toml` holds
+    /// the values it was trained with.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    pub struct PursuerNetConfig {
+        /// Nearest UAVs in the observation (padded and masked when fewer).
+        pub neighbours: usize = 5,
+        /// Obstacle and wall rays, evenly spaced from +x counter-clockwise.
+        pub rays: usize = 8,
+        /// Ray range, in m.
+        pub ray_range: Real = 3.0,
+        /// Hidden layer widths of the actor and of the critic.
+        pub hidden: Vec<usize> = vec![64, 64],
+        /// Activation between hidden layers.
+        pub activation: Activation = Activation::Tanh,
+        /// Initial log standard deviation of the action (in units of max_accel).
+        pub init_log_std: f32 = -0.5,
     }
 }
 
