@@ -61,9 +61,10 @@ pub fn fail(key: &str, value: impl ToString, rule: impl Into<String>) -> Check {
     Err(Invalid::new(key, value, rule))
 }
 
-/// An integer in `[lo, hi]`.
-pub fn int_in(key: &str, v: usize, lo: usize, hi: usize) -> Check {
-    require((lo..=hi).contains(&v), key, v, format!("in [{lo}, {hi}]"))
+/// An integer (of any integer type) in `[lo, hi]`.
+pub fn int_in<T: Copy + ToString + TryInto<usize>>(key: &str, v: T, lo: usize, hi: usize) -> Check {
+    let ok = v.try_into().is_ok_and(|x: usize| (lo..=hi).contains(&x));
+    require(ok, key, v, format!("in [{lo}, {hi}]"))
 }
 
 /// A finite float > 0.
@@ -82,17 +83,21 @@ pub fn float_in(key: &str, v: f64, lo: f64, hi: f64, open_hi: bool) -> Check {
     require(ok, key, v, format!("in [{lo}, {hi}{}", if open_hi { ")" } else { "]" }))
 }
 
-/// Declares a config section: the struct with each field's doc comment, type and default side
-/// by side (`field: Type = default,`), and its `Default` impl built from those defaults, so a
-/// default is written once in the code (configs/default.toml spells it out for readers, and a test
-/// keeps the two equal; its `# Range:` lines are checked against each section's `check()`).
+/// Declares a config section: the struct with each field's doc comment, type, default and, where
+/// the field has one of its own, its range side by side (`field: Type = default,` or `field: Type
+/// = default => positive,` / `=> int_in(1, 64),` / `=> float_in(0.0, 1.0, false),`: a check of
+/// this module called with the field's name and value, then the arguments). It builds the
+/// section's `Default` from the defaults and `check_fields()` from the ranges, in field order;
+/// the section's `check()` calls `check_fields()` and adds the rules that tie fields together.
+/// A default is so written once in the code (configs/default.toml spells it out for readers, and
+/// a test keeps the two equal; its `# Range:` lines are checked against `check()`).
 macro_rules! config_section {
     (
         $(#[$meta:meta])*
         $vis:vis struct $name:ident {
             $(
                 $(#[$fmeta:meta])*
-                $fvis:vis $field:ident : $ty:ty = $default:expr
+                $fvis:vis $field:ident : $ty:ty = $default:expr $(=> $check:ident $(($($arg:expr),*))?)?
             ),* $(,)?
         }
     ) => {
@@ -104,6 +109,16 @@ macro_rules! config_section {
         impl Default for $name {
             fn default() -> Self {
                 Self { $( $field: $default, )* }
+            }
+        }
+
+        impl $name {
+            /// The first field outside its own range (declared beside the field), keys inside
+            /// the section.
+            #[allow(dead_code)]
+            pub(crate) fn check_fields(&self) -> $crate::check::Check {
+                $( $( $crate::check::$check(stringify!($field), self.$field $(, $($arg),*)?)?; )? )*
+                Ok(())
             }
         }
     };

@@ -15,9 +15,9 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct EvalConfig {
         /// Episodes per evaluation; episode k runs with seed `seed + k`.
-        pub episodes: usize = 30,
+        pub episodes: usize = 30 => int_in(1, MAX_EPISODES as usize),
         /// Worker threads; 0 = one per core.
-        pub jobs: usize = 0,
+        pub jobs: usize = 0 => int_in(0, MAX_JOBS as usize),
     }
 }
 
@@ -49,8 +49,7 @@ impl CollectConfig {
 impl EvalConfig {
     /// The first value outside its range (keys inside `[eval]`).
     pub fn check(&self) -> Check {
-        int_in("episodes", self.episodes, 1, MAX_EPISODES as usize)?;
-        int_in("jobs", self.jobs, 0, MAX_JOBS as usize)
+        self.check_fields()
     }
 }
 

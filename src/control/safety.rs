@@ -18,7 +18,7 @@ use crate::world::World;
 
 use super::qp::Qp;
 use super::qp2d::project_2d;
-use crate::check::{Check, config_section, int_in, non_negative};
+use crate::check::{Check, config_section};
 
 /// Which solver the safety filter's QP uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -39,22 +39,22 @@ config_section! {
         /// Whether the filter runs (false = nominal commands go straight to the dynamics).
         pub enabled: bool = true,
         /// Constraints are added for bodies whose free gap is below this, in m.
-        pub range: Real = 2.0,
+        pub range: Real = 2.0 => non_negative,
         /// Extra clearance the barriers keep beyond touching, in m. The default: the alert distance
         /// where the collision penalty K starts (CIHRL Eq. 22), so a filtered agent pays none.
-        pub margin: Real = 0.5,
+        pub margin: Real = 0.5 => non_negative,
         /// Barrier gain k0 on h, in 1/s^2 (k0 = lambda^2 puts both poles at -lambda).
-        pub k0: Real = 4.0,
+        pub k0: Real = 4.0 => non_negative,
         /// Barrier gain k1 on h', in 1/s (k1 = 2 lambda).
-        pub k1: Real = 4.0,
+        pub k1: Real = 4.0 => non_negative,
         /// Whether the seen pursuer is a barrier too (best effort: its acceleration is unknown).
         pub avoid_pursuer: bool = true,
         /// Braking gain of the fallback u = -k v, in 1/s.
-        pub brake_gain: Real = 3.0,
+        pub brake_gain: Real = 3.0 => non_negative,
         /// Most barrier rows per agent (the closest are kept).
-        pub max_rows: usize = 24,
+        pub max_rows: usize = 24 => int_in(1, 1024),
         /// |u - u_nom| above this counts as an intervention, in m/s^2.
-        pub intervention_eps: Real = 1e-6,
+        pub intervention_eps: Real = 1e-6 => non_negative,
         /// The QP solver: `exact` (default) or `clarabel`; both give the same minimiser to ~1e-6.
         pub solver: QpSolver = QpSolver::Exact,
     }
@@ -272,12 +272,6 @@ impl SafetyFilter {
 impl SafetyConfig {
     /// The first value outside its range (keys inside `[safety]`).
     pub fn check(&self) -> Check {
-        non_negative("range", self.range)?;
-        non_negative("margin", self.margin)?;
-        non_negative("k0", self.k0)?;
-        non_negative("k1", self.k1)?;
-        non_negative("brake_gain", self.brake_gain)?;
-        int_in("max_rows", self.max_rows, 1, 1024)?;
-        non_negative("intervention_eps", self.intervention_eps)
+        self.check_fields()
     }
 }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, float_in, int_in, non_negative, positive};
+use crate::check::{Check, config_section, non_negative};
 use crate::control::{ControlConfig, SafetyConfig};
 use crate::dynamics::DynamicsConfig;
 use crate::math::Real;
@@ -14,11 +14,11 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct EpisodeConfig {
         /// Steps per episode.
-        pub steps: usize = 1000,
+        pub steps: usize = 1000 => int_in(1, 10_000_000),
         /// Steps between high-level decisions. Default (20 decisions per episode).
-        pub decision_interval: usize = 50,
+        pub decision_interval: usize = 50 => int_in(1, 10_000_000),
         /// Step length, in s.
-        pub dt: Real = 0.1,
+        pub dt: Real = 0.1 => positive,
     }
 }
 
@@ -105,7 +105,7 @@ config_section! {
         pub weights: RewardWeights = RewardWeights::default(),
         /// E counts agents closer than this to the pursuer, in m (CIHRL Eq. 20); also the "in danger"
         /// radius of `threat_time`.
-        pub enemy_radius: Real = 2.0,
+        pub enemy_radius: Real = 2.0 => positive,
         /// What an agent inside the enemy radius adds to E. Default (chosen against
         /// CIHRL's Table IV: docs/fidelity.md, "The calibration").
         pub enemy_form: EnemyForm = EnemyForm::Indicator,
@@ -119,10 +119,10 @@ config_section! {
         pub navigation: Navigation = Navigation::AllTargetsMean,
         /// Urgency used by `own-goal` navigation for a goal that is not an active target. Default
         /// (heading for a non-target costs as much as the most urgent target; 0 would make it free).
-        pub inactive_goal_urgency: Real = 1.0,
+        pub inactive_goal_urgency: Real = 1.0 => non_negative,
         /// Formation lag w_l of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1): the step's
         /// formation term is F(t) = sum_k HD_k(t) - w_l F(t-1). In [0, 1); 0 = no lag.
-        pub formation_lag: Real = 0.3,
+        pub formation_lag: Real = 0.3 => float_in(0.0, 1.0, true),
         /// How the episode return (results' `reward` and components) sums the steps. Default
         /// `window-mean`.
         pub episode_return: EpisodeReturn = EpisodeReturn::WindowMean,
@@ -149,23 +149,20 @@ pub struct EnvConfig {
 impl EpisodeConfig {
     /// The first value outside its range (keys inside `[episode]`).
     pub fn check(&self) -> Check {
-        int_in("steps", self.steps, 1, 10_000_000)?;
-        int_in("decision_interval", self.decision_interval, 1, 10_000_000)?;
-        positive("dt", self.dt)
+        self.check_fields()
     }
 }
 
 impl RewardConfig {
     /// The first value outside its range (keys inside `[reward]`).
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let w = &self.weights;
         non_negative("weights.formation", w.formation)?;
         non_negative("weights.navigation", w.navigation)?;
         non_negative("weights.completion", w.completion)?;
         non_negative("weights.enemy", w.enemy)?;
         non_negative("weights.collision", w.collision)?;
-        positive("enemy_radius", self.enemy_radius)?;
-        non_negative("inactive_goal_urgency", self.inactive_goal_urgency)?;
-        float_in("formation_lag", self.formation_lag, 0.0, 1.0, true)
+        Ok(())
     }
 }

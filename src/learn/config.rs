@@ -12,33 +12,33 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct PpoConfig {
         /// Environment steps to train for (`--steps` overrides). Default (the shipped checkpoint).
-        pub steps: usize = 640_000,
+        pub steps: usize = 640_000 => int_in(1, 1 << 40),
         /// Episodes per update, run in parallel; one update sees `envs x episode.steps` steps.
-        pub envs: usize = 4,
+        pub envs: usize = 4 => int_in(1, 4096),
         /// Rollout threads, 0 = one per core (`RAYON_NUM_THREADS` is respected).
-        pub jobs: usize = 0,
+        pub jobs: usize = 0 => int_in(0, 1024),
         /// Passes over each rollout.
-        pub epochs: usize = 4,
+        pub epochs: usize = 4 => int_in(1, 1000),
         /// Samples per gradient step.
-        pub minibatch: usize = 1000,
+        pub minibatch: usize = 1000 => int_in(1, 1 << 24),
         /// Adam learning rate.
-        pub lr: f64 = 3e-4,
+        pub lr: f64 = 3e-4 => positive,
         /// Discount gamma.
-        pub gamma: f64 = 0.99,
+        pub gamma: f64 = 0.99 => float_in(0.0, 1.0, false),
         /// GAE lambda.
-        pub gae_lambda: f64 = 0.95,
+        pub gae_lambda: f64 = 0.95 => float_in(0.0, 1.0, false),
         /// Clip range epsilon of the probability ratio.
         pub clip: f64 = 0.2,
         /// Clip range of the value change per update, in reward units; 0 = no value clipping.
-        pub value_clip: f64 = 1.0,
+        pub value_clip: f64 = 1.0 => non_negative,
         /// Weight of the value loss.
-        pub vf_coef: f64 = 0.5,
+        pub vf_coef: f64 = 0.5 => non_negative,
         /// Weight of the entropy bonus. Default (the log std is learned; the bonus is optional).
-        pub ent_coef: f64 = 0.0,
+        pub ent_coef: f64 = 0.0 => non_negative,
         /// Global gradient-norm clip; 0 = off.
-        pub max_grad_norm: f64 = 0.5,
+        pub max_grad_norm: f64 = 0.5 => non_negative,
         /// Write the checkpoint (weights, optimiser, metrics) every this many updates.
-        pub checkpoint_every: usize = 10,
+        pub checkpoint_every: usize = 10 => int_in(1, 1 << 30),
         /// Training episode j (0, 1, ...) uses seed `seed + seed_offset + j`, far from evaluation seeds.
         ///
         pub seed_offset: u64 = 1_000_000,
@@ -52,22 +52,10 @@ config_section! {
 impl PpoConfig {
     /// The first value outside its range (keys inside `[ppo]`).
     pub fn check(&self) -> Check {
-        int_in("steps", self.steps, 1, 1 << 40)?;
-        int_in("envs", self.envs, 1, 4096)?;
-        int_in("jobs", self.jobs, 0, 1024)?;
-        int_in("epochs", self.epochs, 1, 1000)?;
-        int_in("minibatch", self.minibatch, 1, 1 << 24)?;
-        positive("lr", self.lr)?;
-        float_in("gamma", self.gamma, 0.0, 1.0, false)?;
-        float_in("gae_lambda", self.gae_lambda, 0.0, 1.0, false)?;
+        self.check_fields()?;
         if !(self.clip > 0.0 && self.clip < 1.0) {
             fail("clip", self.clip, "in (0, 1)")?;
         }
-        non_negative("value_clip", self.value_clip)?;
-        non_negative("vf_coef", self.vf_coef)?;
-        non_negative("ent_coef", self.ent_coef)?;
-        non_negative("max_grad_norm", self.max_grad_norm)?;
-        int_in("checkpoint_every", self.checkpoint_every, 1, 1 << 30)?;
         let n = &self.net;
         int_in("net.neighbours", n.neighbours, 0, 64)?;
         int_in("net.rays", n.rays, 0, 64)?;

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, float_in, int_in, non_negative, positive, require};
+use crate::check::{Check, config_section, float_in, int_in, require};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
@@ -23,11 +23,11 @@ config_section! {
         /// (sum_i |w_i| Q_i, learned per-agent weights starting at 1).
         pub mixer: MixerKind = MixerKind::Rmix,
         /// Mixing width E. Default (the paper says 128 in its table, 16 in its text).
-        pub mixing_embed_dim: usize = 32,
+        pub mixing_embed_dim: usize = 32 => int_in(1, 4096),
         /// Layers of each hypernetwork, 1 or 2.
         pub hypernet_layers: usize = 2,
         /// Hidden width of two-layer hypernetworks.
-        pub hypernet_embed: usize = 64,
+        pub hypernet_embed: usize = 64 => int_in(1, 4096),
         /// Hidden activation of the mixing network: "elu" (default) or "relu" (the paper's form).
         pub activation: Activation = Activation::Elu,
         /// The paper's ReLU on Q_tot (forces Q_tot >= 0).
@@ -36,15 +36,15 @@ config_section! {
         /// b2, one learned number).
         pub final_bias: FinalBias = FinalBias::State,
         /// Transitions sampled per update.
-        pub batch_size: usize = 256,
+        pub batch_size: usize = 256 => int_in(1, 65_536),
         /// Capacity of the replay buffer, in transitions.
-        pub buffer_size: usize = 20_000,
+        pub buffer_size: usize = 20_000 => int_in(1, 10_000_000),
         /// Discount per decision step.
         pub gamma: f64 = 0.95,
         /// Adam learning rate. Default (pymarl's; the paper's 1e-5 is far slower to train).
-        pub lr: f64 = 5e-4,
+        pub lr: f64 = 5e-4 => positive,
         /// Global gradient-norm clip; 0 disables. Default (pymarl).
-        pub grad_norm_clip: f64 = 10.0,
+        pub grad_norm_clip: f64 = 10.0 => non_negative,
         /// Double Q-learning: the online network picks the next actions, the target rates them.
         /// false: the plain max of the paper's y_tot, `R + gamma max_k Q_tot^-(s', k)` (per-agent
         /// maxima of the target network, which a monotonic mixer turns into the joint max).
@@ -67,15 +67,15 @@ config_section! {
         ///
         pub test_interval: u64 = 3_000,
         /// Episodes per test run.
-        pub test_nepisode: usize = 8,
+        pub test_nepisode: usize = 8 => int_in(1, 1_000_000),
         /// Gradient updates after every training episode (once the buffer holds a batch).
-        pub updates_per_episode: usize = 8,
+        pub updates_per_episode: usize = 8 => int_in(1, 10_000),
         /// Step 1 of Algorithm 1: episodes run before online training with the roles the LLM
         /// proposes in its stage-1 answers, stored in the buffer (`[rmix]` only).
         pub offline_episodes: u64 = 0,
         /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
         /// step are O(10^2) under the default `window-mean` return).
-        pub reward_scale: f64 = 0.01,
+        pub reward_scale: f64 = 0.01 => positive,
         /// The agent network.
         pub agent: QNetConfig = QNetConfig::default(),
     }
@@ -93,16 +93,11 @@ impl RmixConfig {
 
     /// Checks the ranges; `(key, value, rule)` of the first violation, keys relative to the section.
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let unit = |key: &str, v: f64| float_in(key, v, 0.0, 1.0, false);
-        int_in("mixing_embed_dim", self.mixing_embed_dim, 1, 4096)?;
         require((1..=2).contains(&self.hypernet_layers), "hypernet_layers", self.hypernet_layers, "1 or 2")?;
-        int_in("hypernet_embed", self.hypernet_embed, 1, 4096)?;
         require(self.activation != Activation::Tanh, "activation", "tanh", "\"elu\" or \"relu\"")?;
-        int_in("batch_size", self.batch_size, 1, 65_536)?;
-        int_in("buffer_size", self.buffer_size, 1, 10_000_000)?;
         unit("gamma", self.gamma)?;
-        positive("lr", self.lr)?;
-        non_negative("grad_norm_clip", self.grad_norm_clip)?;
         let t = self.target_update_interval_or_tau;
         require(
             t.is_finite() && t > 0.0 && (t <= 1.0 || t.fract() == 0.0),
@@ -116,10 +111,7 @@ impl RmixConfig {
         int_in("epsilon_anneal_time", self.epsilon_anneal_time as usize, 0, TRILLION)?;
         int_in("t_max", self.t_max as usize, 1, TRILLION)?;
         int_in("test_interval", self.test_interval as usize, 1, TRILLION)?;
-        int_in("test_nepisode", self.test_nepisode, 1, 1_000_000)?;
-        int_in("updates_per_episode", self.updates_per_episode, 1, 10_000)?;
         int_in("offline_episodes", self.offline_episodes as usize, 0, 1_000_000)?;
-        positive("reward_scale", self.reward_scale)?;
         require(
             !self.agent.hidden.is_empty() && self.agent.hidden.iter().all(|&h| (1..=4096).contains(&h)),
             "agent.hidden",

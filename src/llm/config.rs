@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, fail, float_in, int_in, non_negative, positive, require, within};
+use crate::check::{Check, config_section, fail, int_in, require, within};
 
 use super::local::LocalConfig;
 
@@ -85,9 +85,9 @@ config_section! {
         /// no key. The key itself is never stored, printed or logged.
         pub api_key_env: String = "OPENAI_API_KEY".to_string(),
         /// TCP connect timeout, in s.
-        pub connect_timeout: f64 = 5.0,
+        pub connect_timeout: f64 = 5.0 => positive,
         /// Timeout of one whole request (connect, send, wait, read), in s.
-        pub request_timeout: f64 = 60.0,
+        pub request_timeout: f64 = 60.0 => positive,
         /// Longest a decision round waits for the concurrent calls of one stage (RALLY's two stages
         /// wait at most twice this), in s. Calls still running then are abandoned: each is a failed
         /// call counted as `late`, and its agent falls back by role. Backend `openai` only (the
@@ -95,19 +95,19 @@ config_section! {
         /// longer than the default request settings allow a call (4 attempts of 60 s plus backoff);
         /// the wait for a free slot or the rate limit counts too, so a wide run against a slow
         /// server can meet it.
-        pub round_timeout: f64 = 300.0,
+        pub round_timeout: f64 = 300.0 => positive,
         /// Retries after the first attempt, on 429, 5xx, timeouts and connection errors.
         pub retries: u32 = 3,
         /// Backoff before the first retry, in s; doubles each retry, with +-50% jitter.
-        pub backoff: f64 = 0.5,
+        pub backoff: f64 = 0.5 => non_negative,
         /// Longest backoff, in s; also caps a server's `Retry-After`.
         pub backoff_max: f64 = 8.0,
         /// Most requests in flight at once, over all agents and episodes.
-        pub max_concurrency: usize = 16,
+        pub max_concurrency: usize = 16 => int_in(1, 1024),
         /// Most requests started per second, over all agents and episodes; 0 = unlimited.
         pub rate_limit_per_s: f64 = 0.0,
         /// Sampling temperature; 0 = greedy (with the cache: exact re-runs).
-        pub temperature: f64 = 0.0,
+        pub temperature: f64 = 0.0 => float_in(0.0, 2.0, false),
         /// Nucleus sampling mass, in (0, 1].
         pub top_p: f64 = 1.0,
         /// Most tokens per answer (a chain of thought needs room).
@@ -124,12 +124,12 @@ config_section! {
         /// `prompts/`); `""` = built in.
         pub prompt_dir: String = String::new(),
         /// A point in an answer names a goal of G when within this distance of it, in m.
-        pub goal_tolerance: f64 = 0.5,
+        pub goal_tolerance: f64 = 0.5 => positive,
         /// For backend `replay`: an episode log (.mcap) or a directory of them.
         pub replay: String = String::new(),
         /// Few-shot examples (the paper's rho) from `few_shot.md` shown before each stage-1 and
         /// stage-2 question, in [0, 8]. Default; `rally collect-gpt` uses 1, as the paper does.
-        pub few_shot: usize = 0,
+        pub few_shot: usize = 0 => int_in(0, 8),
         /// With backend `rules`: the offline teacher. Write the chain of thought the rules follow
         /// (threat, targets, goal scores, teammates, clusters) before the answer sentence, and record
         /// the prompts an LLM would be sent, so the calls are fine-tuning samples; the decisions do
@@ -148,6 +148,7 @@ impl LlmConfig {
 
     /// Checks what serde cannot: the first value outside its range (keys inside `[llm]`).
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let quoted = |v: &str| format!("{v:?}");
         require(
             !self.endpoints.is_empty(),
@@ -169,29 +170,21 @@ impl LlmConfig {
             "an environment variable name ([A-Za-z_][A-Za-z0-9_]*) or \"\"",
         )?;
         require(!self.model.trim().is_empty(), "model", "\"\"", "a non-empty model name")?;
-        positive("connect_timeout", self.connect_timeout)?;
-        positive("request_timeout", self.request_timeout)?;
-        positive("round_timeout", self.round_timeout)?;
-        positive("goal_tolerance", self.goal_tolerance)?;
         int_in("retries", self.retries as usize, 0, 10)?;
-        non_negative("backoff", self.backoff)?;
         require(
             self.backoff_max.is_finite() && self.backoff_max >= self.backoff,
             "backoff_max",
             self.backoff_max,
             "finite and >= llm.backoff",
         )?;
-        int_in("max_concurrency", self.max_concurrency, 1, 1024)?;
         require(
             self.rate_limit_per_s.is_finite() && self.rate_limit_per_s >= 0.0,
             "rate_limit_per_s",
             self.rate_limit_per_s,
             "finite and >= 0 (0 = unlimited)",
         )?;
-        float_in("temperature", self.temperature, 0.0, 2.0, false)?;
         require(self.top_p > 0.0 && self.top_p <= 1.0, "top_p", self.top_p, "in (0, 1]")?;
         int_in("max_tokens", self.max_tokens as usize, 1, 32_768)?;
-        int_in("few_shot", self.few_shot, 0, 8)?;
         require(self.seed >= -1, "seed", self.seed, "-1 (none) or >= 0")?;
         require(
             self.cache == CacheMode::Off || !self.cache_path.trim().is_empty(),

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, int_in, non_negative, positive};
+use crate::check::{Check, config_section, non_negative, positive};
 use crate::reason::RulesConfig;
 
 /// Which high-level policy decides.
@@ -108,7 +108,7 @@ config_section! {
         /// The policy.
         pub kind: PolicyKind = PolicyKind::Rules,
         /// Number of roles (1 = Executor only, 2 = + Commander, 3 = + Coordinator, 4 = + Decoy).
-        pub roles: usize = 3,
+        pub roles: usize = 3 => int_in(1, 4),
         /// Role source of `rally` and `one-stage`: `llm` (the stage-1 proposal; `rally` only), `rmix`
         /// (the role network), `rules` or `random` (uniform, seeded).
         pub roles_from: RoleSource = RoleSource::Rules,
@@ -173,7 +173,7 @@ impl PolicyConfig {
 
     /// The first value outside its range (keys inside `[policy]`).
     pub fn check(&self) -> Check {
-        int_in("roles", self.roles, 1, 4)?;
+        self.check_fields()?;
         if self.kind == PolicyKind::OneStage && self.roles_from == RoleSource::Llm {
             return crate::check::fail(
                 "roles_from",

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, non_negative, positive, require};
+use crate::check::{Check, config_section, non_negative, require};
 
 config_section! {
     /// The weights w_1..w_4 of the four Check terms (the paper's Table III: 0.45, 0.25, 0.2, 0.1).
@@ -31,7 +31,7 @@ config_section! {
         pub weights: CheckWeights = CheckWeights::default(),
         /// A sample is kept when its Check score is >= this (to within 1e-9, so that the paper's
         /// weights, whose float sum is 0.9999999999999999, pass 1.0). The default: every term must hold.
-        pub threshold: f64 = 1.0,
+        pub threshold: f64 = 1.0 => non_negative,
         /// tau_r: the reward that followed a call must be at least this. The reward that followed is
         /// the swarm reward R summed over the decision window after the call (the
         /// `episode.decision_interval` steps until the next decision), divided by the number of
@@ -51,13 +51,14 @@ config_section! {
         pub anomalous: String = "#*`<>{}|\\~^$@".to_string(),
         /// Characters per token of the approximation used when the server reported no token counts
         /// (OpenAI's rule of thumb for English text: about 4).
-        pub chars_per_token: f64 = 4.0,
+        pub chars_per_token: f64 = 4.0 => positive,
     }
 }
 
 impl SftConfig {
     /// The first value outside its range (keys inside `[sft]`).
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let w = &self.weights;
         for (key, v) in [
             ("weights.goal", w.goal),
@@ -67,11 +68,9 @@ impl SftConfig {
         ] {
             non_negative(key, v)?;
         }
-        non_negative("threshold", self.threshold)?;
         require(self.reward_min.is_finite(), "reward_min", self.reward_min, "finite")?;
         require(self.tokens_max <= 1_000_000, "tokens_max", self.tokens_max, "in [sft.tokens_min, 1000000]")?;
         require(self.tokens_min <= self.tokens_max, "tokens_min", self.tokens_min, "<= sft.tokens_max")?;
-        positive("chars_per_token", self.chars_per_token)?;
         Ok(())
     }
 }

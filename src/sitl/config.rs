@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, fail, float_in, positive, require};
+use crate::check::{Check, config_section, fail, require};
 
 /// How a vehicle's local frame maps onto rally's world.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -34,13 +34,13 @@ config_section! {
         /// Take-off and flight altitude above the vehicle's start, in m.
         pub altitude: f64 = 5.0,
         /// Take-off is done when every vehicle is this close to `altitude`, in m.
-        pub altitude_tolerance: f64 = 0.3,
+        pub altitude_tolerance: f64 = 0.3 => positive,
         /// How a vehicle's local frame maps onto rally's world.
         pub origin: OriginMode = OriginMode::Spawn,
         /// Seconds to wait for every vehicle's first heartbeat and position.
         pub connect_timeout: f64 = 10.0,
         /// Seconds of setpoint stream before OFFBOARD is asked (PX4 wants more than 1 s).
-        pub warmup: f64 = 1.2,
+        pub warmup: f64 = 1.2 => float_in(1.0, 60.0, false),
         /// Setpoint rate before the episode (hold and take-off), in Hz.
         pub stream_hz: f64 = 20.0,
         /// Seconds to wait for a COMMAND_ACK before the command is sent again.
@@ -60,6 +60,7 @@ config_section! {
 impl SitlConfig {
     /// The first value outside its range (keys inside `[sitl]`).
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         require(!self.host.trim().is_empty(), "host", &self.host, "a host name or address")?;
         require((1..=65535).contains(&self.base_port), "base_port", self.base_port, "in [1, 65535]")?;
         for e in &self.endpoints {
@@ -68,7 +69,6 @@ impl SitlConfig {
             }
         }
         require(self.altitude > 0.0 && self.altitude <= 1000.0, "altitude", self.altitude, "in (0, 1000] m")?;
-        positive("altitude_tolerance", self.altitude_tolerance)?;
         require(
             self.altitude_tolerance < self.altitude,
             "altitude_tolerance",
@@ -84,7 +84,6 @@ impl SitlConfig {
         ] {
             require(v > 0.0 && v <= 3600.0, key, v, "in (0, 3600] s")?;
         }
-        float_in("warmup", self.warmup, 1.0, 60.0, false)?;
         require(
             self.stream_hz > 2.0 && self.stream_hz <= 1000.0,
             "stream_hz",

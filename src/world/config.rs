@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, fail, float_in, int_in, non_negative, positive, require};
+use crate::check::{Check, config_section, fail, require};
 use crate::math::Real;
 
 /// Largest swarm accepted by `uav.count`.
@@ -20,9 +20,9 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct ArenaConfig {
         /// Half the side length, in m; the arena spans [-h, h]^2. Default (a 20 x 20 m arena).
-        pub half_width: Real = 10.0,
+        pub half_width: Real = 10.0 => positive,
         /// Wall thickness, in m (walls sit outside the arena).
-        pub wall_thickness: Real = 0.5,
+        pub wall_thickness: Real = 0.5 => positive,
     }
 }
 
@@ -32,17 +32,17 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct UavConfig {
         /// Number of UAVs n. Default (the paper evaluates 8-11).
-        pub count: usize = 8,
+        pub count: usize = 8 => int_in(1, MAX_AGENTS),
         /// Body radius, in m.
-        pub radius: Real = 0.1,
+        pub radius: Real = 0.1 => positive,
         /// Speed limit, in m/s. Default (the paper's velocity range [-1, 1]).
-        pub max_speed: Real = 1.0,
+        pub max_speed: Real = 1.0 => positive,
         /// Acceleration limit per axis, in m/s^2 (the nominal controller also keeps the norm below it).
-        pub max_accel: Real = 3.0,
+        pub max_accel: Real = 3.0 => positive,
         /// Half side of the spawn box centred at the origin, in m. Default (spawn in [-2, 2]^2).
         pub spawn_half_width: Real = 2.0,
         /// Minimum free gap between two spawned UAVs' surfaces, in m.
-        pub spawn_gap: Real = 0.1,
+        pub spawn_gap: Real = 0.1 => non_negative,
     }
 }
 
@@ -70,23 +70,23 @@ config_section! {
         /// file with its `.toml` config beside it.
         pub checkpoint: String = "builtin".to_string(),
         /// Body radius, in m.
-        pub radius: Real = 0.15,
+        pub radius: Real = 0.15 => positive,
         /// Speed limit, in m/s. Default (the paper's table; its text says "twice as fast").
-        pub max_speed: Real = 0.75,
+        pub max_speed: Real = 0.75 => positive,
         /// Acceleration limit, in m/s^2.
-        pub max_accel: Real = 3.0,
+        pub max_accel: Real = 3.0 => positive,
         /// Minimum spawn distance from every UAV, in m.
-        pub spawn_min_distance: Real = 6.0,
+        pub spawn_min_distance: Real = 6.0 => non_negative,
         /// Smallest UAV cluster worth chasing.
-        pub cluster_size: usize = 3,
+        pub cluster_size: usize = 3 => int_in(1, MAX_AGENTS),
         /// Linkage distance that joins UAVs into one cluster, in m.
-        pub cluster_link: Real = 3.0,
+        pub cluster_link: Real = 3.0 => positive,
         /// Greedy pursuer: position gain towards its aim point, in 1/s^2.
-        pub chase_gain: Real = 2.0,
+        pub chase_gain: Real = 2.0 => non_negative,
         /// Greedy pursuer: range within which obstacles and walls push it away, in m.
-        pub avoid_range: Real = 1.0,
+        pub avoid_range: Real = 1.0 => positive,
         /// Greedy pursuer: acceleration of that push at contact, in m/s^2.
-        pub avoid_gain: Real = 4.0,
+        pub avoid_gain: Real = 4.0 => non_negative,
     }
 }
 
@@ -96,15 +96,15 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct ObstacleConfig {
         /// Obstacles per m^2 of arena; the count is round(density * area). Default (12 on 400 m^2).
-        pub density: Real = 0.03,
+        pub density: Real = 0.03 => float_in(0.0, 0.2, false),
         /// Disc radius, in m.
-        pub radius: Real = 0.4,
+        pub radius: Real = 0.4 => positive,
         /// Minimum distance from an obstacle's surface to any target grid point, in m.
-        pub target_clearance: Real = 1.0,
+        pub target_clearance: Real = 1.0 => non_negative,
         /// Minimum distance from an obstacle's surface to the spawn box, in m.
-        pub spawn_clearance: Real = 1.0,
+        pub spawn_clearance: Real = 1.0 => non_negative,
         /// Minimum free gap between two obstacles and between an obstacle and a wall, in m.
-        pub min_gap: Real = 0.5,
+        pub min_gap: Real = 0.5 => non_negative,
         /// Hand-placed obstacles `[x, y, radius]` (m), added before the random ones, which avoid them.
         ///
         pub extra: Vec<[Real; 3]> = Vec::new(),
@@ -127,19 +127,19 @@ config_section! {
         /// while its agents choose among all nine anchors.
         pub sites: Vec<[Real; 2]> = Vec::new(),
         /// Urgency decrease per step per unit of coverage (CIHRL's w_d, Eq. 19).
-        pub urgency_decay: Real = 0.003,
+        pub urgency_decay: Real = 0.003 => float_in(0.0, 1.0, false),
         /// What one covering formation counts towards the decay (and the completion term): its
         /// members n_k (CIHRL's TR_k = n_k, Eq. 18-19) or 1.
         pub decay_per: DecayPer = DecayPer::Member,
         /// A formation covers a target within this distance of it, in m (CIHRL's delta_task).
-        pub cover_radius: Real = 3.0,
+        pub cover_radius: Real = 3.0 => positive,
         /// Which positions must lie within `cover_radius`: the formation's centroid (CIHRL, Eq. 18)
         /// or every member.
         pub cover_rule: CoverRule = CoverRule::Centroid,
         /// Smallest group that counts as a formation (the paper's C_min).
         pub min_members: usize = 3,
         /// Largest formation error (Hausdorff distance to the ideal shape) that still covers, in m.
-        pub max_formation_error: Real = 1.0,
+        pub max_formation_error: Real = 1.0 => positive,
     }
 }
 
@@ -170,11 +170,11 @@ config_section! {
     pub struct SensorConfig {
         /// The enemy's position and velocity are in o_i when it is closer than this, in m; 0 (the
         /// default) = always, as in the paper's o_i. 3.0 is the earlier limited-sensing variant.
-        pub enemy_range: Real = 0.0,
+        pub enemy_range: Real = 0.0 => non_negative,
         /// Number of range rays, evenly spaced from +x counter-clockwise.
-        pub rays: usize = 8,
+        pub rays: usize = 8 => int_in(1, 1024),
         /// Maximum ray range, in m (a ray that hits nothing reads this).
-        pub ray_range: Real = 3.0,
+        pub ray_range: Real = 3.0 => positive,
     }
 }
 
@@ -184,9 +184,9 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct CommConfig {
         /// Two UAVs are neighbours when closer than this, in m. Default (= delta_obs).
-        pub radius: Real = 3.0,
+        pub radius: Real = 3.0 => positive,
         /// Messages hop through up to this many neighbours (1 = direct neighbours only).
-        pub hops: usize = 1,
+        pub hops: usize = 1 => int_in(1, MAX_AGENTS),
     }
 }
 
@@ -212,14 +212,14 @@ pub struct WorldConfig {
 impl ArenaConfig {
     /// The first value outside its range (keys inside `[arena]`).
     pub fn check(&self) -> Check {
-        positive("half_width", self.half_width)?;
+        self.check_fields()?;
         require(
             self.half_width <= MAX_HALF_WIDTH,
             "half_width",
             self.half_width,
             format!("<= {MAX_HALF_WIDTH} m"),
         )?;
-        positive("wall_thickness", self.wall_thickness)
+        Ok(())
     }
 }
 
@@ -227,11 +227,7 @@ impl UavConfig {
     /// The first value outside its range (keys inside `[uav]`; the spawn box against the arena
     /// is checked by the whole config).
     pub fn check(&self) -> Check {
-        int_in("count", self.count, 1, MAX_AGENTS)?;
-        positive("radius", self.radius)?;
-        positive("max_speed", self.max_speed)?;
-        positive("max_accel", self.max_accel)?;
-        non_negative("spawn_gap", self.spawn_gap)
+        self.check_fields()
     }
 }
 
@@ -239,20 +235,13 @@ impl PursuerConfig {
     /// The first value outside its range (keys inside `[pursuer]`); a checkpoint named for a
     /// pursuer that plays none would be silently ignored, so it is an error.
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let named = !(self.checkpoint.is_empty() || self.checkpoint == "builtin");
         if named && self.kind != PursuerKind::Ppo {
             let rule = "\"builtin\" (or \"\") unless pursuer.kind = \"ppo\": only then is a checkpoint read (it would be ignored)";
             fail("checkpoint", format!("{:?}", self.checkpoint), rule)?;
         }
-        positive("radius", self.radius)?;
-        positive("max_speed", self.max_speed)?;
-        positive("max_accel", self.max_accel)?;
-        non_negative("spawn_min_distance", self.spawn_min_distance)?;
-        int_in("cluster_size", self.cluster_size, 1, MAX_AGENTS)?;
-        positive("cluster_link", self.cluster_link)?;
-        non_negative("chase_gain", self.chase_gain)?;
-        positive("avoid_range", self.avoid_range)?;
-        non_negative("avoid_gain", self.avoid_gain)
+        Ok(())
     }
 }
 
@@ -260,11 +249,7 @@ impl ObstacleConfig {
     /// The first value outside its range (keys inside `[obstacles]`; the extra discs against
     /// the arena are checked by the whole config).
     pub fn check(&self) -> Check {
-        float_in("density", self.density, 0.0, 0.2, false)?;
-        positive("radius", self.radius)?;
-        non_negative("target_clearance", self.target_clearance)?;
-        non_negative("spawn_clearance", self.spawn_clearance)?;
-        non_negative("min_gap", self.min_gap)
+        self.check_fields()
     }
 }
 
@@ -292,6 +277,7 @@ impl TargetConfig {
     /// The first value outside its range (keys inside `[targets]`; the grid against the arena
     /// and the formation sizes against `[control]` are checked by the whole config).
     pub fn check(&self) -> Check {
+        self.check_fields()?;
         let points = self.xs.len().saturating_mul(self.ys.len());
         if !(1..=points).contains(&self.active) {
             fail("active", self.active, format!("in [1, {points}] (the number of grid points)"))?;
@@ -305,25 +291,20 @@ impl TargetConfig {
         if self.active > sites {
             fail("active", self.active, format!("at most the {sites} distinct target sites"))?;
         }
-        float_in("urgency_decay", self.urgency_decay, 0.0, 1.0, false)?;
-        positive("cover_radius", self.cover_radius)?;
-        positive("max_formation_error", self.max_formation_error)
+        Ok(())
     }
 }
 
 impl SensorConfig {
     /// The first value outside its range (keys inside `[sensors]`).
     pub fn check(&self) -> Check {
-        non_negative("enemy_range", self.enemy_range)?;
-        int_in("rays", self.rays, 1, 1024)?;
-        positive("ray_range", self.ray_range)
+        self.check_fields()
     }
 }
 
 impl CommConfig {
     /// The first value outside its range (keys inside `[comm]`).
     pub fn check(&self) -> Check {
-        positive("radius", self.radius)?;
-        int_in("hops", self.hops, 1, MAX_AGENTS)
+        self.check_fields()
     }
 }

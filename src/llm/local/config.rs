@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, float_in, int_in, require};
+use crate::check::{Check, config_section, require};
 
 config_section! {
     /// The `[llm.local]` section.
@@ -14,7 +14,7 @@ config_section! {
         /// llama.cpp's threads, for the prompt and for generation; 0 = one per core the process may
         /// use. The answers depend on it (llama.cpp's sums are split by thread), so the default is a
         /// number, not the machine's core count.
-        pub threads: usize = 2,
+        pub threads: usize = 2 => int_in(0, 256),
         /// Compute the KV cache of the static prompt prefix (chat header, X_task, M_CoT) once per
         /// model and start every call from a copy of it.
         pub prefix_cache: bool = true,
@@ -31,12 +31,12 @@ config_section! {
         /// Longest prompt plus answer of one call, in tokens: the KV cells of each sequence. Longer
         /// prompts fail (and go to the role fallbacks); an answer that reaches it ends (`length`).
         /// In [64, 32768]. Default (the stage prompts of 8-11 UAVs take ~700).
-        pub context: usize = 1024,
+        pub context: usize = 1024 => int_in(64, 32768),
         /// Calls decoded together at most; a stage with more calls runs as several batches. Each
         /// batch slot, and each of the four cached prefixes (stage 1, and stage 2 per role), is a KV
         /// stream of `context` cells, so the cache holds `(sequences + 4) x context` cells (~283 MB
         /// of F16 for SmolLM2-135M at the defaults). In [1, 64].
-        pub sequences: usize = 8,
+        pub sequences: usize = 8 => int_in(1, 64),
         /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
         /// (its one-token kernel; see the speed table in docs/llm.md); a stage is mostly prompt, hence on.
         ///
@@ -48,23 +48,20 @@ config_section! {
         /// for a llama.cpp server. Empty = the model as it is.
         pub lora: String = String::new(),
         /// The adapter's strength: 1 = as trained, 0 = the base model. In [0, 4].
-        pub lora_scale: f64 = 1.0,
+        pub lora_scale: f64 = 1.0 => float_in(0.0, 4.0, false),
     }
 }
 
 impl LocalConfig {
     /// Checks what serde cannot: the first value outside its range (keys inside `[llm.local]`).
     pub fn check(&self) -> Check {
-        int_in("context", self.context, 64, 32768)?;
-        int_in("sequences", self.sequences, 1, 64)?;
+        self.check_fields()?;
         require(
             (self.reasoning_tokens as usize) < self.context,
             "reasoning_tokens",
             self.reasoning_tokens,
             "below llm.local.context",
         )?;
-        float_in("lora_scale", self.lora_scale, 0.0, 4.0, false)?;
-        int_in("threads", self.threads, 0, 256)?;
         Ok(())
     }
 
