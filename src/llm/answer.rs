@@ -1,17 +1,22 @@
 //! [`Answer`]: what a backend gives back for one call: the reply text or why there is none,
-//! where it came from ([`Source`]), the messages sent, the token counts and the call's wall time.
+//! the goal that text names (its [`Reading`]), where it came from ([`Source`]), the messages
+//! sent, the token counts and the call's wall time.
 //! The figures of `efficiency.rs` and `stats.rs` are counted from these.
 
 use crate::decision::Source;
 
 use super::ask::ChatMessage;
 use super::error::CallError;
+use super::parse::Reading;
 
 /// One call's answer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Answer {
     /// The reply text; `None` when the call got no answer.
     pub text: Option<String>,
+    /// The goal the text names, read once by the service for the call's stage
+    /// ([`super::read_answer`]); `NoAnswer` without a text and for the central plan.
+    pub reading: Reading,
     /// Why there is no answer.
     pub error: Option<CallError>,
     /// Where it came from.
@@ -34,6 +39,7 @@ impl Answer {
     pub(crate) fn text(text: String, source: Source) -> Self {
         Self {
             text: Some(text),
+            reading: Reading::NoAnswer,
             error: None,
             source,
             messages: Vec::new(),

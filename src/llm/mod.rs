@@ -37,7 +37,7 @@ pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};
 pub use efficiency::{Ait, Answers, Footprint};
 pub use error::{CallError, LlmError};
 pub use few_shot::{FewShot, FewShotSet};
-pub use parse::{Reading, read_assignments, read_intent, read_recommendation, read_role};
+pub use parse::{Reading, read_answer, read_assignments, read_intent, read_recommendation, read_role};
 pub use prompt::{PromptSet, STATIC_VARS, Template, Vars};
 pub use replay::{ReplayBook, Slot};
 pub use rules::teacher_answer;

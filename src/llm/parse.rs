@@ -6,7 +6,7 @@
 //! What is not tolerated, on purpose: no keyword at all, a point written as "#8, #8" or "region 8"
 //! (the paper's examples of illegal output), or more than two coordinates.
 
-use crate::decision::Role;
+use crate::decision::{Role, Stage};
 use crate::math::{Real, Vec2, vec2};
 use crate::world::GoalId;
 
@@ -176,6 +176,19 @@ pub fn read_recommendation(text: &str) -> Option<Vec2> {
     point_after_last(&fold(text), RECOMMEND_KEYS).map(|(_, p)| p)
 }
 
+/// The goal an answer to a call of `stage` names: stage 1, one-stage and DITTO answers by their
+/// intent sentence ([`read_intent`]), stage 2 by its recommendation ([`read_recommendation`]),
+/// read against the goal grid; the central plan names one point per agent ([`read_assignments`])
+/// and has no single reading (`NoAnswer`).
+pub fn read_answer(stage: Stage, text: &str, grid: &[Vec2], tol: Real) -> Reading {
+    let point = match stage {
+        Stage::Init | Stage::OneStage | Stage::Ditto => read_intent(text).map(|(_, p)| p),
+        Stage::Cons => read_recommendation(text),
+        Stage::Central => None,
+    };
+    Reading::of(point, grid, tol)
+}
+
 /// A self-chosen role (DITTO's, and RALLY's stage-1 proposal): the last "role is R" / "role: R"
 /// naming one of `allowed`.
 pub fn read_role(text: &str, allowed: &[Role]) -> Option<Role> {
@@ -221,6 +234,22 @@ pub fn read_assignments(text: &str, n: usize) -> Vec<Option<Vec2>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_answer_reads_by_its_stage() {
+        let grid = [vec2(-8.0, -8.0), vec2(0.0, 0.0), vec2(8.0, 8.0)];
+        let both = "My priority is x, next target point is [8, 8]. I recommend going to target [0, 0]";
+        // Stage 1, one-stage and DITTO read the intent; stage 2 the recommendation.
+        for stage in [Stage::Init, Stage::OneStage, Stage::Ditto] {
+            assert_eq!(read_answer(stage, both, &grid, 0.5), Reading::Legal(2));
+        }
+        assert_eq!(read_answer(Stage::Cons, both, &grid, 0.5), Reading::Legal(1));
+        // The central plan has no single reading; a point off G is not a goal.
+        assert_eq!(read_answer(Stage::Central, both, &grid, 0.5), Reading::NoAnswer);
+        let off = "I recommend going to target [3, 3]";
+        assert_eq!(read_answer(Stage::Cons, off, &grid, 0.5), Reading::OffGrid(vec2(3.0, 3.0)));
+        assert_eq!(read_answer(Stage::Init, off, &grid, 0.5), Reading::NoAnswer);
+    }
 
     #[test]
     fn intents_read_through_spacing_brackets_and_thought() {

@@ -24,6 +24,7 @@ use super::cache::{ResponseCache, cache_key};
 use super::client::{CallOutcome, ChatClient};
 use super::config::{CacheMode, Constrained, LlmConfig};
 use super::error::{CallError, LlmError};
+use super::parse::Reading;
 use super::stats::LlmStats;
 
 /// The `openai` backend's client and cache.
@@ -92,6 +93,7 @@ impl Backend for Servers {
                     stats.cache_hits += 1;
                     out[k] = Some(Answer {
                         text: Some(reply.text),
+                        reading: Reading::NoAnswer,
                         error: None,
                         source: Source::Cache,
                         messages,
@@ -135,6 +137,7 @@ impl Backend for Servers {
                     }
                     Answer {
                         text: Some(reply.text),
+                        reading: Reading::NoAnswer,
                         error: None,
                         source: Source::Network,
                         messages,

@@ -9,6 +9,7 @@ use super::ask::{Ask, Round};
 use super::backend::{Backend, Shared};
 use super::config::{BackendKind, LlmConfig};
 use super::error::LlmError;
+use super::parse::{Reading, read_answer};
 use super::prompt::PromptSet;
 use super::replay::ReplayBook;
 use super::servers::Servers;
@@ -99,10 +100,13 @@ impl LlmService {
 
     /// Answers every ask of one stage (concurrently for `openai`), in ask order, and counts the
     /// run-dependent figures (cache hits, requests, retries, latencies, errors, who answered and
-    /// the inference times behind the AIT, the model's footprint) into `stats`.
+    /// the inference times behind the AIT, the model's footprint) into `stats`. Each answer's
+    /// `reading` is the goal its text names for the call's stage, read here once.
     pub fn answer_all(&self, round: &Round<'_>, asks: &[Ask], stats: &mut LlmStats) -> Vec<Answer> {
-        let answers = self.backend.answer(&self.shared, round, asks, stats);
-        for a in &answers {
+        let mut answers = self.backend.answer(&self.shared, round, asks, stats);
+        let (grid, tol) = (round.ctx.goal_points, self.shared.cfg.goal_tolerance);
+        for (ask, a) in asks.iter().zip(&mut answers) {
+            a.reading = a.text.as_deref().map_or(Reading::NoAnswer, |t| read_answer(ask.stage, t, grid, tol));
             stats.answers.count(a);
         }
         if stats.footprint.is_none() {

@@ -17,10 +17,10 @@ use std::time::Instant;
 
 use crate::decision::{Fallback, Role, Source, Stage, Verdict};
 use crate::llm::{
-    Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, Reading, Round, TaskFacts, read_assignments,
-    read_intent, read_recommendation, read_role, teacher_answer,
+    Answer, Ask, BackendKind, CallTrace, LlmService, LlmStats, Reading, Round, TaskFacts, read_answer,
+    read_assignments, read_role, teacher_answer,
 };
-use crate::math::{Real, Vec2};
+use crate::math::Real;
 use crate::reason::NeighbourView;
 use crate::world::GoalId;
 
@@ -113,18 +113,12 @@ impl LlmPolicy {
     /// the rules teacher's answer to the same call, read by the same `reader`, and counts it
     /// (`llm.json`'s per-stage `compared` / `agree`): the distilled student's agreement with its
     /// teacher on the student's own states. Nothing is compared when the rules answer anyway.
-    fn compare(
-        &mut self,
-        round: &Round<'_>,
-        ask: &Ask,
-        goal: Option<GoalId>,
-        reader: impl Fn(&str) -> Option<Vec2>,
-    ) {
+    fn compare(&mut self, round: &Round<'_>, ask: &Ask, goal: Option<GoalId>) {
         if self.service.backend() == BackendKind::Rules {
             return;
         }
         let text = teacher_answer(self.service.reasoner(), round, ask);
-        let teacher = Reading::of(reader(&text), round.ctx.goal_points, self.tolerance()).goal();
+        let teacher = read_answer(ask.stage, &text, round.ctx.goal_points, self.tolerance()).goal();
         self.stats.compare(ask.stage, goal.is_some() && goal == teacher);
     }
 
@@ -164,17 +158,13 @@ impl LlmPolicy {
     fn rally(&mut self, ctx: &DecisionContext<'_>) -> Vec<Decision> {
         let round = self.round(ctx);
         let n = ctx.observations.len();
-        let grid = ctx.goal_points;
-        let tol = self.tolerance();
         let asks: Vec<Ask> = (0..n).map(|i| Ask::new(Stage::Init, i)).collect();
         let first = self.ask(&round, &asks);
         let mut valid: Vec<Option<GoalId>> = Vec::with_capacity(n);
-        let intent = |t: &str| read_intent(t).map(|(_, p)| p);
         for (ask, a) in asks.iter().zip(&first) {
-            let reading = Reading::of(a.text.as_deref().and_then(intent), grid, tol);
-            self.judge(ask, a, reading.goal().is_some());
-            self.compare(&round, ask, reading.goal(), intent);
-            valid.push(reading.goal());
+            self.judge(ask, a, a.reading.goal().is_some());
+            self.compare(&round, ask, a.reading.goal());
+            valid.push(a.reading.goal());
         }
         let intents: Vec<GoalId> = (0..n)
             .map(|i| {
@@ -218,10 +208,9 @@ impl LlmPolicy {
         (0..n)
             .map(|i| {
                 let a = &second[i];
-                let reading = Reading::of(a.text.as_deref().and_then(read_recommendation), grid, tol);
-                self.judge(&asks[i], a, reading.goal().is_some());
-                self.compare(&round, &asks[i], reading.goal(), read_recommendation);
-                let (goal, fallback) = match reading.goal() {
+                self.judge(&asks[i], a, a.reading.goal().is_some());
+                self.compare(&round, &asks[i], a.reading.goal());
+                let (goal, fallback) = match a.reading.goal() {
                     Some(g) => (g, None),
                     None => {
                         self.stats.fallbacks.add(roles[i]);
@@ -248,7 +237,7 @@ impl LlmPolicy {
     fn single(&mut self, ctx: &DecisionContext<'_>, stage: Stage) -> Vec<Decision> {
         let round = self.round(ctx);
         let n = ctx.observations.len();
-        let (grid, tol) = (ctx.goal_points, self.tolerance());
+        let grid = ctx.goal_points;
         let roles: Vec<Option<Role>> = if stage == Stage::OneStage {
             let reasoner = self.service.reasoner();
             let proxy: Vec<_> =
@@ -275,9 +264,8 @@ impl LlmPolicy {
                     self.stats.role_fallbacks += 1;
                     Role::Executor
                 });
-                let reading = Reading::of(text.and_then(read_intent).map(|(_, p)| p), grid, tol);
-                self.judge(&asks[i], a, reading.goal().is_some());
-                let (goal, fallback) = match reading.goal() {
+                self.judge(&asks[i], a, a.reading.goal().is_some());
+                let (goal, fallback) = match a.reading.goal() {
                     Some(g) => (g, None),
                     None => {
                         self.stats.fallbacks.add(role);
