@@ -9,11 +9,10 @@ use serde::Serialize;
 use crate::decision::{DecisionContext, Role, Stage};
 use crate::env::Observation;
 use crate::math::{Real, Vec2, vec2};
-use crate::world::GoalId;
 
 use super::error::LlmError;
 use super::prompt::{PromptSet, STATIC_VARS, Vars};
-use crate::reason::{NeighbourView, format_point};
+use crate::reason::{Ask, format_point};
 
 /// The user-part template of `stage` (`prompts/NAME.md`).
 fn template(stage: Stage) -> &'static str {
@@ -50,28 +49,6 @@ pub struct Round<'a> {
     pub roles: usize,
     /// Task constants.
     pub facts: TaskFacts,
-}
-
-/// One call.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Ask {
-    /// Which call.
-    pub stage: Stage,
-    /// The agent asking (0 for the central call).
-    pub agent: usize,
-    /// Its role (stage 2 and one-stage).
-    pub role: Option<Role>,
-    /// Its initial intent and that intent's rules score (stage 2); `None` goal when unusable.
-    pub intent: Option<(Option<GoalId>, Real)>,
-    /// z_i's neighbours (stage 2).
-    pub neighbours: Vec<NeighbourView>,
-}
-
-impl Ask {
-    /// A call with only a stage and an agent.
-    pub fn new(stage: Stage, agent: usize) -> Self {
-        Self { stage, agent, role: None, intent: None, neighbours: Vec::new() }
-    }
 }
 
 /// One chat message.

@@ -7,11 +7,12 @@
 //! without text, and is counted.
 
 use super::answer::Answer;
-use super::ask::{Ask, Round};
+use super::ask::Round;
 use super::config::LlmConfig;
 use super::efficiency::Footprint;
 use super::prompt::PromptSet;
 use super::stats::LlmStats;
+use crate::reason::Ask;
 
 /// What every backend of a service may read: the `[llm]` section and the prompt templates.
 pub(crate) struct Shared {

@@ -27,10 +27,10 @@ mod rules;
 mod servers;
 mod service;
 mod stats;
-mod teacher;
 
+pub use crate::reason::Ask;
 pub use answer::Answer;
-pub use ask::{Ask, ChatMessage, Round, Shape, TaskFacts, render_messages};
+pub use ask::{ChatMessage, Round, Shape, TaskFacts, render_messages};
 pub use cache::{ResponseCache, cache_key};
 pub use client::{CallOutcome, ChatBody, ChatClient, ChatReply, parse_reply, preflight};
 pub use config::{BackendKind, CacheMode, Constrained, LlmConfig};

@@ -10,9 +10,10 @@ use crate::decision::{Source, Stage};
 use std::collections::HashMap;
 
 use super::answer::Answer;
-use super::ask::{Ask, Round};
+use super::ask::Round;
 use super::backend::{Backend, Shared};
 use super::error::CallError;
+use crate::reason::Ask;
 
 use super::stats::LlmStats;
 

@@ -1,18 +1,17 @@
 //! The `rules` backend: the rules reasoner ([`crate::reason::RulesReasoner`]) answering every
 //! stage of the service with the sentences an LLM is asked for, its stage-1 role proposal by the
 //! rank rule, and the rules CoNavGPT planner's one line per agent. With `llm.rules_reasoning` it
-//! is the offline teacher: its chain of thought (`teacher.rs`) comes before each answer and the
+//! is the offline teacher: its chain of thought (`reason/teacher.rs`) comes before each answer and the
 //! prompts an LLM would have been sent are recorded.
 
 use crate::decision::{Role, Source, Stage};
 use crate::math::{Real, Vec2};
-use crate::reason::{Intent, RulesReasoner, format_point};
+use crate::reason::{Ask, Intent, RulesReasoner, format_point, reasoning};
 
 use super::answer::Answer;
-use super::ask::{Ask, Round, render_messages};
+use super::ask::{Round, render_messages};
 use super::backend::{Backend, Shared};
 use super::stats::LlmStats;
-use super::teacher::reasoning;
 
 impl Backend for RulesReasoner {
     fn answer(&self, shared: &Shared, round: &Round<'_>, asks: &[Ask], _: &mut LlmStats) -> Vec<Answer> {
@@ -23,7 +22,8 @@ impl Backend for RulesReasoner {
                     return Answer::text(text, Source::Rules);
                 }
                 // The offline teacher: its chain of thought first, and the prompts it answers.
-                let mut answer = Answer::text(format!("{}{text}", reasoning(self, round, a)), Source::Rules);
+                let mut answer =
+                    Answer::text(format!("{}{text}", reasoning(self, round.ctx, a)), Source::Rules);
                 answer.messages = render_messages(&shared.prompts, round, a).unwrap_or_default();
                 answer
             })

@@ -18,7 +18,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use super::answer::Answer;
-use super::ask::{Ask, ChatMessage, Round, Shape, render_messages};
+use super::ask::{ChatMessage, Round, Shape, render_messages};
 use super::backend::{Backend, Shared};
 use super::cache::{ResponseCache, cache_key};
 use super::client::{CallOutcome, ChatClient};
@@ -26,6 +26,7 @@ use super::config::{CacheMode, Constrained, LlmConfig};
 use super::error::{CallError, LlmError};
 use super::parse::Reading;
 use super::stats::LlmStats;
+use crate::reason::Ask;
 
 /// The `openai` backend's client and cache.
 pub(crate) struct Servers {

@@ -5,7 +5,7 @@
 //! concurrency and rate limits hold for the whole run.
 
 use super::answer::Answer;
-use super::ask::{Ask, Round};
+use super::ask::Round;
 use super::backend::{Backend, Shared};
 use super::config::{BackendKind, LlmConfig};
 use super::error::LlmError;
@@ -14,6 +14,7 @@ use super::prompt::PromptSet;
 use super::replay::ReplayBook;
 use super::servers::Servers;
 use super::stats::LlmStats;
+use crate::reason::Ask;
 use crate::reason::{RulesConfig, RulesReasoner};
 
 /// The LLM backend of a run.

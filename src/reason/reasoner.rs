@@ -13,7 +13,7 @@
 use crate::check::config_section;
 use serde::{Deserialize, Serialize};
 
-use crate::decision::Role;
+use crate::decision::{Role, Stage};
 use crate::env::Observation;
 use crate::math::{Real, Vec2};
 use crate::world::GoalId;
@@ -70,6 +70,29 @@ pub struct NeighbourView {
     pub role: Role,
     /// The rules score of its intent (what the rules reasoner ranks by; not shown to an LLM).
     pub score: Real,
+}
+
+/// One call of a decision round: what one agent is asked (the LLM service sends it to a
+/// backend; the rules reasoner's answer and chain of thought read it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ask {
+    /// Which call.
+    pub stage: Stage,
+    /// The agent asking (0 for the central call).
+    pub agent: usize,
+    /// Its role (stage 2 and one-stage).
+    pub role: Option<Role>,
+    /// Its initial intent and that intent's rules score (stage 2); `None` goal when unusable.
+    pub intent: Option<(Option<GoalId>, Real)>,
+    /// z_i's neighbours (stage 2).
+    pub neighbours: Vec<NeighbourView>,
+}
+
+impl Ask {
+    /// A call with only a stage and an agent.
+    pub fn new(stage: Stage, agent: usize) -> Self {
+        Self { stage, agent, role: None, intent: None, neighbours: Vec::new() }
+    }
 }
 
 /// A neighbour whose intent is known (the consensus reads only these).

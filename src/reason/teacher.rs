@@ -11,39 +11,38 @@
 
 use std::fmt::Write;
 
-use crate::decision::Stage;
+use crate::decision::{DecisionContext, Stage};
 use crate::env::Observation;
 use crate::math::Real;
 
-use super::ask::{Ask, Round};
-use crate::reason::{RulesReasoner, format_point};
+use super::{Ask, RulesReasoner, format_point};
 
 /// The chain of thought of the rules reasoner for `ask`, ending in a newline ("" for the
 /// central planner's call, which has no per-agent view).
-pub(crate) fn reasoning(r: &RulesReasoner, round: &Round<'_>, ask: &Ask) -> String {
-    let Some(o) = round.ctx.observations.get(ask.agent) else { return String::new() };
+pub fn reasoning(r: &RulesReasoner, ctx: &DecisionContext<'_>, ask: &Ask) -> String {
+    let Some(o) = ctx.observations.get(ask.agent) else { return String::new() };
     let mut s = String::new();
     match ask.stage {
         Stage::Init | Stage::OneStage | Stage::Ditto => {
-            me(&mut s, round, o);
-            threat(&mut s, r, round, o);
+            me(&mut s, ctx, o);
+            threat(&mut s, r, ctx, o);
             targets(&mut s, r, o);
-            ranking(&mut s, r, round, o);
-            teammates(&mut s, o, round);
+            ranking(&mut s, r, ctx, o);
+            teammates(&mut s, o, ctx);
         }
         Stage::Cons => {
-            threat(&mut s, r, round, o);
+            threat(&mut s, r, ctx, o);
             targets(&mut s, r, o);
-            ranking(&mut s, r, round, o);
-            heard(&mut s, round, ask);
-            clusters(&mut s, round, ask);
+            ranking(&mut s, r, ctx, o);
+            heard(&mut s, ctx, ask);
+            clusters(&mut s, ctx, ask);
         }
         Stage::Central => {}
     }
     s
 }
 
-fn me(s: &mut String, round: &Round<'_>, o: &Observation) {
+fn me(s: &mut String, ctx: &DecisionContext<'_>, o: &Observation) {
     let clear = o.rays.iter().copied().fold(Real::INFINITY, Real::min);
     let _ = write!(
         s,
@@ -51,7 +50,7 @@ fn me(s: &mut String, round: &Round<'_>, o: &Observation) {
         o.agent,
         format_point(o.position),
         o.velocity.norm(),
-        round.ctx.goal_points.get(o.goal).map_or_else(|| "no point".to_string(), |&p| format_point(p))
+        ctx.goal_points.get(o.goal).map_or_else(|| "no point".to_string(), |&p| format_point(p))
     );
     if clear.is_finite() {
         let _ = writeln!(s, "; the nearest obstacle or wall my rays see is {clear:.1} m away.");
@@ -60,7 +59,7 @@ fn me(s: &mut String, round: &Round<'_>, o: &Observation) {
     }
 }
 
-fn threat(s: &mut String, r: &RulesReasoner, round: &Round<'_>, o: &Observation) {
+fn threat(s: &mut String, r: &RulesReasoner, ctx: &DecisionContext<'_>, o: &Observation) {
     match o.pursuer {
         Some(e) => {
             let d = (e.position - o.position).norm();
@@ -70,13 +69,8 @@ fn threat(s: &mut String, r: &RulesReasoner, round: &Round<'_>, o: &Observation)
                 format_point(e.position),
                 e.velocity.norm()
             );
-            let near: Vec<String> = round
-                .ctx
-                .goal_points
-                .iter()
-                .filter(|&&g| r.threat(o, g) > 0.0)
-                .map(|&g| format_point(g))
-                .collect();
+            let near: Vec<String> =
+                ctx.goal_points.iter().filter(|&&g| r.threat(o, g) > 0.0).map(|&g| format_point(g)).collect();
             if near.is_empty() {
                 s.push_str(" It threatens none of the grid points.\n");
             } else {
@@ -105,27 +99,26 @@ fn targets(s: &mut String, r: &RulesReasoner, o: &Observation) {
     }
 }
 
-fn ranking(s: &mut String, r: &RulesReasoner, round: &Round<'_>, o: &Observation) {
-    let mut scored: Vec<(usize, Real)> = (0..round.ctx.goal_points.len())
-        .map(|g| (g, r.score(o, g, round.ctx.goal_points, round.ctx.half_width)))
-        .collect();
+fn ranking(s: &mut String, r: &RulesReasoner, ctx: &DecisionContext<'_>, o: &Observation) {
+    let mut scored: Vec<(usize, Real)> =
+        (0..ctx.goal_points.len()).map(|g| (g, r.score(o, g, ctx.goal_points, ctx.half_width))).collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let shown: Vec<String> =
-        scored.iter().map(|&(g, v)| format!("{} {v:.2}", format_point(round.ctx.goal_points[g]))).collect();
+        scored.iter().map(|&(g, v)| format!("{} {v:.2}", format_point(ctx.goal_points[g]))).collect();
     let _ = writeln!(
         s,
         "Scores (urgency, less distance and threat; I keep my current point {} unless another is clearly better): {}.",
-        round.ctx.goal_points.get(o.goal).map_or_else(|| "none".to_string(), |&p| format_point(p)),
+        ctx.goal_points.get(o.goal).map_or_else(|| "none".to_string(), |&p| format_point(p)),
         shown.join("; ")
     );
 }
 
-fn teammates(s: &mut String, o: &Observation, round: &Round<'_>) {
+fn teammates(s: &mut String, o: &Observation, ctx: &DecisionContext<'_>) {
     let n = o.neighbours.len();
     let near: Vec<String> = o
         .neighbours
         .iter()
-        .filter_map(|&j| round.ctx.observations.get(j))
+        .filter_map(|&j| ctx.observations.get(j))
         .map(|m| format!("UAV {} at {:.1} m", m.agent, (m.position - o.position).norm()))
         .collect();
     let _ = writeln!(
@@ -133,12 +126,12 @@ fn teammates(s: &mut String, o: &Observation, round: &Round<'_>) {
         "Teammates: {n} within reach{}{}; a formation needs at least {} UAVs to cover a target.",
         if near.is_empty() { "" } else { ": " },
         near.join(", "),
-        round.ctx.min_formation
+        ctx.min_formation
     );
 }
 
-fn heard(s: &mut String, round: &Round<'_>, ask: &Ask) {
-    let own = ask.intent.and_then(|(g, _)| g).and_then(|g| round.ctx.goal_points.get(g));
+fn heard(s: &mut String, ctx: &DecisionContext<'_>, ask: &Ask) {
+    let own = ask.intent.and_then(|(g, _)| g).and_then(|g| ctx.goal_points.get(g));
     let _ = write!(
         s,
         "My role: {}. My first choice: {}.",
@@ -153,15 +146,15 @@ fn heard(s: &mut String, round: &Round<'_>, ask: &Ask) {
     for n in &ask.neighbours {
         let point = n
             .intent
-            .and_then(|g| round.ctx.goal_points.get(g))
+            .and_then(|g| ctx.goal_points.get(g))
             .map_or_else(|| "nothing".to_string(), |&p| format_point(p));
         let _ = write!(s, " UAV {} ({}) proposes {point}, score {:.2};", n.agent, n.role.name(), n.score);
     }
     s.push('\n');
 }
 
-fn clusters(s: &mut String, round: &Round<'_>, ask: &Ask) {
-    let goals = round.ctx.goal_points.len();
+fn clusters(s: &mut String, ctx: &DecisionContext<'_>, ask: &Ask) {
+    let goals = ctx.goal_points.len();
     let mut count = vec![0usize; goals];
     let own = ask.intent.and_then(|(g, _)| g);
     for g in own.into_iter().chain(ask.neighbours.iter().filter_map(|n| n.intent)).filter(|&g| g < goals) {
@@ -170,11 +163,11 @@ fn clusters(s: &mut String, round: &Round<'_>, ask: &Ask) {
     let mut named: Vec<(usize, usize)> = count.iter().copied().enumerate().filter(|&(_, c)| c > 0).collect();
     named.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
     let list: Vec<String> =
-        named.iter().map(|&(g, c)| format!("{} {c}", format_point(round.ctx.goal_points[g]))).collect();
+        named.iter().map(|&(g, c)| format!("{} {c}", format_point(ctx.goal_points[g]))).collect();
     let _ = writeln!(
         s,
         "Clusters (UAVs per point, me included): {}; a point needs at least {} to hold a formation.",
         if list.is_empty() { "none".to_string() } else { list.join(", ") },
-        round.ctx.min_formation
+        ctx.min_formation
     );
 }
