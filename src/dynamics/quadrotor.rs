@@ -42,7 +42,6 @@ config_section! {
         /// `[0.029125, 0.029125, 0.055225]`.
         pub inertia: [Real; 3] = [0.029125, 0.029125, 0.055225],
         /// Distance from the centre to each motor, in m; the X frame puts the motors at 45 deg.
-        ///
         pub arm_length: Real = 0.25,
         /// Thrust coefficient of the linear motor model: thrust of one motor at full command, in N
         /// (PX4 `THR_MDL_FAC = 0`, thrust proportional to command). Default = 2 m g / 4,

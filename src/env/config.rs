@@ -123,8 +123,7 @@ config_section! {
         /// Formation lag w_l of CIHRL Eq. 15, R_f(t) = -sum_k HD_k - w_l R_f(t-1): the step's
         /// formation term is F(t) = sum_k HD_k(t) - w_l F(t-1). In [0, 1); 0 = no lag.
         pub formation_lag: Real = 0.3 => float_in(0.0, 1.0, true),
-        /// How the episode return (results' `reward` and components) sums the steps. Default
-        /// `window-mean`.
+        /// How the episode return (results' `reward` and components) sums the steps.
         pub episode_return: EpisodeReturn = EpisodeReturn::WindowMean,
     }
 }

@@ -40,7 +40,6 @@ config_section! {
         /// Write the checkpoint (weights, optimiser, metrics) every this many updates.
         pub checkpoint_every: usize = 10 => int_in(1, 1 << 30),
         /// Training episode j (0, 1, ...) uses seed `seed + seed_offset + j`, far from evaluation seeds.
-        ///
         pub seed_offset: u64 = 1_000_000,
         /// The pursuer's observation and networks.
         pub net: PursuerNetConfig = PursuerNetConfig::default(),

@@ -51,7 +51,6 @@ config_section! {
         /// Global gradient-norm clip; 0 = off. Default (MAPPO's).
         pub max_grad_norm: f64 = 10.0 => non_negative,
         /// Rewards are multiplied by this before training (the returns reported are unscaled).
-        ///
         pub reward_scale: f64 = 0.01 => positive,
         /// Hidden widths of the actor, the critic and the message encoder (CIHRL: 128).
         pub hidden: Vec<usize> = vec![128, 128],

@@ -48,7 +48,6 @@ config_section! {
         /// Double Q-learning: the online network picks the next actions, the target rates them.
         /// false: the plain max of the paper's y_tot, `R + gamma max_k Q_tot^-(s', k)` (per-agent
         /// maxima of the target network, which a monotonic mixer turns into the joint max).
-        ///
         pub double_q: bool = true,
         /// < 1: soft target update with this tau after every update; >= 1: hard copy every this many
         /// updates.
@@ -64,7 +63,6 @@ config_section! {
         /// Online decision steps of training. Default (600 episodes of 20 decisions).
         pub t_max: u64 = 12_000,
         /// Decision steps between test runs (greedy roles on the fixed test seeds) and checkpoints.
-        ///
         pub test_interval: u64 = 3_000,
         /// Episodes per test run.
         pub test_nepisode: usize = 8 => int_in(1, 1_000_000),

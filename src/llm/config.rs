@@ -76,10 +76,9 @@ config_section! {
         /// Backend. Default (offline).
         pub backend: BackendKind = BackendKind::Rules,
         /// Model name sent to the server; for backend `local`, the GGUF file. Default
-        /// `qwen2.5-1.5b-instruct` (the paper's deployed model).
+        /// (the paper's deployed model).
         pub model: String = "qwen2.5-1.5b-instruct".to_string(),
         /// Base URLs of the servers (up to and including `/v1`); agent i uses `endpoints[i mod k]`.
-        ///
         pub endpoints: Vec<String> = vec!["http://127.0.0.1:8000/v1".to_string()],
         /// Name of the environment variable holding the API key; `""` or an unset variable sends
         /// no key. The key itself is never stored, printed or logged.

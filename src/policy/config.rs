@@ -119,7 +119,6 @@ config_section! {
         pub cihrl_checkpoint: String = String::new(),
         /// MAPPO checkpoint for `kind = "mappo"`: a file, "builtin:NAME" for the shipped
         /// `models/NAME.safetensors`, "" = the shipped `models/mappo.safetensors` (CIHRL's setting).
-        ///
         pub mappo_checkpoint: String = String::new(),
         /// Checkpoint for `kind = "cihrl-consensus"`, as `mappo_checkpoint`; "" = the shipped
         /// `models/cihrl-consensus.safetensors` (CIHRL's setting; "builtin:cihrl-consensus-rally" is

@@ -38,7 +38,7 @@ config_section! {
         /// agents: the agent's equal share. At the defaults (8 UAVs, 50-step windows, rules backend)
         /// the steps of an episode sum to about -2.5e5 (a window-mean return of about -4,900), i.e.
         /// about -12,500 per window and -1,600 per agent, so -3000 drops the worst windows. Default
-        /// -3000 (the paper's table).
+        /// (the paper's table).
         pub reward_min: f64 = -3000.0,
         /// L_min: fewest tokens in the reply I*. Tokens are the completion tokens the server reported
         /// for the call; when it reported none, ceil(chars / chars_per_token).
@@ -47,7 +47,7 @@ config_section! {
         pub tokens_max: u32 = 400,
         /// Lambda, the anomalous characters: a reply holding any of them (or a control character
         /// other than newline, tab and carriage return, or U+FFFD) fails the symbols term. Default
-        /// "#*`<>{}|\\~^$@" (markup, code, template braces; "#8" is the paper's example of illegal output).
+        /// (markup, code, template braces; "#8" is the paper's example of illegal output).
         pub anomalous: String = "#*`<>{}|\\~^$@".to_string(),
         /// Characters per token of the approximation used when the server reported no token counts
         /// (OpenAI's rule of thumb for English text: about 4).

@@ -106,7 +106,6 @@ config_section! {
         /// Minimum free gap between two obstacles and between an obstacle and a wall, in m.
         pub min_gap: Real = 0.5 => non_negative,
         /// Hand-placed obstacles `[x, y, radius]` (m), added before the random ones, which avoid them.
-        ///
         pub extra: Vec<[Real; 3]> = Vec::new(),
     }
 }

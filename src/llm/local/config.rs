@@ -39,7 +39,6 @@ config_section! {
         pub sequences: usize = 8 => int_in(1, 64),
         /// llama.cpp's flash attention. On, the prompt runs ~15% faster and generation ~10-30% slower
         /// (its one-token kernel; see the speed table in docs/llm.md); a stage is mostly prompt, hence on.
-        ///
         pub flash_attention: bool = true,
         /// A LoRA adapter in PEFT's layout (the directory LLaMA-Factory writes, with
         /// `adapter_model.safetensors` and `adapter_config.json`, or that `.safetensors` file) merged
