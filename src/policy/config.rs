@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, non_negative, positive};
+use crate::check::{Check, config_section, within};
 use crate::reason::RulesConfig;
 
 /// Which high-level policy decides.
@@ -177,15 +177,10 @@ impl PolicyConfig {
             return crate::check::fail(
                 "roles_from",
                 "\"llm\"",
-                "\"rules\" or \"rmix\" for one-stage (it has no stage-1 role proposal)",
+                "\"rules\", \"rmix\" or \"random\" for one-stage (it has no stage-1 role proposal)",
             );
         }
         self.check_files()?;
-        non_negative("rules.urgency_weight", self.rules.urgency_weight)?;
-        non_negative("rules.distance_weight", self.rules.distance_weight)?;
-        non_negative("rules.threat_weight", self.rules.threat_weight)?;
-        positive("rules.threat_radius", self.rules.threat_radius)?;
-        // A negative margin would act as 0 (the margin only ever keeps a goal).
-        non_negative("rules.switch_margin", self.rules.switch_margin)
+        within("rules", self.rules.check_fields())
     }
 }

@@ -110,7 +110,7 @@ impl LlmPolicy {
     }
 
     /// Compares the goal of a model's RALLY answer (`None` when it named none) with the goal of
-    /// the rules teacher's answer to the same call, read by the same `reader`, and counts it
+    /// the rules teacher's answer to the same call, read by the same rule (`read_answer`), and counts it
     /// (`llm.json`'s per-stage `compared` / `agree`): the distilled student's agreement with its
     /// teacher on the student's own states. Nothing is compared when the rules answer anyway.
     fn compare(&mut self, round: &Round<'_>, ask: &Ask, goal: Option<GoalId>) {

@@ -26,17 +26,17 @@ config_section! {
     #[serde(default, deny_unknown_fields)]
     pub struct RulesConfig {
         /// Weight of the goal's urgency (0 for goals that are not active targets).
-        pub urgency_weight: Real = 1.0,
+        pub urgency_weight: Real = 1.0 => non_negative,
         /// Weight of the distance to the goal, per arena width.
-        pub distance_weight: Real = 0.6,
+        pub distance_weight: Real = 0.6 => non_negative,
         /// Weight of the pursuer threat on the goal and on the way there.
-        pub threat_weight: Real = 1.5,
+        pub threat_weight: Real = 1.5 => non_negative,
         /// The pursuer threatens goals and paths within this distance, in m.
-        pub threat_radius: Real = 4.0,
+        pub threat_radius: Real = 4.0 => positive,
         /// Hysteresis of stage 1: an agent keeps the goal it flies to unless another goal scores
         /// more than this much higher or the pursuer threatens it (score units; 0 = always the
-        /// best-scored goal).
-        pub switch_margin: Real = 0.0,
+        /// best-scored goal; a negative margin would act as 0, the margin only ever keeps a goal).
+        pub switch_margin: Real = 0.0 => non_negative,
     }
 }
 
