@@ -6,7 +6,7 @@
 //! sentences of the two-stage consensus that the reasoner writes and the LLM parsers read back
 //! ([`sentence`]).
 //!
-//! Rank 4.8: imports math, world, env (o_i) and decision (roles). The `rules` policy, the role
+//! Rank 4.8: imports check, math, world, env (o_i) and decision (roles, the round's context). The `rules` policy, the role
 //! rule (`policy/roles.rs`) and the `rules` backend of the LLM service (`llm/rules.rs`) call it.
 
 mod reasoner;
