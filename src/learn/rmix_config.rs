@@ -8,11 +8,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, float_in, int_in, require};
+use crate::check::{Check, config_section, require};
 use crate::nn::Activation;
 use crate::policy::QNetConfig;
 
 use super::mixer::{FinalBias, MixerKind};
+
+/// The largest step count a trainer key accepts (a trillion decision steps).
+const TRILLION: usize = 1_000_000_000_000;
 
 config_section! {
     /// The trainer's settings (`[rmix]`; `[cihrl]` has the same keys).
@@ -40,7 +43,7 @@ config_section! {
         /// Capacity of the replay buffer, in transitions.
         pub buffer_size: usize = 20_000 => int_in(1, 10_000_000),
         /// Discount per decision step.
-        pub gamma: f64 = 0.95,
+        pub gamma: f64 = 0.95 => float_in(0.0, 1.0, false),
         /// Adam learning rate. Default (pymarl's; the paper's 1e-5 is far slower to train).
         pub lr: f64 = 5e-4 => positive,
         /// Global gradient-norm clip; 0 disables. Default (pymarl).
@@ -55,22 +58,22 @@ config_section! {
         /// Exploration rate at the start. Default (pymarl's 1.0 fills the buffer with uniformly
         /// random role mixes, the worst assignments of this task, and the greedy roles trained on it
         /// ended below random roles).
-        pub epsilon_start: f64 = 0.2,
+        pub epsilon_start: f64 = 0.2 => float_in(0.0, 1.0, false),
         /// Exploration rate after the anneal.
-        pub epsilon_finish: f64 = 0.05,
+        pub epsilon_finish: f64 = 0.05 => float_in(0.0, 1.0, false),
         /// Decision steps over which epsilon falls linearly.
-        pub epsilon_anneal_time: u64 = 5_000,
+        pub epsilon_anneal_time: u64 = 5_000 => int_in(0, TRILLION),
         /// Online decision steps of training. Default (600 episodes of 20 decisions).
-        pub t_max: u64 = 12_000,
+        pub t_max: u64 = 12_000 => int_in(1, TRILLION),
         /// Decision steps between test runs (greedy roles on the fixed test seeds) and checkpoints.
-        pub test_interval: u64 = 3_000,
+        pub test_interval: u64 = 3_000 => int_in(1, TRILLION),
         /// Episodes per test run.
         pub test_nepisode: usize = 8 => int_in(1, 1_000_000),
         /// Gradient updates after every training episode (once the buffer holds a batch).
         pub updates_per_episode: usize = 8 => int_in(1, 10_000),
         /// Step 1 of Algorithm 1: episodes run before online training with the roles the LLM
         /// proposes in its stage-1 answers, stored in the buffer (`[rmix]` only).
-        pub offline_episodes: u64 = 0,
+        pub offline_episodes: u64 = 0 => int_in(0, 1_000_000),
         /// Factor on the summed reward of a decision step before it is stored (rewards of one decision
         /// step are O(10^2) under the default `window-mean` return).
         pub reward_scale: f64 = 0.01 => positive,
@@ -92,10 +95,8 @@ impl RmixConfig {
     /// Checks the ranges; `(key, value, rule)` of the first violation, keys relative to the section.
     pub fn check(&self) -> Check {
         self.check_fields()?;
-        let unit = |key: &str, v: f64| float_in(key, v, 0.0, 1.0, false);
         require((1..=2).contains(&self.hypernet_layers), "hypernet_layers", self.hypernet_layers, "1 or 2")?;
         require(self.activation != Activation::Tanh, "activation", "tanh", "\"elu\" or \"relu\"")?;
-        unit("gamma", self.gamma)?;
         let t = self.target_update_interval_or_tau;
         require(
             t.is_finite() && t > 0.0 && (t <= 1.0 || t.fract() == 0.0),
@@ -103,13 +104,6 @@ impl RmixConfig {
             t,
             "a tau in (0, 1] or a whole interval >= 1",
         )?;
-        unit("epsilon_start", self.epsilon_start)?;
-        unit("epsilon_finish", self.epsilon_finish)?;
-        const TRILLION: usize = 1_000_000_000_000;
-        int_in("epsilon_anneal_time", self.epsilon_anneal_time as usize, 0, TRILLION)?;
-        int_in("t_max", self.t_max as usize, 1, TRILLION)?;
-        int_in("test_interval", self.test_interval as usize, 1, TRILLION)?;
-        int_in("offline_episodes", self.offline_episodes as usize, 0, 1_000_000)?;
         require(
             !self.agent.hidden.is_empty() && self.agent.hidden.iter().all(|&h| (1..=4096).contains(&h)),
             "agent.hidden",

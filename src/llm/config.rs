@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::{Check, config_section, fail, int_in, require, within};
+use crate::check::{Check, config_section, fail, require, within};
 
 use super::local::LocalConfig;
 
@@ -96,7 +96,7 @@ config_section! {
         /// server can meet it.
         pub round_timeout: f64 = 300.0 => positive,
         /// Retries after the first attempt, on 429, 5xx, timeouts and connection errors.
-        pub retries: u32 = 3,
+        pub retries: u32 = 3 => int_in(0, 10),
         /// Backoff before the first retry, in s; doubles each retry, with +-50% jitter.
         pub backoff: f64 = 0.5 => non_negative,
         /// Longest backoff, in s; also caps a server's `Retry-After`.
@@ -110,7 +110,7 @@ config_section! {
         /// Nucleus sampling mass, in (0, 1].
         pub top_p: f64 = 1.0,
         /// Most tokens per answer (a chain of thought needs room).
-        pub max_tokens: u32 = 256,
+        pub max_tokens: u32 = 256 => int_in(1, 32_768),
         /// Sampling seed sent with every request; -1 sends none.
         pub seed: i64 = 0,
         /// Response cache mode.
@@ -169,7 +169,6 @@ impl LlmConfig {
             "an environment variable name ([A-Za-z_][A-Za-z0-9_]*) or \"\"",
         )?;
         require(!self.model.trim().is_empty(), "model", "\"\"", "a non-empty model name")?;
-        int_in("retries", self.retries as usize, 0, 10)?;
         require(
             self.backoff_max.is_finite() && self.backoff_max >= self.backoff,
             "backoff_max",
@@ -183,7 +182,6 @@ impl LlmConfig {
             "finite and >= 0 (0 = unlimited)",
         )?;
         require(self.top_p > 0.0 && self.top_p <= 1.0, "top_p", self.top_p, "in (0, 1]")?;
-        int_in("max_tokens", self.max_tokens as usize, 1, 32_768)?;
         require(self.seed >= -1, "seed", self.seed, "-1 (none) or >= 0")?;
         require(
             self.cache == CacheMode::Off || !self.cache_path.trim().is_empty(),

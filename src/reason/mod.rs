@@ -14,5 +14,5 @@ pub mod sentence;
 mod teacher;
 
 pub use reasoner::{Ask, Intent, NeighbourView, RulesConfig, RulesReasoner};
-pub use sentence::{format_point, goal_of, intent_sentence, recommend_sentence};
+pub use sentence::{format_point, goal_of};
 pub use teacher::reasoning;
