@@ -12,6 +12,7 @@ mod env;
 mod experiment;
 mod first_hour;
 mod full_disk;
+mod gguf;
 mod gym;
 mod lazy;
 mod llm;

@@ -14,6 +14,7 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use super::ask::ChatMessage;
+use super::cost::StageCost;
 use super::efficiency::{Ait, Answers, Footprint};
 
 /// A count per role.
@@ -165,6 +166,10 @@ pub struct LlmStats {
     /// The `local` backend's model footprint (`None` for the other backends; not serialised).
     #[serde(skip)]
     pub footprint: Option<Footprint>,
+    /// The `local` backend's prefill and decoding cost per stage (empty for the other backends;
+    /// not serialised).
+    #[serde(skip)]
+    pub costs: BTreeMap<Stage, StageCost>,
 }
 
 /// One call of a decision round, for episode logs: what was asked, what came back, how it read.
@@ -251,6 +256,9 @@ impl LlmStats {
         if self.footprint.is_none() {
             self.footprint.clone_from(&o.footprint);
         }
+        for (k, v) in &o.costs {
+            self.costs.entry(*k).or_default().merge(v);
+        }
     }
 
     /// All fallbacks: role fallbacks of final goals plus stage-1 fallbacks.
@@ -295,6 +303,9 @@ pub struct LlmSummary {
     /// MF: the `local` backend's model in memory; absent for the other backends.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub memory: Option<Footprint>,
+    /// The `local` backend's cost per stage, summed over the run; absent for the other backends.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub stage_costs: BTreeMap<Stage, StageCost>,
 }
 
 impl LlmSummary {
@@ -320,6 +331,7 @@ impl LlmSummary {
             replay_answers: total.answers.replay,
             ait,
             memory: total.footprint.clone(),
+            stage_costs: total.costs.clone(),
             total,
         }
     }
@@ -375,6 +387,9 @@ impl LlmSummary {
                 c.illegal,
                 c.failed
             );
+        }
+        for (stage, c) in &self.stage_costs {
+            s.push_str(&c.render(stage.name(), t.rounds_ms.len()));
         }
         if !t.errors.is_empty() {
             let e: Vec<String> = t.errors.iter().map(|(k, v)| format!("{k} {v}")).collect();

@@ -18,15 +18,14 @@
 //! fit the base) is an error naming the file and the tensor, never a silent partial merge.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::{BufReader, Cursor};
 use std::path::{Path, PathBuf};
 
-use candle_core::quantized::gguf_file::{self, Value};
+use candle_core::quantized::gguf_file::Value;
 use candle_core::quantized::{GgmlDType, QTensor};
 use candle_core::{DType, Device, Tensor};
 use serde::Deserialize;
 
+use super::gguf::{MergeReport, rewrite_gguf};
 use super::{NnError, NnResult};
 
 /// What `adapter_config.json` says (PEFT's `LoraConfig`; only the fields the merge depends on).
@@ -56,9 +55,9 @@ struct PeftConfig {
 
 /// One adapted weight: its low-rank factors, as f32.
 #[derive(Clone, Debug)]
-struct Pair {
+pub(super) struct Pair {
     /// The PEFT module (`model.layers.0.self_attn.q_proj`), for errors.
-    module: String,
+    pub(super) module: String,
     /// `[r, in]`.
     a: Tensor,
     /// `[out, r]`.
@@ -77,23 +76,10 @@ pub struct LoraAdapter {
     /// rsLoRA scaling (`alpha / sqrt(r)`) instead of `alpha / r`.
     pub rslora: bool,
     /// By llama.cpp tensor name (`blk.0.attn_q.weight`).
-    pairs: BTreeMap<String, Pair>,
+    pub(super) pairs: BTreeMap<String, Pair>,
 }
 
-/// What a merge did.
-#[derive(Clone, Debug, PartialEq)]
-pub struct MergeReport {
-    /// Weights replaced by `W + s B A`.
-    pub merged: usize,
-    /// Tensors of the written file.
-    pub tensors: usize,
-    /// `s`: the caller's scale times `alpha / r`.
-    pub scaling: f64,
-    /// Bytes of the written file.
-    pub bytes: usize,
-}
-
-fn bad(path: &Path, reason: impl Into<String>) -> NnError {
+pub(super) fn bad(path: &Path, reason: impl Into<String>) -> NnError {
     NnError::Model { path: path.to_path_buf(), reason: reason.into() }
 }
 
@@ -219,7 +205,10 @@ impl LoraAdapter {
 
 /// How the base's architecture lays out the rows of `q` and `k` (llama.cpp's converter permutes
 /// them for `llama` only): `Some((heads, kv_heads))` when B's rows must be permuted.
-fn rotary_permutation(meta: &HashMap<String, Value>, base: &Path) -> NnResult<Option<(usize, usize)>> {
+pub(super) fn rotary_permutation(
+    meta: &HashMap<String, Value>,
+    base: &Path,
+) -> NnResult<Option<(usize, usize)>> {
     let arch = meta
         .get("general.architecture")
         .and_then(|v| v.to_string().ok())
@@ -266,56 +255,11 @@ fn permute_rows(b: &Tensor, heads: usize) -> candle_core::Result<Tensor> {
 /// The base GGUF `base` with `adapter` merged at `scale` (1 = as trained), as the bytes of a GGUF
 /// file. Errors name the file and the tensor.
 pub fn merge_lora(base: &Path, adapter: &LoraAdapter, scale: f64) -> NnResult<(Vec<u8>, MergeReport)> {
-    let file = File::open(base).map_err(|e| bad(base, e.to_string()))?;
-    let mut reader = BufReader::new(file);
-    let content =
-        gguf_file::Content::read(&mut reader).map_err(|e| bad(base, format!("not a GGUF file: {e}")))?;
-    let rotary = rotary_permutation(&content.metadata, base)?;
-    for name in adapter.targets() {
-        if !content.tensor_infos.contains_key(name) {
-            let module = &adapter.pairs[name].module;
-            return Err(bad(&adapter.file, format!("module {module}: the base model has no tensor {name}")));
-        }
-    }
-    let scaling = scale * adapter.scaling();
-    let mut names: Vec<&String> = content.tensor_infos.keys().collect();
-    names.sort();
-    let mut tensors: Vec<(String, QTensor)> = Vec::with_capacity(names.len());
-    for name in names {
-        let q = content
-            .tensor(&mut reader, name, &Device::Cpu)
-            .map_err(|e| bad(base, format!("tensor {name}: {e}")))?;
-        let q = match adapter.pairs.get(name.as_str()) {
-            Some(pair) => merge_one(q, pair, name, rotary, scaling, &adapter.file)?,
-            None => q,
-        };
-        tensors.push((name.clone(), q));
-    }
-    let mut meta: Vec<(String, Value)> = content
-        .metadata
-        .iter()
-        .filter(|(k, _)| k.as_str() != "general.alignment")
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
-    let source =
-        adapter.file.parent().and_then(Path::file_name).unwrap_or_default().to_string_lossy().into_owned();
-    meta.push(("rally.lora.adapter".into(), Value::String(source)));
-    meta.push(("rally.lora.scaling".into(), Value::F32(scaling as f32)));
-    meta.push(("rally.lora.merged".into(), Value::U32(adapter.pairs.len() as u32)));
-    meta.sort_by(|a, b| a.0.cmp(&b.0));
-    let meta_refs: Vec<(&str, &Value)> = meta.iter().map(|(k, v)| (k.as_str(), v)).collect();
-    let tensor_refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(k, q)| (k.as_str(), q)).collect();
-    let mut out = Cursor::new(Vec::new());
-    gguf_file::write(&mut out, &meta_refs, &tensor_refs)
-        .map_err(|e| bad(base, format!("writing the merged GGUF: {e}")))?;
-    let bytes = out.into_inner();
-    let report =
-        MergeReport { merged: adapter.pairs.len(), tensors: tensors.len(), scaling, bytes: bytes.len() };
-    Ok((bytes, report))
+    rewrite_gguf(base, Some((adapter, scale)), None)
 }
 
 /// `W + s B A` for one weight, checked against the base's shape.
-fn merge_one(
+pub(super) fn merge_one(
     q: QTensor,
     pair: &Pair,
     name: &str,

@@ -1,7 +1,8 @@
 //! The one module that names the tensor library (candle, CPU, f32): seeded parameter stores,
 //! MLP blocks, Adam with gradient-norm clipping, and safetensors checkpoints whose loading checks
 //! every tensor's name and shape; and LoRA adapters (PEFT's layout) merged into GGUF models
-//! (`lora.rs`), so the local LLM backend runs a fine-tuned student.
+//! (`lora.rs`) and GGUF weights re-quantised (`gguf.rs`), so the local LLM backend runs a
+//! fine-tuned student, on weights of a type this CPU runs fast.
 //!
 //! Rank 5: uses `rng` and `fsio`. Higher modules (`policy`, `learn`) build networks from
 //! [`ParamStore`] + [`Mlp`] and train them with [`Adam`]; they use the re-exported [`Tensor`]
@@ -12,12 +13,14 @@
 //! the same seed gives the same network bit for bit.
 
 mod adam;
+mod gguf;
 mod lora;
 mod mlp;
 mod params;
 
 pub use adam::{Adam, AdamConfig};
-pub use lora::{LoraAdapter, MergeReport, merge_lora, write_merged};
+pub use gguf::{MergeReport, WeightType, needs_requantizing, rewrite_gguf, write_requantized};
+pub use lora::{LoraAdapter, merge_lora, write_merged};
 pub use mlp::{Activation, Mlp};
 pub use params::{ParamStore, checkpoint_config_path, load_tensors, save_tensors};
 

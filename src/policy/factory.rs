@@ -7,13 +7,10 @@
 //! (its PPO checkpoint read once). Neither ever stands in a default for something that fails to
 //! load: a bad checkpoint is an error before any episode runs.
 
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use crate::env::{EnvConfig, GreedyPursuer, IdlePursuer, PursuerPolicy};
 use crate::llm::{BackendKind, LlmConfig, LlmService, TaskFacts};
-use crate::nn::{LoraAdapter, write_merged};
 use crate::world::{PursuerConfig, PursuerKind};
 
 use super::checkpoint::{PolicyError, load_agent_net, run_scale};
@@ -22,6 +19,7 @@ use super::lazy::{FleePolicy, NearestGridPolicy};
 use super::llm_policy::LlmPolicy;
 use super::mappo::MappoPolicy;
 use super::mappo_net::{MappoMethod, MappoNet, load_mappo, mappo_from_parts};
+use super::model_file::model_file;
 use super::pursuer::PursuerCheckpoint;
 use super::qnet::{ActionKind, QNet};
 use super::rmix_roles::RmixRoles;
@@ -38,26 +36,16 @@ pub fn task_facts(env: &EnvConfig) -> TaskFacts {
     }
 }
 
-/// The LLM service of `llm`; for the `local` backend with `llm.local.lora`, the model with its
-/// adapter merged into a temporary GGUF file that is deleted once llama.cpp has it loaded.
+/// The LLM service of `llm`; for the `local` backend, the model file `model_file` picks (its
+/// re-quantised copy, or a temporary merge with `llm.local.lora` deleted once llama.cpp has it).
 fn llm_service(llm: &LlmConfig, policy: &PolicyConfig) -> Result<LlmService, PolicyError> {
-    if llm.backend != BackendKind::Local || llm.local.lora.is_empty() {
+    if llm.backend != BackendKind::Local {
         return Ok(LlmService::new(llm, &policy.rules)?);
     }
-    static MERGES: AtomicUsize = AtomicUsize::new(0);
-    let adapter = LoraAdapter::open(Path::new(&llm.local.lora))?;
-    let n = MERGES.fetch_add(1, Ordering::Relaxed);
-    let merged = TempFile(std::env::temp_dir().join(format!("rally-lora-{}-{n}.gguf", std::process::id())));
-    write_merged(Path::new(&llm.model), &adapter, llm.local.lora_scale, &merged.0)?;
-    Ok(LlmService::with_model_file(llm, &policy.rules, &merged.0)?)
-}
-
-/// A file removed when dropped (llama.cpp maps the model, so the mapping outlives the name).
-struct TempFile(PathBuf);
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
+    let file = model_file(llm)?;
+    match file.path() {
+        Some(path) => Ok(LlmService::with_model_file(llm, &policy.rules, path)?),
+        None => Ok(LlmService::new(llm, &policy.rules)?),
     }
 }
 

@@ -17,6 +17,7 @@ mod lazy;
 mod llm_policy;
 mod mappo;
 mod mappo_net;
+mod model_file;
 mod pursuer;
 mod qnet;
 mod rmix_roles;

@@ -102,6 +102,21 @@ pub fn answer_local(
         reqs.iter().zip(rngs.iter_mut()).map(|(r, g)| engine.generate(r, g)).collect()
     };
     let per_call = t0.elapsed().as_secs_f64() * 1e3 / reqs.len().max(1) as f64;
+    if let Some((k, _, _)) = todo.first() {
+        let cost = stats.costs.entry(asks[*k].stage).or_default();
+        for g in results.iter().flatten() {
+            cost.calls += 1;
+            cost.own_prompt_tokens += (g.prompt_tokens - g.cached_tokens) as u64;
+            cost.cached_prompt_tokens += g.cached_tokens as u64;
+            cost.decoded_tokens += g.fed_tokens as u64;
+            if g.first_in_batch {
+                cost.batches += 1;
+                cost.decode_steps += g.steps as u64;
+                cost.prefill_s += g.prompt_s;
+                cost.decode_s += g.gen_s;
+            }
+        }
+    }
     for ((k, messages, _), g) in todo.into_iter().zip(results) {
         let ms = g
             .as_ref()

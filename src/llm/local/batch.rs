@@ -35,6 +35,13 @@ pub struct Generation {
     pub prompt_s: f64,
     /// Time spent generating (the batch's decoding), in s.
     pub gen_s: f64,
+    /// Tokens fed after the prompt for this call (sampled and forced).
+    pub fed_tokens: usize,
+    /// Forward passes of the batch after its prefill.
+    pub steps: usize,
+    /// Whether this call is the first of its batch (whose times and steps it then carries for
+    /// the batch; the batch's other calls repeat them).
+    pub first_in_batch: bool,
 }
 
 /// A cached prefix: its tokens, its sequence, when it was last used.
@@ -169,6 +176,8 @@ impl<'m> Runner<'m> {
         let mut logits = self.llama.feed(&items, true)?;
         let mut pos: Vec<usize> = starts.iter().zip(&suffixes).map(|(p, t)| p + t.len()).collect();
         let prompt_s = t0.elapsed().as_secs_f64();
+        let mut fed_tokens = vec![0usize; calls.len()];
+        let mut steps = 0;
         loop {
             let mut feeds: Vec<(usize, Vec<u32>)> = Vec::new();
             for (s, d) in decodes.iter_mut().enumerate() {
@@ -187,8 +196,10 @@ impl<'m> Runner<'m> {
             let items: Vec<(usize, usize, &[u32])> =
                 feeds.iter().map(|(s, f)| (*s, pos[*s], f.as_slice())).collect();
             let fed = self.llama.feed(&items, true)?;
+            steps += 1;
             for ((s, f), l) in feeds.iter().zip(fed) {
                 pos[*s] += f.len();
+                fed_tokens[*s] += f.len();
                 logits[*s] = l;
             }
         }
@@ -198,7 +209,8 @@ impl<'m> Runner<'m> {
             .into_iter()
             .zip(prompts)
             .zip(starts)
-            .map(|((d, (ids, _)), p)| Generation {
+            .enumerate()
+            .map(|(k, ((d, (ids, _)), p))| Generation {
                 text: table.decode(&d.tokens),
                 finish: d.finish.unwrap_or("length"),
                 tokens: d.tokens,
@@ -206,6 +218,9 @@ impl<'m> Runner<'m> {
                 cached_tokens: p,
                 prompt_s,
                 gen_s: total - prompt_s,
+                fed_tokens: fed_tokens[k],
+                steps,
+                first_in_batch: k == 0,
             })
             .collect())
     }

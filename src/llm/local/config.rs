@@ -48,7 +48,36 @@ config_section! {
         pub lora: String = String::new(),
         /// The adapter's strength: 1 = as trained, 0 = the base model. In [0, 4].
         pub lora_scale: f64 = 1.0 => float_in(0.0, 4.0, false),
+        /// The type the model's block-quantised weights run as: `q8_0`, `f16`, `f32`, `q4_0`, or
+        /// `as-stored` (the file's own). Another type than the file's is made once when the model
+        /// first loads and cached as a GGUF file beside the model (or under
+        /// `$XDG_CACHE_HOME/rally/models` when that directory is read-only), named by the SHA-256 of
+        /// the source; F32 and F16 tensors (norms, a merged LoRA's weights) keep their type. Default
+        /// (on this machine's AVX2 cores SmolLM2-135M's Q4_1 prefills at ~180 prompt tok/s, Q8_0 at
+        /// ~300, F32 at ~330 with 3.7x the memory; docs/llm.md).
+        pub weights: Weights = Weights::Q8_0,
     }
+}
+
+/// What `llm.local.weights` runs the model's block-quantised weights as.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Weights {
+    /// The file's own types.
+    #[serde(rename = "as-stored")]
+    AsStored,
+    /// 8-bit blocks.
+    #[default]
+    #[serde(rename = "q8_0")]
+    Q8_0,
+    /// 4-bit blocks with one scale.
+    #[serde(rename = "q4_0")]
+    Q4_0,
+    /// Half precision.
+    #[serde(rename = "f16")]
+    F16,
+    /// Single precision.
+    #[serde(rename = "f32")]
+    F32,
 }
 
 impl LocalConfig {
@@ -98,7 +127,10 @@ mod tests {
         assert!(LocalConfig { threads: 0, ..LocalConfig::default() }.threads() >= 1);
         assert_eq!(LocalConfig { threads: 3, ..LocalConfig::default() }.threads(), 3);
         let c: LocalConfig = toml::from_str("threads = 2\nbatch = false\nflash_attention = false").unwrap();
-        assert_eq!((c.threads, c.batch, c.flash_attention), (2, false, false));
+        assert_eq!((c.threads, c.batch, c.flash_attention, c.weights), (2, false, false, Weights::Q8_0));
+        let c: LocalConfig = toml::from_str("weights = \"as-stored\"").unwrap();
+        assert_eq!(c.weights, Weights::AsStored);
+        assert!(toml::from_str::<LocalConfig>("weights = \"q4_1\"").is_err());
         // candle's re-quantisation went with candle: the key is now unknown.
         assert!(toml::from_str::<LocalConfig>("requantize = \"q8_0\"").is_err());
     }

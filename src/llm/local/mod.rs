@@ -33,7 +33,7 @@ mod tokenizer;
 pub use ask::answer_local;
 #[cfg(feature = "local-llm")]
 pub use batch::Generation;
-pub use config::LocalConfig;
+pub use config::{LocalConfig, Weights};
 #[cfg(feature = "local-llm")]
 pub use constrain::{Grammar, State};
 #[cfg(feature = "local-llm")]
