@@ -32,6 +32,7 @@ mod support;
 mod teacher;
 mod pursuer;
 mod ranges;
+mod rays;
 mod record;
 mod rmix;
 mod role_sources;

@@ -1,10 +1,11 @@
 //! The DS-CEFC world: rapier2d arena with walls, obstacle discs, UAV and pursuer bodies, the
-//! target grid with urgency, range rays and neighbour queries.
+//! target grid with urgency, range rays (in closed form, `rays.rs`) and neighbour queries.
 //!
 //! Rank 1: uses `math`, `rng` and rapier2d (only in `world.rs`).
 
 mod config;
 mod layout;
+mod rays;
 mod targets;
 #[allow(clippy::module_inception)]
 mod world;

@@ -14,6 +14,7 @@ use crate::rng::{Stream, stream};
 
 use super::config::WorldConfig;
 use super::layout::{Obstacle, place_obstacles, spawn_pursuer, spawn_uavs};
+use super::rays::RayScene;
 use super::targets::TargetSet;
 
 const G_UAV: Group = Group::GROUP_1;
@@ -121,6 +122,7 @@ pub struct World {
     pursuer_vel: Vec2,
     contacts: Vec<Contact>,
     time_step: usize,
+    rays: RayScene,
 }
 
 impl World {
@@ -171,6 +173,7 @@ impl World {
         physics.detect_collisions(&(), &());
 
         let n = positions.len();
+        let rays = RayScene::new(&obstacles, h, t, cfg.sensors.rays);
         Self {
             cfg: cfg.clone(),
             physics,
@@ -185,6 +188,7 @@ impl World {
             pursuer_vel: Vec2::zeros(),
             contacts: Vec::new(),
             time_step: 0,
+            rays,
         }
     }
 
@@ -289,8 +293,16 @@ impl World {
     }
 
     /// Range readings of `out.len()` rays from `origin`, evenly spaced counter-clockwise from +x,
-    /// against obstacles and walls only; a ray that hits nothing reads `max_range`.
+    /// against obstacles and walls only; a ray that hits nothing reads `max_range`, one that
+    /// starts inside a body 0. Computed in closed form (`rays.rs`), equal to
+    /// [`World::ray_scan_rapier`]'s readings.
     pub fn ray_scan(&self, origin: Vec2, max_range: Real, out: &mut [Real]) {
+        self.rays.scan(origin, max_range, out);
+    }
+
+    /// The same readings through rapier's query pipeline (parry's ray casts over its BVH): the
+    /// reference the closed form is checked and benchmarked against.
+    pub fn ray_scan_rapier(&self, origin: Vec2, max_range: Real, out: &mut [Real]) {
         let groups = InteractionGroups::new(Group::ALL, G_OBSTACLE | G_WALL, InteractionTestMode::And);
         let qp = self.physics.query_pipeline_with_filter(QueryFilter::default().groups(groups));
         let n = out.len().max(1);
