@@ -323,33 +323,55 @@ fn half_round(x: f32) -> u16 {
 }
 
 #[test]
-fn the_requantised_copy_is_made_once_beside_the_model_named_by_its_hash() {
+fn the_requantised_copy_is_made_once_in_the_user_cache_named_by_the_models_hash() {
     use sha2::{Digest, Sha256};
     let dir = tempfile::tempdir().unwrap();
     let (path, _) = model(dir.path(), 2);
     let hash: String =
         Sha256::digest(std::fs::read(&path).unwrap()).iter().map(|b| format!("{b:02x}")).collect();
-    let copy = dir.path().join(format!("model.q8_0-{}.gguf", &hash[..16]));
-    let eval = |extra: &[&str]| {
+    let cache = dir.path().join("cache");
+    let copy = cache.join("rally/models").join(format!("model.q8_0-{}.gguf", &hash[..16]));
+    let eval = |cache: &std::path::Path, extra: &[&str]| {
         let mut args = vec!["eval", "--policy", "rally", "--llm", "local", "--model", "model.gguf"];
         args.extend(["--agents", "2", "--episodes", "1", "--out", "run", "--force", "--quiet"]);
         args.extend(extra);
-        crate::support::rally(dir.path(), &args)
+        crate::support::command(dir.path(), &args).env("XDG_CACHE_HOME", cache).output().unwrap()
     };
     // The hand-made file is no model llama.cpp can run (nor is the engine in every build): the
     // run fails after the copy is made, with one line and exit code 2.
-    let first = eval(&[]);
+    let first = eval(&cache, &[]);
     assert_eq!(first.status.code(), Some(2), "{}", crate::support::streams(&first));
     assert_eq!(crate::support::text(&first.stderr).trim_end().lines().count(), 1);
-    let made = std::fs::metadata(&copy).expect("the q8_0 copy beside the model").modified().unwrap();
+    let made = std::fs::metadata(&copy).expect("the q8_0 copy in the user cache").modified().unwrap();
     let (bytes, _) = rewrite_gguf(&path, None, Some(WeightType::Q8_0)).unwrap();
     assert_eq!(std::fs::read(&copy).unwrap(), bytes, "the copy is the re-quantisation of the model");
-    eval(&[]);
+    eval(&cache, &[]);
     assert_eq!(std::fs::metadata(&copy).unwrap().modified().unwrap(), made, "found, not made again");
-    let others = |d: &std::path::Path| std::fs::read_dir(d).unwrap().count();
-    let before = others(dir.path());
-    eval(&["--set", "llm.local.weights=as-stored"]);
-    eval(&["--set", "llm.local.weights=f16"]);
-    assert_eq!(others(dir.path()), before + 1, "as-stored makes no copy; f16 makes its own");
-    assert!(dir.path().join(format!("model.f16-{}.gguf", &hash[..16])).is_file());
+    let count = |d: &std::path::Path| std::fs::read_dir(d).unwrap().count();
+    let (before, beside) = (count(copy.parent().unwrap()), count(dir.path()));
+    eval(&cache, &["--set", "llm.local.weights=as-stored"]);
+    eval(&cache, &["--set", "llm.local.weights=f16"]);
+    assert_eq!(count(copy.parent().unwrap()), before + 1, "as-stored makes no copy; f16 makes its own");
+    assert_eq!(count(dir.path()), beside, "nothing is written beside the model");
+    // A cache directory that cannot be made (its parent is a file): the copy goes beside the model.
+    let blocked = dir.path().join("model.gguf").join("cache");
+    let third = eval(&blocked, &["--set", "llm.local.weights=f32"]);
+    assert_eq!(third.status.code(), Some(2), "{}", crate::support::streams(&third));
+    assert!(dir.path().join(format!("model.f32-{}.gguf", &hash[..16])).is_file());
+}
+
+#[test]
+fn a_rewrite_of_a_rewritten_file_holds_each_metadata_key_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, _) = model(dir.path(), 2);
+    let (q8, _) = rewrite_gguf(&path, None, Some(WeightType::Q8_0)).unwrap();
+    let q8_path = dir.path().join("q8.gguf");
+    std::fs::write(&q8_path, &q8).unwrap();
+    let (f16, _) = rewrite_gguf(&q8_path, None, Some(WeightType::F16)).unwrap();
+    let read = read_gguf(&f16);
+    let mut keys = read.keys.clone();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), read.keys.len(), "{:?}", read.keys);
+    assert_eq!(read.strings["rally.requantized.type"], "f16");
 }

@@ -90,6 +90,63 @@ fn collect_gpt_with_the_rules_teacher_gives_samples_export_sft_keeps() {
 }
 
 #[test]
+fn answer_only_targets_and_balanced_stages_keep_the_checked_samples_in_even_shares() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let collect = ["collect-gpt", "--episodes", "2", "--llm", "rules", "--agents", "6"];
+    ok(d, &[&collect[..], &["--set", "episode.steps=200", "--out", "col", "--quiet"]].concat());
+    ok(d, &["export-sft", "col", "--out", "full"]);
+    let full = json(&d.join("full/rally_sft.summary.json"));
+    let kept = |s: &serde_json::Value, stage: &str| s["stages"][stage]["kept"].as_u64().unwrap();
+    let (init, cons) = (kept(&full, "init"), kept(&full, "cons"));
+    assert_ne!(
+        init, cons,
+        "the Check keeps the stages unevenly here, so there is something to balance: {full}"
+    );
+    ok(
+        d,
+        &[
+            "export-sft",
+            "col",
+            "--out",
+            "short",
+            "--set",
+            "sft.target=answer-only",
+            "--set",
+            "sft.balance_stages=true",
+        ],
+    );
+    let short = json(&d.join("short/rally_sft.summary.json"));
+    let n = init.min(cons);
+    assert_eq!((kept(&short, "init"), kept(&short, "cons")), (n, n), "{short}");
+    assert_eq!(short["kept"].as_u64(), Some(2 * n));
+    assert_eq!(short["balanced_out"].as_u64(), Some(init.max(cons) - n));
+    let records = |dir: &str| -> Vec<serde_json::Value> {
+        serde_json::from_str(&fs::read_to_string(d.join(dir).join("rally_sft.json")).unwrap()).unwrap()
+    };
+    let (long, answers) = (records("full"), records("short"));
+    // Every short target is one answer sentence, and it is the last line of a kept full reply to
+    // the same question.
+    for r in &answers {
+        let turns = r["conversations"].as_array().unwrap();
+        let reply = turns[1]["value"].as_str().unwrap();
+        assert_eq!(reply.lines().count(), 1, "{reply}");
+        assert!(
+            reply.starts_with("My role is ") || reply.starts_with("I recommend going to target ["),
+            "{reply}"
+        );
+        let same =
+            long.iter().find(|l| l["conversations"][0] == turns[0]).expect("the same question, kept in full");
+        assert_eq!(same["conversations"][1]["value"].as_str().unwrap().lines().last(), Some(reply));
+    }
+    // The thinned-out samples are marked in the side file; the rest point at their records.
+    let samples = crate::support::jsonl(&d.join("short/rally_sft.samples.jsonl"));
+    let out = samples.iter().filter(|m| m["balanced_out"] == true).count() as u64;
+    assert_eq!(out, init.max(cons) - n);
+    assert_eq!(samples.iter().filter(|m| m["index"].is_u64()).count(), answers.len());
+}
+
+#[test]
 fn a_replay_of_the_teachers_own_answers_agrees_with_it_on_every_call() {
     // The rules run, recorded; replayed, each answer is the teacher's own for the same call, so
     // the agreement a model-backed run reports (llm.json's per-stage `teacher`) must be total.

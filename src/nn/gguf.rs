@@ -140,10 +140,14 @@ pub fn rewrite_gguf(
         };
         tensors.push((name.clone(), q));
     }
+    // The base's own `rally.*` keys (a re-quantised copy merged with an adapter, say) give way to
+    // the ones written here: a GGUF file may not hold a key twice.
     let mut meta: Vec<(String, Value)> = content
         .metadata
         .iter()
         .filter(|(k, _)| k.as_str() != "general.alignment")
+        .filter(|(k, _)| !(lora.is_some() && k.starts_with("rally.lora.")))
+        .filter(|(k, _)| !(to.is_some() && k.starts_with("rally.requantized.")))
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
     if let Some((adapter, _)) = lora {

@@ -1,7 +1,9 @@
 //! The GGUF file the `local` backend loads for `llm.model`: the file itself when it already runs
 //! as `llm.local.weights` asks; else a copy with its block-quantised weights re-quantised, made
-//! once and cached by the SHA-256 of the source (`<stem>.<type>-<hash>.gguf`, beside the model or,
-//! when that directory is read-only, under `$XDG_CACHE_HOME/rally/models`); with
+//! once and cached by the SHA-256 of the source (`<stem>.<type>-<hash>.gguf` under
+//! `$XDG_CACHE_HOME/rally/models`, or `~/.cache/rally/models`; beside the model when neither can
+//! be written: a model's own directory, often a package's or a shared one, is not written first,
+//! and a copy there would match the globs that look for the model); with
 //! `llm.local.lora`, the adapter merged into a temporary file that also carries the
 //! re-quantisation and is deleted once llama.cpp has loaded it.
 
@@ -76,7 +78,7 @@ fn cached(model: &Path, to: WeightType) -> Result<PathBuf, PolicyError> {
     let stem = model.file_stem().unwrap_or_default().to_string_lossy();
     let name = format!("{stem}.{}-{}.gguf", to.name(), &hash[..16]);
     let beside = model.parent().map(|d| if d.as_os_str().is_empty() { Path::new(".") } else { d });
-    let places: Vec<PathBuf> = beside.map(Path::to_path_buf).into_iter().chain(user_cache()).collect();
+    let places: Vec<PathBuf> = user_cache().into_iter().chain(beside.map(Path::to_path_buf)).collect();
     if let Some(hit) = places.iter().map(|d| d.join(&name)).find(|p| p.is_file()) {
         return Ok(hit);
     }

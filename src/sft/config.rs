@@ -52,6 +52,38 @@ config_section! {
         /// Characters per token of the approximation used when the server reported no token counts
         /// (OpenAI's rule of thumb for English text: about 4).
         pub chars_per_token: f64 = 4.0 => positive,
+        /// What a kept sample's gpt turn holds: `with-reasoning` (the teacher's reply as recorded:
+        /// its chain of thought, then the answer sentence) or `answer-only` (the reply's last line,
+        /// the answer sentence alone: a student that answers at once decodes ~10x fewer tokens).
+        /// The Check always scores the reply as recorded.
+        pub target: SftTarget = SftTarget::WithReasoning,
+        /// Keep as many samples of each stage (among those the Check keeps): the larger stages are
+        /// thinned to the smallest one's count, evenly over the log order, so a student learns both
+        /// RALLY stages alike.
+        pub balance_stages: bool = false,
+    }
+}
+
+/// What `sft.target` writes as the gpt turn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SftTarget {
+    /// The reply as recorded.
+    #[default]
+    WithReasoning,
+    /// The reply's last non-empty line.
+    AnswerOnly,
+}
+
+impl SftTarget {
+    /// The gpt turn for `reply`.
+    pub fn of(self, reply: &str) -> String {
+        match self {
+            Self::WithReasoning => reply.to_string(),
+            Self::AnswerOnly => {
+                reply.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string()
+            }
+        }
     }
 }
 
@@ -91,5 +123,19 @@ mod tests {
         assert_eq!(key(&|c| c.threshold = f64::NAN), "threshold");
         assert_eq!(key(&|c| c.tokens_min = 500), "tokens_min");
         assert_eq!(key(&|c| c.chars_per_token = 0.0), "chars_per_token");
+    }
+
+    #[test]
+    fn the_answer_only_target_is_the_replys_last_line() {
+        let reply = "Threat: none.\nScores: [0, 8] 0.7.\nMy role is Executor. My priority is speed, next target point is [0, 8]\n\n";
+        assert_eq!(
+            SftTarget::AnswerOnly.of(reply),
+            "My role is Executor. My priority is speed, next target point is [0, 8]"
+        );
+        assert_eq!(SftTarget::WithReasoning.of(reply), reply);
+        assert_eq!(SftTarget::AnswerOnly.of(""), "");
+        let c: SftConfig = toml::from_str("target = \"answer-only\"\nbalance_stages = true").unwrap();
+        assert_eq!((c.target, c.balance_stages), (SftTarget::AnswerOnly, true));
+        assert!(toml::from_str::<SftConfig>("target = \"answer\"").is_err());
     }
 }

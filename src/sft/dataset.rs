@@ -80,6 +80,8 @@ pub struct ExportSummary {
     pub dropped: usize,
     /// Among the dropped samples, how many failed each term.
     pub dropped_failing: FailedTerms,
+    /// Kept by the Check, then thinned out by `sft.balance_stages` (not in `kept`).
+    pub balanced_out: usize,
     /// Per stage.
     pub stages: BTreeMap<String, StageCount>,
 }
@@ -131,6 +133,37 @@ impl Dataset {
         }
     }
 
+    /// `sft.balance_stages`: thins every stage's kept samples to the smallest stage's count n,
+    /// keeping sample i (in log order) of a stage's k when `ceil(i n / k) < ceil((i + 1) n / k)`:
+    /// exactly n of them, evenly spread; the records are renumbered.
+    pub fn balance_stages(&mut self) {
+        let s = &mut self.summary;
+        let Some(n) = s.stages.values().map(|c| c.kept).min() else { return };
+        let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+        let mut records = Vec::with_capacity(n * s.stages.len());
+        for meta in self.meta.iter_mut() {
+            let Some(index) = meta.index else { continue };
+            let stage = meta.stage.name().to_string();
+            let k = s.stages.get(&stage).map_or(0, |c| c.kept);
+            let i = seen.entry(stage).or_default();
+            let keep = (*i * n).div_ceil(k.max(1)) < ((*i + 1) * n).div_ceil(k.max(1));
+            *i += 1;
+            if keep {
+                meta.index = Some(records.len());
+                records.push(self.records[index].clone());
+            } else {
+                meta.index = None;
+                meta.balanced_out = true;
+                s.balanced_out += 1;
+            }
+        }
+        for c in s.stages.values_mut() {
+            c.kept = c.kept.min(n);
+        }
+        s.kept = records.len();
+        self.records = records;
+    }
+
     /// Counts a log that was left out.
     pub fn skip_log(&mut self) {
         self.summary.logs_skipped += 1;
@@ -150,6 +183,9 @@ impl Dataset {
         ));
         for (stage, c) in &s.stages {
             out.push_str(&format!("stage {stage}: {} candidates, {} kept\n", c.candidates, c.kept));
+        }
+        if s.balanced_out > 0 {
+            out.push_str(&format!("balanced stages: {} kept samples thinned out\n", s.balanced_out));
         }
         if s.calls_without_prompt + s.calls_central > 0 {
             out.push_str(&format!(

@@ -5,7 +5,7 @@
 //!
 //! The sample's turns are the call's own messages: system = X_task + M_CoT (the first `system`
 //! message), human = Y(o_i) (the last `user` message, so few-shot examples shown to the teacher
-//! are left out), gpt = the raw reply.
+//! are left out), gpt = the raw reply (or its answer sentence alone, `sft.target`).
 
 use serde::Serialize;
 
@@ -54,6 +54,9 @@ pub struct SampleMeta {
     pub check: CheckResult,
     /// Position in the exported ShareGPT list, when kept.
     pub index: Option<usize>,
+    /// Kept by the Check but thinned out by `sft.balance_stages` (absent when false).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub balanced_out: bool,
 }
 
 /// One candidate: the three turns and what is known about them.
@@ -170,6 +173,7 @@ fn sample(
         anomalous: anomalous_chars(cfg, &gpt).into_iter().collect(),
         check: result,
         index: None,
+        balanced_out: false,
     };
-    Some(Sample { system, human, gpt, meta })
+    Some(Sample { system, human, gpt: cfg.target.of(&gpt), meta })
 }

@@ -50,9 +50,9 @@ config_section! {
         pub lora_scale: f64 = 1.0 => float_in(0.0, 4.0, false),
         /// The type the model's block-quantised weights run as: `q8_0`, `f16`, `f32`, `q4_0`, or
         /// `as-stored` (the file's own). Another type than the file's is made once when the model
-        /// first loads and cached as a GGUF file beside the model (or under
-        /// `$XDG_CACHE_HOME/rally/models` when that directory is read-only), named by the SHA-256 of
-        /// the source; F32 and F16 tensors (norms, a merged LoRA's weights) keep their type. Default
+        /// first loads and cached as a GGUF file under `$XDG_CACHE_HOME/rally/models` (else
+        /// `~/.cache/rally/models`, else beside the model), named by the SHA-256 of the source; F32
+        /// and F16 tensors (norms, a merged LoRA's weights) keep their type. Default
         /// (on this machine's AVX2 cores SmolLM2-135M's Q4_1 prefills at ~180 prompt tok/s, Q8_0 at
         /// ~300, F32 at ~330 with 3.7x the memory; docs/llm.md).
         pub weights: Weights = Weights::Q8_0,

@@ -72,6 +72,9 @@ pub fn export_sft(inputs: &[PathBuf], cfg: &SftConfig) -> anyhow::Result<Export>
             }
         }
     }
+    if cfg.balance_stages {
+        out.dataset.balance_stages();
+    }
     Ok(out)
 }
 
