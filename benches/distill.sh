@@ -12,7 +12,9 @@
 # Everything goes to DISTILL_OUT (default target/distill; its collect/, data/, adapter/ and eval/
 # are replaced on each run). Knobs (environment):
 #   DISTILL_EPISODES (2), DISTILL_AGENTS (8), DISTILL_SEED (0), DISTILL_EPISODE_STEPS (the
-#   config's, 1000): the collection; DISTILL_SAMPLES (128; 0 = all kept samples): a random
+#   config's, 1000): the collection; DISTILL_TARGET (with-reasoning; answer-only: the gpt turn is
+#   the answer sentence alone, sft.target) and DISTILL_BALANCE (0; 1 = sft.balance_stages, as
+#   many samples of each stage): the export; DISTILL_SAMPLES (128; 0 = all kept samples): a random
 #   subset (seeded by DISTILL_SEED) of the export to train on; DISTILL_TRAIN_STEPS (0 = by
 #   epochs), DISTILL_EPOCHS (1), DISTILL_BATCH (1), DISTILL_ACCUM (4), DISTILL_CUTOFF (1536),
 #   DISTILL_LR (2e-4), DISTILL_THREADS (2: torch's OMP threads, and llama.cpp's in the
@@ -33,6 +35,8 @@ AGENTS="${DISTILL_AGENTS:-8}"
 SEED="${DISTILL_SEED:-0}"
 EPISODE_STEPS="${DISTILL_EPISODE_STEPS:-}"
 SAMPLES="${DISTILL_SAMPLES:-128}"
+TARGET="${DISTILL_TARGET:-with-reasoning}"
+BALANCE="${DISTILL_BALANCE:-0}"
 TRAIN_STEPS="${DISTILL_TRAIN_STEPS:-0}"
 EPOCHS="${DISTILL_EPOCHS:-1}"
 BATCH="${DISTILL_BATCH:-1}"
@@ -72,7 +76,9 @@ COLLECT=(collect-gpt --llm rules --agents "$AGENTS" --episodes "$EPISODES" --see
 took "1. collect ($EPISODES x $AGENTS UAVs)"
 
 # 2. The SFT dataset (rally_sft.json + dataset_info.json).
-"$RALLY" export-sft "$OUT/collect" --out "$OUT/data" --quiet
+EXPORT=(export-sft "$OUT/collect" --out "$OUT/data" --quiet --set "sft.target=$TARGET")
+[ "$BALANCE" = 1 ] && EXPORT+=(--set sft.balance_stages=true)
+"$RALLY" "${EXPORT[@]}"
 if [ "$SAMPLES" != 0 ]; then  # a seeded random subset, so it spans episodes and rounds
     "$VENV/bin/python" - "$OUT/data/rally_sft.json" "$SAMPLES" "$SEED" <<'PY' || fail "subsetting the export"
 import json, random, shutil, sys
