@@ -189,6 +189,19 @@ pub fn needs_requantizing(base: &Path, to: WeightType) -> NnResult<bool> {
     }))
 }
 
+/// The base GGUF `base` with `adapter` merged at `scale` (1 = as trained), as the bytes of a GGUF
+/// file. Errors name the file and the tensor.
+pub fn merge_lora(base: &Path, adapter: &LoraAdapter, scale: f64) -> NnResult<(Vec<u8>, MergeReport)> {
+    rewrite_gguf(base, Some((adapter, scale)), None)
+}
+
+/// Merges `adapter` into `base` and writes the result to `out` atomically.
+pub fn write_merged(base: &Path, adapter: &LoraAdapter, scale: f64, out: &Path) -> NnResult<MergeReport> {
+    let (bytes, report) = merge_lora(base, adapter, scale)?;
+    crate::fsio::write_atomic(out, &bytes).map_err(|e| bad(out, e.to_string()))?;
+    Ok(report)
+}
+
 /// `base` with its block-quantised weights re-quantised to `to`, written to `out` atomically.
 pub fn write_requantized(base: &Path, to: WeightType, out: &Path) -> NnResult<MergeReport> {
     let (bytes, report) = rewrite_gguf(base, None, Some(to))?;

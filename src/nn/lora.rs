@@ -4,7 +4,7 @@
 //! The adapter is PEFT's layout, as LLaMA-Factory writes it: `adapter_config.json` (`r`,
 //! `lora_alpha`, `use_rslora`, ...) next to `adapter_model.safetensors`, whose tensors are
 //! `base_model.model.<module>.lora_A.weight` (`[r, in]`) and `...lora_B.weight` (`[out, r]`) for
-//! every adapted linear layer. [`LoraAdapter::open`] reads and checks it; [`merge_lora`] writes a
+//! every adapted linear layer. [`LoraAdapter::open`] reads and checks it; `gguf.rs`'s [`merge_lora`](super::merge_lora) writes a
 //! GGUF file that is the base model with every adapted weight replaced by
 //! `W + s B A`, where `s = scale * alpha / r` (`alpha / sqrt(r)` with rsLoRA) — what PEFT's
 //! `merge_and_unload` computes. The merged weight is stored as F32 when the base stored it so, and
@@ -25,7 +25,6 @@ use candle_core::quantized::{GgmlDType, QTensor};
 use candle_core::{DType, Device, Tensor};
 use serde::Deserialize;
 
-use super::gguf::{MergeReport, rewrite_gguf};
 use super::{NnError, NnResult};
 
 /// What `adapter_config.json` says (PEFT's `LoraConfig`; only the fields the merge depends on).
@@ -252,12 +251,6 @@ fn permute_rows(b: &Tensor, heads: usize) -> candle_core::Result<Tensor> {
     Tensor::from_vec(dst, (out, r), &Device::Cpu)
 }
 
-/// The base GGUF `base` with `adapter` merged at `scale` (1 = as trained), as the bytes of a GGUF
-/// file. Errors name the file and the tensor.
-pub fn merge_lora(base: &Path, adapter: &LoraAdapter, scale: f64) -> NnResult<(Vec<u8>, MergeReport)> {
-    rewrite_gguf(base, Some((adapter, scale)), None)
-}
-
 /// `W + s B A` for one weight, checked against the base's shape.
 pub(super) fn merge_one(
     q: QTensor,
@@ -306,11 +299,4 @@ fn permute_checked(b: &Tensor, heads: usize, module: &str, file: &Path) -> NnRes
         return Err(bad(file, format!("module {module}: {out} rows do not split into {heads} rotary heads")));
     }
     permute_rows(b, heads).map_err(|e| bad(file, format!("module {module}: {e}")))
-}
-
-/// Merges `adapter` into `base` and writes the result to `out` atomically.
-pub fn write_merged(base: &Path, adapter: &LoraAdapter, scale: f64, out: &Path) -> NnResult<MergeReport> {
-    let (bytes, report) = merge_lora(base, adapter, scale)?;
-    crate::fsio::write_atomic(out, &bytes).map_err(|e| bad(out, e.to_string()))?;
-    Ok(report)
 }

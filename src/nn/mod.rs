@@ -19,8 +19,10 @@ mod mlp;
 mod params;
 
 pub use adam::{Adam, AdamConfig};
-pub use gguf::{MergeReport, WeightType, needs_requantizing, rewrite_gguf, write_requantized};
-pub use lora::{LoraAdapter, merge_lora, write_merged};
+pub use gguf::{
+    MergeReport, WeightType, merge_lora, needs_requantizing, rewrite_gguf, write_merged, write_requantized,
+};
+pub use lora::LoraAdapter;
 pub use mlp::{Activation, Mlp};
 pub use params::{ParamStore, checkpoint_config_path, load_tensors, save_tensors};
 
