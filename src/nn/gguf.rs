@@ -71,23 +71,25 @@ pub struct MergeReport {
     pub bytes: usize,
 }
 
-/// Whether `t` is a block quantisation (not a float type).
-fn block_quantised(t: GgmlDType) -> bool {
+/// Whether re-quantising to `to` changes a tensor of type `t` and shape `dims`: a block
+/// quantisation (not a float type) other than the target, whose rows split into the target's blocks.
+fn changes(t: GgmlDType, dims: &[usize], to: WeightType) -> bool {
+    let (target, row) = (to.dtype(), dims.last().copied().unwrap_or(0));
     !matches!(t, GgmlDType::F32 | GgmlDType::F16 | GgmlDType::BF16)
+        && t != target
+        && row.is_multiple_of(target.block_size())
 }
 
 /// `q` re-quantised to `to` when it is block-quantised and its rows split into `to`'s blocks;
 /// `None` when it stays as it is.
 fn requantize_one(q: &QTensor, to: WeightType, name: &str, base: &Path) -> NnResult<Option<QTensor>> {
-    let target = to.dtype();
-    let row = q.shape().dims().last().copied().unwrap_or(0);
-    if !block_quantised(q.dtype()) || q.dtype() == target || !row.is_multiple_of(target.block_size()) {
+    if !changes(q.dtype(), q.shape().dims(), to) {
         return Ok(None);
     }
     let fail =
         |e: candle_core::Error| bad(base, format!("tensor {name}: re-quantising to {}: {e}", to.name()));
     let f = q.dequantize(&Device::Cpu).map_err(fail)?;
-    QTensor::quantize(&f, target).map(Some).map_err(fail)
+    QTensor::quantize(&f, to.dtype()).map(Some).map_err(fail)
 }
 
 /// The base GGUF `base` with `lora` (an adapter and the caller's scale) merged and the
@@ -182,11 +184,7 @@ pub fn rewrite_gguf(
 pub fn needs_requantizing(base: &Path, to: WeightType) -> NnResult<bool> {
     let Ok(file) = File::open(base) else { return Ok(false) };
     let Ok(content) = gguf_file::Content::read(&mut BufReader::new(file)) else { return Ok(false) };
-    let target = to.dtype();
-    Ok(content.tensor_infos.values().any(|t| {
-        let row = t.shape.dims().last().copied().unwrap_or(0);
-        block_quantised(t.ggml_dtype) && t.ggml_dtype != target && row.is_multiple_of(target.block_size())
-    }))
+    Ok(content.tensor_infos.values().any(|t| changes(t.ggml_dtype, t.shape.dims(), to)))
 }
 
 /// The base GGUF `base` with `adapter` merged at `scale` (1 = as trained), as the bytes of a GGUF

@@ -19,13 +19,24 @@ struct Slab {
     half: Vec2,
 }
 
-/// The static bodies the rays see.
+/// The walls the rays see and the configured ray directions (the obstacle discs are the
+/// world's own, passed to each scan).
 #[derive(Clone, Debug, PartialEq)]
 pub(super) struct RayScene {
-    discs: Vec<Obstacle>,
     walls: [Slab; 4],
     /// Directions of the configured ray count.
     dirs: Vec<Vec2>,
+}
+
+/// The four arena walls around `[-h, h]^2`, `t` thick, as (half width, half height, centre x,
+/// centre y): top, bottom, right, left. The world builds its wall colliders from the same boxes.
+pub(super) fn wall_boxes(h: Real, t: Real) -> [(Real, Real, Real, Real); 4] {
+    [
+        (h + t, t / 2.0, 0.0, h + t / 2.0),
+        (h + t, t / 2.0, 0.0, -h - t / 2.0),
+        (t / 2.0, h, h + t / 2.0, 0.0),
+        (t / 2.0, h, -h - t / 2.0, 0.0),
+    ]
 }
 
 /// Direction `k` of `n` rays evenly spaced counter-clockwise from +x.
@@ -81,23 +92,17 @@ fn slab_toi(o: Vec2, d: Vec2, max: Real, s: &Slab) -> Option<Real> {
 }
 
 impl RayScene {
-    /// The scene of `obstacles` inside walls of thickness `thickness` around `[-h, h]^2`, with
-    /// `rays` directions precomputed.
-    pub(super) fn new(obstacles: &[Obstacle], h: Real, thickness: Real, rays: usize) -> Self {
-        let t = thickness;
-        let slab = |hx: Real, hy: Real, x: Real, y: Real| Slab { center: vec2(x, y), half: vec2(hx, hy) };
-        let walls = [
-            slab(h + t, t / 2.0, 0.0, h + t / 2.0),
-            slab(h + t, t / 2.0, 0.0, -h - t / 2.0),
-            slab(t / 2.0, h, h + t / 2.0, 0.0),
-            slab(t / 2.0, h, -h - t / 2.0, 0.0),
-        ];
+    /// Walls of thickness `thickness` around `[-h, h]^2`, with `rays` directions precomputed.
+    pub(super) fn new(h: Real, thickness: Real, rays: usize) -> Self {
+        let walls =
+            wall_boxes(h, thickness).map(|(hx, hy, x, y)| Slab { center: vec2(x, y), half: vec2(hx, hy) });
         let n = rays.max(1);
-        Self { discs: obstacles.to_vec(), walls, dirs: (0..n).map(|k| direction(k, n)).collect() }
+        Self { walls, dirs: (0..n).map(|k| direction(k, n)).collect() }
     }
 
-    /// Range readings of `out.len()` rays from `origin` (see `World::ray_scan`).
-    pub(super) fn scan(&self, origin: Vec2, max_range: Real, out: &mut [Real]) {
+    /// Range readings of `out.len()` rays from `origin` against `discs` and the walls (see
+    /// `World::ray_scan`).
+    pub(super) fn scan(&self, discs: &[Obstacle], origin: Vec2, max_range: Real, out: &mut [Real]) {
         let n = out.len().max(1);
         // Only a disc whose surface is within range can be hit within range (a margin keeps the
         // test conservative against rounding).
@@ -105,7 +110,7 @@ impl RayScene {
         let mut near = [0usize; 64];
         let mut count = 0;
         let mut overflow = false;
-        for (k, disc) in self.discs.iter().enumerate() {
+        for (k, disc) in discs.iter().enumerate() {
             let (dx, dy) = (disc.center.x - origin.x, disc.center.y - origin.y);
             let r = disc.radius + reach;
             if dx * dx + dy * dy <= r * r {
@@ -127,9 +132,9 @@ impl RayScene {
                 }
             };
             if overflow {
-                self.discs.iter().for_each(|disc| see(disc_toi(origin, d, a, disc)));
+                discs.iter().for_each(|disc| see(disc_toi(origin, d, a, disc)));
             } else {
-                near[..count].iter().for_each(|&j| see(disc_toi(origin, d, a, &self.discs[j])));
+                near[..count].iter().for_each(|&j| see(disc_toi(origin, d, a, &discs[j])));
             }
             self.walls.iter().for_each(|w| see(slab_toi(origin, d, max_range, w)));
             *reading = if best.is_finite() { best } else { max_range };
@@ -143,25 +148,25 @@ mod tests {
 
     #[test]
     fn hand_computed_hits_on_a_disc_and_the_walls() {
-        let disc = Obstacle { center: vec2(2.0, 0.0), radius: 0.5 };
-        let scene = RayScene::new(&[disc], 5.0, 0.5, 4);
+        let disc = [Obstacle { center: vec2(2.0, 0.0), radius: 0.5 }];
+        let scene = RayScene::new(5.0, 0.5, 4);
         let mut out = [0.0; 4];
-        scene.scan(vec2(0.0, 0.0), 10.0, &mut out);
+        scene.scan(&disc, vec2(0.0, 0.0), 10.0, &mut out);
         // +x: the disc's near side at 1.5 m; +y, -x, -y: the walls' inner faces at 5 m.
         assert_eq!(out[0], 1.5);
         assert!((out[1] - 5.0).abs() < 1e-12 && (out[2] - 5.0).abs() < 1e-12 && (out[3] - 5.0).abs() < 1e-12);
         // Out of range: the range itself; inside the disc (solid): 0.
-        scene.scan(vec2(0.0, 0.0), 1.0, &mut out);
+        scene.scan(&disc, vec2(0.0, 0.0), 1.0, &mut out);
         assert_eq!(out, [1.0; 4]);
-        scene.scan(vec2(2.1, 0.0), 10.0, &mut out);
+        scene.scan(&disc, vec2(2.1, 0.0), 10.0, &mut out);
         assert_eq!(out, [0.0; 4]);
         // Inside a wall: 0 on every ray.
-        scene.scan(vec2(5.2, 0.0), 10.0, &mut out);
+        scene.scan(&disc, vec2(5.2, 0.0), 10.0, &mut out);
         assert_eq!(out, [0.0; 4]);
         // A grazing ray: the disc of radius 0.5 at (2, 0.5) touched at its bottom by the +x ray.
-        let graze = RayScene::new(&[Obstacle { center: vec2(2.0, 0.5), radius: 0.5 }], 5.0, 0.5, 1);
+        let graze = [Obstacle { center: vec2(2.0, 0.5), radius: 0.5 }];
         let mut one = [0.0];
-        graze.scan(vec2(0.0, 0.0), 10.0, &mut one);
+        RayScene::new(5.0, 0.5, 1).scan(&graze, vec2(0.0, 0.0), 10.0, &mut one);
         assert_eq!(one[0], 2.0);
     }
 }

@@ -14,7 +14,7 @@ use crate::rng::{Stream, stream};
 
 use super::config::WorldConfig;
 use super::layout::{Obstacle, place_obstacles, spawn_pursuer, spawn_uavs};
-use super::rays::RayScene;
+use super::rays::{RayScene, wall_boxes};
 use super::targets::TargetSet;
 
 const G_UAV: Group = Group::GROUP_1;
@@ -142,12 +142,9 @@ impl World {
 
         let h = cfg.arena.half_width;
         let t = cfg.arena.wall_thickness;
-        let (walls, _) = physics.insert(RigidBodyBuilder::fixed(), wall(h + t, t / 2.0, 0.0, h + t / 2.0));
-        for (hx, hy, x, y) in [
-            (h + t, t / 2.0, 0.0, -h - t / 2.0),
-            (t / 2.0, h, h + t / 2.0, 0.0),
-            (t / 2.0, h, -h - t / 2.0, 0.0),
-        ] {
+        let [(hx, hy, x, y), rest @ ..] = wall_boxes(h, t);
+        let (walls, _) = physics.insert(RigidBodyBuilder::fixed(), wall(hx, hy, x, y));
+        for (hx, hy, x, y) in rest {
             physics.insert_collider(wall(hx, hy, x, y), Some(walls));
         }
         for (k, o) in obstacles.iter().enumerate() {
@@ -173,7 +170,7 @@ impl World {
         physics.detect_collisions(&(), &());
 
         let n = positions.len();
-        let rays = RayScene::new(&obstacles, h, t, cfg.sensors.rays);
+        let rays = RayScene::new(h, t, cfg.sensors.rays);
         Self {
             cfg: cfg.clone(),
             physics,
@@ -297,7 +294,7 @@ impl World {
     /// starts inside a body 0. Computed in closed form (`rays.rs`), equal to
     /// [`World::ray_scan_rapier`]'s readings.
     pub fn ray_scan(&self, origin: Vec2, max_range: Real, out: &mut [Real]) {
-        self.rays.scan(origin, max_range, out);
+        self.rays.scan(&self.obstacles, origin, max_range, out);
     }
 
     /// The same readings through rapier's query pipeline (parry's ray casts over its BVH): the
